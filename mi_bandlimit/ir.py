@@ -105,6 +105,15 @@ REWRITES: list[Callable[..., int | None]] = [
     lambda b, op, n, a, p: a[1] if op == "mul" and _is_const(n[0], 1.0) else None,
     # x * 0 = 0 (shader values are finite)
     lambda b, op, n, a, p: b.const(0.0) if op == "mul" and (_is_const(n[0], 0.0) or _is_const(n[1], 0.0)) else None,
+    # x * x = x^2, x + x = 2 x, x - x = 0: identical operands are fully correlated,
+    # which the pow / scaling rules know exactly whatever rho rule a node gets
+    lambda b, op, n, a, p: b.apply("pow", (a[0],), (2.0,)) if op == "mul" and a[0] == a[1] else None,
+    lambda b, op, n, a, p: b.apply("mul", (b.const(2.0), a[0])) if op == "add" and a[0] == a[1] else None,
+    lambda b, op, n, a, p: b.const(0.0) if op == "sub" and a[0] == a[1] else None,
+    # x^a * x = x^(a+1) for integer powers (keeps the correlation of x^n * x)
+    lambda b, op, n, a, p: (b.apply("pow", (n[0].args[0],), (n[0].params[0] + 1.0,))
+                            if op == "mul" and n[0].op == "pow" and n[0].args[0] == a[1]
+                            and float(n[0].params[0]).is_integer() and n[0].params[0] > 0 else None),
     # --x = x
     lambda b, op, n, a, p: n[0].args[0] if op == "neg" and n[0].op == "neg" else None,
     # x ** 1 = x

@@ -84,11 +84,25 @@ class Kernel:
 
 
 # ---- Gaussian ---------------------------------------------------------------------------
+def normal_pdf_cdf(w):
+    """(phi(w), Phi(w)) of the standard normal from one exp.
+
+    Phi uses Abramowitz & Stegun 7.1.26, erfc(x) = t P(t) exp(-x^2), t = 1/(1 + 0.3275911 x),
+    |error| < 1.5e-7, sharing exp(-w^2/2) with phi: about a third of the cost of dr.erf + exp.
+    """
+    w = dr.clip(w, -40.0, 40.0)
+    e = dr.exp(-0.5 * w * w)
+    t = 1.0 / (1.0 + (0.3275911 / SQRT2) * dr.abs(w))
+    poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027
+                                                                        + t * 1.061405429))))
+    half_tail = 0.5 * poly * e          # Phi(-|w|)
+    return INV_SQRT2PI * e, dr.select(w >= 0.0, 1.0 - half_tail, half_tail)
+
+
 def _gauss_cdf_moments(w):
     # G0 = Phi(w), G1 = -phi(w), G2 = Phi(w) - w phi(w)
     w = dr.clip(w, -40.0, 40.0)
-    phi = INV_SQRT2PI * dr.exp(-0.5 * w * w)
-    Phi = 0.5 * (1.0 + dr.erf(w / SQRT2))
+    phi, Phi = normal_pdf_cdf(w)
     return Phi, -phi, Phi - w * phi
 
 

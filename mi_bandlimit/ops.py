@@ -206,8 +206,24 @@ def mod(a, b):
     return b * fract(a / b)
 
 
+def _constant(x):
+    """x as a Python float if it is a number or a traced constant, else None."""
+    if isinstance(x, (int, float)) and not isinstance(x, bool):
+        return float(x)
+    if isinstance(x, Tracer):
+        node = x.builder.nodes[x.id]
+        if node.op == "const":
+            return node.value
+    return None
+
+
 def clamp(x, lo, hi):
-    """min(max(x, lo), hi)."""
+    """clamp(x, lo, hi): a primitive (exact piecewise rule) for constant bounds, else min(max(x, lo), hi)."""
+    clo, chi = _constant(lo), _constant(hi)
+    if clo is not None and chi is not None and isinstance(x, Tracer):
+        if clo > chi:
+            raise ValueError(f"clamp: lo = {clo} is greater than hi = {chi}")
+        return apply("clamp", (x,), (clo, chi))
     return min(max(x, lo), hi)
 
 
@@ -226,9 +242,12 @@ def step(edge, x):
 
 
 def smoothstep(e0, e1, x):
-    """GLSL smoothstep: t = clamp((x - e0) / (e1 - e0), 0, 1); t^2 (3 - 2t)."""
+    """GLSL smoothstep: t = clamp((x - e0) / (e1 - e0), 0, 1); t^2 (3 - 2t) = 3 t^2 - 2 t^3.
+
+    Written as powers of the one node t so its moments are exact given t's (mean, var),
+    instead of a product of two correlated factors."""
     t = clamp((x - e0) / (e1 - e0), 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
+    return 3.0 * pow(t, 2) - 2.0 * pow(t, 3)
 
 
 def less(a, b):

@@ -46,6 +46,10 @@ from .rv import RV
 
 BIG = 1e9
 
+# Ops whose rules are exact at sigma 0 and NaN-free for operands within +-BIG: the
+# engine skips their NaN and sigma-0 guards (it only saturates their range).
+LINEAR = frozenset({"neg", "add", "sub", "mul"})
+
 
 @dataclass(frozen=True)
 class Choice:
@@ -451,6 +455,8 @@ class _Interpreter:
         na = sum(x * x for x in ga)
         nb = sum(y * y for y in gb)
         rho = dr.clip(dot * dr.rsqrt(dr.maximum(na * nb, 1e-38)), -1.0, 1.0)
+        # snap rounding-level deviations from +-1 (fully correlated operands)
+        rho = dr.select(dr.abs(rho) > 1.0 - 1e-6, dr.sign(rho), rho)
         rho = dr.select(na * nb > 1e-38, rho, 0.0)
         return rho * sab
 
@@ -523,7 +529,8 @@ class _Interpreter:
             a = args[j]
             if not a.exact:
                 d = prim.singular(a.mean, *node.params)
-                reach = KERNELS[choice.rule].reach if choice.rule in KERNELS else 3.0
+                kname = "gaussian" if choice.rule == "dorn" else choice.rule   # dorn's mean is the Gaussian rule
+                reach = KERNELS[kname].reach if kname in KERNELS else 3.0
                 smax = 0.5 * d * (math.sqrt(3.0) / reach)
                 args = list(args)
                 args[j] = RV(a.mean, dr.minimum(a.var, smax * smax))
@@ -539,18 +546,22 @@ class _Interpreter:
                 mean = plain
             s = dorn_std(node.op, [a.mean for a in args], [std(a.var) for a in args])
             var = s * s
-        return self.finish(prim, args, plain, mean, var)
+        return self.finish(prim, args, plain, mean, var, choice.rule)
 
-    def finish(self, prim, args, plain, mean, var) -> RV:
+    def finish(self, prim, args, plain, mean, var, rule) -> RV:
         F = self.Float
         mean = F(mean) if not dr.is_array_v(mean) else mean
         var = F(var) if not dr.is_array_v(var) else var
+        if prim.name in LINEAR and rule in KERNEL_RULES:
+            return RV(dr.clip(mean, -BIG, BIG), dr.minimum(var, BIG * BIG))
+        plain = dr.clip(plain, -BIG, BIG)      # x^8 at 1e6, 1/0^2: the plain op may overflow
         if prim.bounds is not None:
             lo, hi = prim.bounds
             mean = dr.clip(mean, lo, hi)
             var = dr.minimum(var, (0.5 * (hi - lo)) ** 2)
         mean = dr.select(dr.isnan(mean), plain, dr.clip(mean, -BIG, BIG))
-        var = dr.select(dr.isnan(var), 0.0, dr.clip(var, 0.0, BIG * BIG))
+        # a NaN variance comes from inf - inf (overflowing squares): saturate it
+        var = dr.select(dr.isnan(var), BIG * BIG, dr.clip(var, 0.0, BIG * BIG))
         zero = None
         for a in args:
             if not a.exact:

@@ -33,7 +33,9 @@ MC_SAMPLES = (2, 4, 8, 16, 32)
 
 
 def _dorn_mean_std(ms, ss):
-    return sum(ss) / len(ss)
+    """Mean of the std-devs of the operands that vary (a constant operand has none to average)."""
+    varying = [x for x in ss if not (isinstance(x, (int, float)) and x == 0.0)]
+    return sum(varying) / len(varying) if varying else 0.0
 
 
 # Dorn et al. standard-deviation propagation, op -> (means, stds) -> std.

@@ -17,7 +17,8 @@ Formulas (derived here; the supplement's Table 3 is damaged, see PAPER.md):
 - x^n, integer n >= 0: E[(mu + sW)^n] = sum_k C(n, 2k) E[W^2k] mu^(n-2k) s^2k. For the Gaussian
   this is the generalised Hermite polynomial He_n^[-s^2](mu) (supplement eq. 12); box x^4 is
   x^4 + 6 x^2 s^2 + (9/5) s^4 (corrected). Large n use the moment recurrence (Gaussian) or the
-  moment of order 2n (compact kernels) so no coefficient overflows float32.
+  complete homogeneous polynomials of mu -+ half-width (compact kernels, ``_compact_raw_moments``)
+  so no coefficient overflows float32.
 - sin, cos: E[sin(mu + sW)] = sin(mu) phi(s), phi the kernel's characteristic function
   (exp(-s^2/2), sinc(sqrt3 s), sinc(sqrt6 s/2)^2); sin^2 = 1/2 - cos(2x)/2.
 - exp, sinh, cosh: E[e^(mu + sW)] = e^mu M(s), M the kernel's moment generating function.
@@ -31,9 +32,17 @@ Formulas (derived here; the supplement's Table 3 is damaged, see PAPER.md):
 - div: a * (1/b) with cov(a, 1/b) ~ -c / mu_b^2; 1/b by quadrature with sigma limited.
 - select(c, a, b), c a 0/1 value: a mixture with weight p = E[c]:
   E = p mu_a + (1-p) mu_b, E[f^2] = p (v_a + mu_a^2) + (1-p)(v_b + mu_b^2).
-- tan, asin, acos, atan, tanh, log, sqrt, fractional/negative powers, atan2: no closed form
-  under these kernels; kernel quadrature (8-point Gauss-Hermite / Gauss-Legendre, 3x3 for atan2),
-  exact for polynomials of degree 15 (3x3: 5), with sigma limited near singularities.
+- tan, asin, acos, log, sqrt, fractional/negative powers, atan2: no closed form under these
+  kernels; kernel quadrature (8-point Gauss-Hermite / Gauss-Legendre, 3x3 for atan2), exact for
+  polynomials of degree 15 (3x3: 5), with sigma limited near singularities.
+- atan, tanh (sigmoids, where quadrature fails once sigma exceeds the transition width):
+  f ~ sum a_i erf(k_i x), f^2 ~ L^2 (1 - sum b_i exp(-c_i x^2)), smoothed in closed form
+  (Gaussian: E erf(kX) = erf(k mu / sqrt(1 + 2 k^2 s^2)), E exp(-cX^2) =
+  exp(-c mu^2 / (1 + 2 c s^2)) / sqrt(1 + 2 c s^2); box / tent: antiderivatives of erf), plus
+  the kernel quadrature of the small remainder (:func:`sigmoid_mean_square`).
+- floor above sigma 1/4: Gaussian Var = s^2 + Var fract - 2 Cov(X, fract X) with the Fourier
+  (Stein) covariance; box / tent: E[floor(Y)^2] from the antiderivatives of floor^2 in the local
+  frame Y = X - floor(mu) (:func:`_floor_sq_antiderivatives`).
 """
 
 from __future__ import annotations
@@ -45,7 +54,7 @@ import drjit as dr
 import numpy as np
 
 from .. import primitives as P
-from ..kernels import GAUSSIAN, Kernel
+from ..kernels import Kernel, normal_pdf_cdf
 
 TWO_PI = 2.0 * math.pi
 
@@ -55,7 +64,9 @@ def std(var):
 
 
 def _var_from_square(mean, square):
-    return mean, dr.maximum(square - mean * mean, 0.0)
+    """(mean, E[f^2] - mean^2 clamped at 0); an overflowed E[f^2] stays +inf (the engine
+    saturates it at 1e18) instead of turning into inf - inf = NaN and then 0."""
+    return mean, dr.select(dr.isinf(square), square, dr.maximum(square - mean * mean, 0.0))
 
 
 def unary(mean_square):
@@ -126,6 +137,100 @@ def quadrature(op: str):
     return unary(mean_square)
 
 
+# ---- sigmoids: an erf mixture smoothed in closed form plus a quadrature of the remainder -----------
+SQRT_PI = math.sqrt(math.pi)
+
+
+def _erf_e1(z):
+    """int erf = z erf z + exp(-z^2) / sqrt(pi)."""
+    return z * dr.erf(z) + dr.exp(-dr.minimum(z * z, 200.0)) / SQRT_PI
+
+
+def _erf_e2(z):
+    """int int erf = (z^2 / 2 + 1/4) erf z + z exp(-z^2) / (2 sqrt(pi))."""
+    return (0.5 * z * z + 0.25) * dr.erf(z) + z * dr.exp(-dr.minimum(z * z, 200.0)) / (2.0 * SQRT_PI)
+
+
+def _expect_erf(k: Kernel, mu, s, c: float):
+    """E[erf(c X)], X = mu + s W. Gaussian: erf(c mu / sqrt(1 + 2 c^2 s^2)). Box / tent: the
+    first / second antiderivative of erf at mu +- half-width (eqs. 20-21), where that does not
+    cancel (c h >= 0.3 and erf not saturated over the support); the kernel quadrature elsewhere."""
+    if k.name == "gaussian":
+        return dr.erf(c * mu * dr.rsqrt(1.0 + 2.0 * c * c * s * s))
+    h = k.half_width * s
+    ch = dr.maximum(c * h, 1e-30)
+    z = c * mu
+    if k.name == "box":
+        closed = (_erf_e1(z + ch) - _erf_e1(z - ch)) / (2.0 * ch)
+    else:
+        closed = (_erf_e2(z + ch) - 2.0 * _erf_e2(z) + _erf_e2(z - ch)) / (ch * ch)
+    quad, _ = _quad(k, lambda x: dr.erf(c * x), mu, s * s)
+    return dr.select((ch >= 0.3) & (dr.abs(z) < ch + 6.0), closed, quad)
+
+
+def _expect_bump(k: Kernel, mu, s, c: float):
+    """E[exp(-c X^2)]. Gaussian: exp(-c mu^2 / (1 + 2 c s^2)) / sqrt(1 + 2 c s^2). Box / tent:
+    antiderivatives sqrt(pi) / (2 sqrt c) erf(sqrt(c) x) and sqrt(pi) / (2 c) E1(sqrt(c) x)
+    where sqrt(c) h >= 0.3; the kernel quadrature below."""
+    if k.name == "gaussian":
+        d = 1.0 + 2.0 * c * s * s
+        return dr.exp(-c * mu * mu / d) * dr.rsqrt(d)
+    r = math.sqrt(c)
+    h = dr.maximum(k.half_width * s, 1e-30)
+    if k.name == "box":
+        closed = SQRT_PI / (2.0 * r) * (dr.erf(r * (mu + h)) - dr.erf(r * (mu - h))) / (2.0 * h)
+    else:
+        def g2(x):
+            return SQRT_PI / (2.0 * c) * _erf_e1(r * x)
+        closed = (g2(mu + h) - 2.0 * g2(mu) + g2(mu - h)) / (h * h)
+    quad, _ = _quad(k, lambda x: dr.exp(-c * x * x), mu, s * s)
+    return dr.select(r * h >= 0.3, closed, quad)
+
+
+def sigmoid_mean_square(op: str, limit: float, odd: tuple, even: tuple):
+    """Rule for a sigmoid f (f -> +-limit): f ~ sum a_i erf(k_i x) and
+    f^2 ~ limit^2 (1 - sum b_i exp(-c_i x^2)), both smoothed exactly (:func:`_expect_erf`,
+    :func:`_expect_bump`); the kernel quadrature only sees the small, smooth remainders. Plain
+    quadrature of a sigmoid fails once sigma exceeds its transition width (errors 0.1-0.25 at
+    sigma ~ 3-30); the coefficients are least-squares fits of the remainders on [0, 1e4]."""
+    prim = P.get(op)
+    a, kk = odd
+    b, cc = even
+    L2 = limit * limit
+
+    def base(x):
+        return sum(ai * dr.erf(ki * x) for ai, ki in zip(a, kk))
+
+    def base2(x):
+        return L2 * (1.0 - sum(bi * dr.exp(-ci * x * x) for bi, ci in zip(b, cc)))
+
+    def mean_square(k, mu, var, params):
+        s = std(var)
+        mean = sum(ai * _expect_erf(k, mu, s, ki) for ai, ki in zip(a, kk))
+        square = L2 * (1.0 - sum(bi * _expect_bump(k, mu, s, ci) for bi, ci in zip(b, cc)))
+        # remainders f - base, f^2 - base2 by the kernel's quadrature (one pass over the nodes)
+        for w, wt in zip(k.quad_nodes, k.quad_weights):
+            x = mu + s * w
+            fx = prim.plain(x)
+            mean = mean + wt * (fx - base(x))
+            square = square + wt * (fx * fx - base2(x))
+        return mean, square
+    mean_square.__doc__ = f"{op}: erf-mixture sigmoid rule (see sigmoid_mean_square())"
+    return mean_square
+
+
+# tanh: 2 + 2 terms (max error vs convolution 6e-4 / 1.4e-3 over sigma up to 1e3, all kernels);
+# atan: 3 + 3 terms (4e-3 / 2e-2; its 1/x tails are the hard part)
+TANH_FIT = ((0.4498482929177611, 0.54991926943841), (0.6222349098639369, 1.0948729565910693))
+TANH2_FIT = ((0.5879229919148861, 0.40999685193258306), (1.331504909661512, 0.44309967730808286))
+ATAN_FIT = ((0.6073049646921573, 0.6287443073601053, 0.29605666962540167),
+            (1.000935642185334, 0.3634458529593302, 0.09273618454518215))
+ATAN2_FIT = ((0.3823767849084115, 0.3736431790078508, 0.2354866309472398),
+             (0.7395218186078277, 0.10065147081688278, 0.006491083994049928))
+TANH_MEAN_SQUARE = sigmoid_mean_square("tanh", 1.0, TANH_FIT, TANH2_FIT)
+ATAN_MEAN_SQUARE = sigmoid_mean_square("atan", math.pi / 2, ATAN_FIT, ATAN2_FIT)
+
+
 # ---- piecewise polynomials through partial moments ------------------------------------------------
 def _piece(k: Kernel, mu, s, lo, hi, c0=0.0, c1=0.0, c2=0.0):
     """E[(c0 + c1 X + c2 X^2) 1{lo <= X < hi}] for X = mu + s W; lo/hi None mean -inf/+inf."""
@@ -162,40 +267,69 @@ def _abs(k, mu, var, params):
     return m, mu * mu + var
 
 
+def _clamp(k, mu, var, params):
+    """clamp(x, lo, hi): three pieces lo | x | hi, each exact through partial moments."""
+    lo, hi = params
+    s = std(var)
+    m = (_piece(k, mu, s, None, lo, c0=lo) + _piece(k, mu, s, lo, hi, c1=1.0)
+         + _piece(k, mu, s, hi, None, c0=hi))
+    sq = (_piece(k, mu, s, None, lo, c0=lo * lo) + _piece(k, mu, s, lo, hi, c2=1.0)
+          + _piece(k, mu, s, hi, None, c0=hi * hi))
+    m = dr.clip(m, lo, hi)
+    return m, dr.minimum(dr.maximum(sq - m * m, 0.0), (0.5 * (hi - lo)) ** 2)
+
+
 def _window_fract_floor(k, mu, s):
-    """Exact E[fract], E[fract^2], E[floor - m], Var[floor] over 5 unit pieces around mu = m + r."""
+    """Exact E[fract], E[fract^2], E[floor Y], Var[floor] for sigma < 1/8.
+
+    In the local frame Y = r + s W (m = floor mu, r in [0, 1)) only the unit
+    boundaries 0 and 1 lie within 8 sigma, so Y falls in A = (-inf, 0) (floor -1),
+    B = [0, 1) (floor 0) or C = [1, inf) (floor 1). With P, M1 the kernel's partial
+    moments of A and C (E[W] = 0, E[W^2] = 1):
+    E[fract] = r + P_A - P_C, E[fract^2] = r^2 + s^2 + P_A + P_C - 2 r (P_C - P_A)
+    - 2 s (M1_C - M1_A), E[floor Y] = P_C - P_A, E[floor^2 Y] = P_A + P_C.
+    Two kernel CDF evaluations instead of one per piece.
+    """
     m = dr.floor(mu)
     r = mu - m
-    e1 = e2 = f1 = f2 = 0.0
-    for j in range(-2, 3):
-        # on [j, j+1) in the local frame Y = r + sW: fract = Y - j, floor = j
-        c = r - j
-        inv = 1.0 / dr.maximum(s, 1e-30)
-        p, m1, m2 = k.partial_moments((j - r) * inv, (j + 1 - r) * inv)
-        e1 = e1 + c * p + s * m1
-        e2 = e2 + c * c * p + 2.0 * c * s * m1 + s * s * m2
-        if j != 0:
-            f1 = f1 + j * p
-            f2 = f2 + (j * j) * p
-    return m, e1, e2, f1, dr.maximum(f2 - f1 * f1, 0.0)
+    inv = 1.0 / dr.maximum(s, 1e-30)
+    pa, m1a, _ = k.cdf_moments(-r * inv)
+    g0, g1, _ = k.cdf_moments((1.0 - r) * inv)
+    pc, m1c = 1.0 - g0, -g1
+    e1 = r + pa - pc
+    e2 = r * r + s * s + pa + pc - 2.0 * r * (pc - pa) - 2.0 * s * (m1c - m1a)
+    f1 = pc - pa
+    return m, e1, e2, f1, dr.maximum(pa + pc - f1 * f1, 0.0)
 
 
-def _fourier_fract(mu, s, charfn, terms: int = 4):
-    """Fourier smoothing of fract and fract^2 (any symmetric kernel with char. fn ``charfn``).
+FOURIER_TERMS = 8   # exp(-2 pi^2 k^2 s^2) < 3e-9 for k > 8 at s >= 1/8
+
+
+def _fourier_fract(mu, s, terms: int = FOURIER_TERMS):
+    """Gaussian smoothing of fract, fract^2 and Cov(X, fract X) by Fourier series.
 
     fract(x) = 1/2 - sum sin(2 pi k x) / (pi k);
-    fract(x)^2 = 1/3 + sum [cos(2 pi k x) / (pi k)^2 - sin(2 pi k x) / (pi k)].
+    fract(x)^2 = 1/3 + sum [cos(2 pi k x) / (pi k)^2 - sin(2 pi k x) / (pi k)];
+    each harmonic is attenuated by q^(k^2), q = exp(-2 pi^2 s^2), and by Stein's lemma
+    Cov(X, fract X) = -2 s^2 sum cos(2 pi k mu) q^(k^2). The harmonics come from one
+    sincos by angle addition and the attenuations by q^((k+1)^2) = q^(k^2) q^(2k+1).
     """
     r = mu - dr.floor(mu)
-    e1 = 0.5
-    e2 = 1.0 / 3.0
+    s1, c1 = dr.sincos(TWO_PI * r)
+    q = dr.exp(-2.0 * math.pi ** 2 * dr.minimum(s * s, 10.0))
+    q2 = q * q
+    att, step = q, q2 * q
+    sn, cs = s1, c1
+    e1, e2, ccos = 0.5, 1.0 / 3.0, 0.0
     for kk in range(1, terms + 1):
-        att = charfn(TWO_PI * kk * s)
-        sn = dr.sin(TWO_PI * kk * r)
-        cs = dr.cos(TWO_PI * kk * r)
-        e1 = e1 - att * sn / (math.pi * kk)
-        e2 = e2 + att * (cs / (math.pi * kk) ** 2 - sn / (math.pi * kk))
-    return e1, e2
+        a_sn = att * sn
+        e1 = e1 - a_sn * (1.0 / (math.pi * kk))
+        e2 = e2 + att * cs * (1.0 / (math.pi * kk) ** 2) - a_sn * (1.0 / (math.pi * kk))
+        ccos = ccos + att * cs
+        if kk < terms:
+            sn, cs = sn * c1 + cs * s1, cs * c1 - sn * s1
+            att, step = att * step, step * q2
+    return e1, e2, -2.0 * s * s * ccos
 
 
 def _periodic(fp, fp_T, fp2, fp2_T):
@@ -226,17 +360,17 @@ def _compact_periodic(k: Kernel, r, s, F, F2):
 
 def _fract_large(k, mu, s):
     if k.name == "gaussian":
-        return _fourier_fract(mu, s, k.charfn)
+        return _fourier_fract(mu, s)[:2]
     r = mu - dr.floor(mu)
     return (_compact_periodic(k, r, s, _FRACT_F, _FRACT_F2),
             _compact_periodic(k, r, s, _FRACT2_F, _FRACT2_F2))
 
 
-SMALL_SIGMA = 0.25
+SMALL_SIGMA = 0.125
 
 
 def _fract(k, mu, var, params):
-    """fract: exact window sum below sigma 1/4, Fourier / periodic antiderivatives above."""
+    """fract: exact window sum below sigma 1/8, Fourier / periodic antiderivatives above."""
     s = std(var)
     _, w1, w2, _, _ = _window_fract_floor(k, mu, dr.minimum(s, SMALL_SIGMA))
     l1, l2 = _fract_large(k, mu, dr.maximum(s, SMALL_SIGMA))
@@ -246,18 +380,50 @@ def _fract(k, mu, var, params):
     return _var_from_square(dr.clip(e1, 0.0, 1.0), e2)
 
 
+def _floor_sq_antiderivatives(y):
+    """G(y) = int_0^y floor(u)^2 du and G2(y) = int_0^y G, for any real y (q = floor y, t = y - q).
+
+    G = S(q) + q^2 t with S(q) = sum_{i<q} i^2 = (q-1) q (2q-1)/6 (valid for negative q as a
+    signed sum); G2 = sum_{i<q} (S(i) + i^2/2) + S(q) t + q^2 t^2/2, where
+    sum_{i<q} S(i) = (2 A3 - 3 A2 + A1)/6 with A1 = q(q-1)/2, A2 = S(q), A3 = A1^2.
+    """
+    q = dr.floor(y)
+    t = y - q
+    a1 = q * (q - 1.0) * 0.5
+    a2 = (q - 1.0) * q * (2.0 * q - 1.0) / 6.0
+    G = a2 + q * q * t
+    G2 = (2.0 * a1 * a1 - 3.0 * a2 + a1) / 6.0 + 0.5 * a2 + a2 * t + 0.5 * q * q * t * t
+    return G, G2
+
+
+def _floor_sq_compact(k: Kernel, r, s):
+    """E[floor(Y)^2], Y = r + s W, by Heckbert's repeated integration (box: G, tent: G2)."""
+    if k.name == "box":
+        a = k.half_width * s
+        return (_floor_sq_antiderivatives(r + a)[0] - _floor_sq_antiderivatives(r - a)[0]) / (2.0 * a)
+    b = k.half_width * s
+    return (_floor_sq_antiderivatives(r + b)[1] - 2.0 * _floor_sq_antiderivatives(r)[1]
+            + _floor_sq_antiderivatives(r - b)[1]) / (b * b)
+
+
 def _floor(k, mu, var, params):
-    """floor = x - fract: the window's exact variance below sigma 1/4; above,
-    Var = s^2 + Var[fract] - 2 Cov(X, fract X) with the Gaussian Fourier covariance
-    Cov = -2 s^2 sum cos(2 pi k mu) exp(-2 pi^2 k^2 s^2) (an approximation for box/tent)."""
+    """floor = x - fract: the window's exact moments below sigma 1/8. Above, in the local frame
+    Y = X - m (m = floor mu, floor X = m + floor Y, Var floor X = Var floor Y):
+    Gaussian: Var = s^2 + Var[fract] - 2 Cov(X, fract X) with the exact Fourier covariance
+    Cov = -2 s^2 sum cos(2 pi k mu) exp(-2 pi^2 k^2 s^2) (Stein's lemma);
+    box / tent: E[floor(Y)^2] from the antiderivatives of floor^2 (eqs. 20-21) and
+    E[floor Y] = r - E[fract Y]."""
     s = std(var)
     m, _, _, f1, fvar = _window_fract_floor(k, mu, dr.minimum(s, SMALL_SIGMA))
     sl = dr.maximum(s, SMALL_SIGMA)
-    l1, l2 = _fract_large(k, mu, sl)
-    cov = 0.0
-    for kk in range(1, 5):
-        cov = cov - 2.0 * sl * sl * dr.cos(TWO_PI * kk * mu) * GAUSSIAN.charfn(TWO_PI * kk * sl)
-    large_var = dr.maximum(sl * sl + (l2 - l1 * l1) - 2.0 * cov, 0.0)
+    if k.name == "gaussian":
+        l1, l2, cov = _fourier_fract(mu, sl)
+        large_var = dr.maximum(sl * sl + (l2 - l1 * l1) - 2.0 * cov, 0.0)
+    else:
+        l1, l2 = _fract_large(k, mu, sl)
+        r = mu - dr.floor(mu)
+        e_floor = r - l1
+        large_var = dr.maximum(_floor_sq_compact(k, r, sl) - e_floor * e_floor, 0.0)
     small = s < SMALL_SIGMA
     mean = dr.select(small, m + f1, mu - l1)
     return mean, dr.select(small, fvar, large_var)
@@ -330,10 +496,36 @@ def _int_power(k, mu, var, n: int):
         return mean, dr.maximum(v, 0.0)
     if k.name == "gaussian":
         m = _moments_recurrence(mu, var, 2 * n)
-        return m[n], dr.maximum(m[2 * n] - m[n] * m[n], 0.0)
-    mean = _poly(_power_mean_coeffs(k.name, n), mu, var, n, 2)
-    square = _poly(_power_mean_coeffs(k.name, 2 * n), mu, var, 2 * n, 2)
-    return mean, dr.maximum(square - mean * mean, 0.0)
+    else:
+        m = _compact_raw_moments(k, mu, std(var), 2 * n)
+    return _var_from_square(m[n], m[2 * n])
+
+
+def _compact_raw_moments(k: Kernel, mu, s, order: int):
+    """Raw moments E[X^j], j = 0..order, of X = mu + s W for the box and tent kernels, as
+    divided differences of x^(j+1) / (j+1) (box) or x^(j+2) / ((j+1)(j+2)) (tent):
+
+        box  (half-width a): E[X^j] = h_j(mu - a, mu + a) / (j + 1)
+        tent (half-width b): E[X^j] = 2 h_j(mu - b, mu, mu + b) / ((j + 1)(j + 2))
+
+    h_j is the complete homogeneous symmetric polynomial (the sum of all monomials of degree j),
+    built by h_j(x, y) = y h_(j-1)(x, y) + x^j and h_j(x, y, z) = h_j(x, y) + z h_(j-1)(x, y, z).
+    Unlike the binomial expansion (coefficients up to 1e39 for j = 100) nothing overflows
+    before the moment itself does.
+    """
+    h = k.half_width * s
+    lo, hi = mu - h, mu + h
+    h2 = [1.0]
+    lo_pow = 1.0
+    for j in range(1, order + 1):
+        lo_pow = lo_pow * lo
+        h2.append(hi * h2[-1] + lo_pow)
+    if k.name == "box":
+        return [h2[j] / (j + 1) for j in range(order + 1)]
+    h3 = [1.0]
+    for j in range(1, order + 1):
+        h3.append(h2[j] + mu * h3[-1])
+    return [2.0 * h3[j] / ((j + 1) * (j + 2)) for j in range(order + 1)]
 
 
 def _pow(k, mu, var, params):
@@ -345,23 +537,35 @@ def _pow(k, mu, var, params):
 
 
 # ---- periodic and exponential ---------------------------------------------------------------------
+def _charfn_1_2(k, s):
+    """phi(s) and phi(2s); for the Gaussian phi(2s) = phi(s)^4 (one exp)."""
+    c = k.charfn(s)
+    if k.name == "gaussian":
+        c2 = c * c
+        return c, c2 * c2
+    return c, k.charfn(2.0 * s)
+
+
 def _sin(k, mu, var, params):
-    """sin: sin(mu) phi(s); sin^2 = 1/2 - cos(2 mu) phi(2 s) / 2."""
-    s = std(var)
-    return dr.sin(mu) * k.charfn(s), 0.5 - 0.5 * dr.cos(2.0 * mu) * k.charfn(2.0 * s)
+    """sin: sin(mu) phi(s); sin^2 = 1/2 - cos(2 mu) phi(2 s) / 2, cos 2mu = 1 - 2 sin^2 mu."""
+    c, c2 = _charfn_1_2(k, std(var))
+    sn = dr.sin(mu)
+    return sn * c, 0.5 - 0.5 * (1.0 - 2.0 * sn * sn) * c2
 
 
 def _cos(k, mu, var, params):
-    """cos: cos(mu) phi(s); cos^2 = 1/2 + cos(2 mu) phi(2 s) / 2."""
-    s = std(var)
-    return dr.cos(mu) * k.charfn(s), 0.5 + 0.5 * dr.cos(2.0 * mu) * k.charfn(2.0 * s)
+    """cos: cos(mu) phi(s); cos^2 = 1/2 + cos(2 mu) phi(2 s) / 2, cos 2mu = 2 cos^2 mu - 1."""
+    c, c2 = _charfn_1_2(k, std(var))
+    cs = dr.cos(mu)
+    return cs * c, 0.5 + 0.5 * (2.0 * cs * cs - 1.0) * c2
 
 
 def _exp(k, mu, var, params):
-    """exp: e^mu M(s); exp^2: e^(2 mu) M(2 s) (exponents saturate at 80)."""
+    """exp: e^mu M(s); exp^2: e^(2 mu) M(2 s) (the mean's exponent saturates at 80 like the
+    plain op, the square's at 160: it overflows to inf and the variance saturates)."""
     s = std(var)
     m = dr.exp(dr.minimum(mu + dr.log(k.mgf(s)), P.EXP_MAX))
-    sq = dr.exp(dr.minimum(2.0 * mu + dr.log(k.mgf(2.0 * s)), P.EXP_MAX))
+    sq = dr.exp(dr.minimum(2.0 * mu + dr.log(k.mgf(2.0 * s)), 2.0 * P.EXP_MAX))
     return m, sq
 
 
@@ -425,8 +629,7 @@ def _clark(a, b, cov):
     theta = std(a.var + b.var - 2.0 * cov)
     inv = 1.0 / dr.maximum(theta, 1e-30)
     alpha = (a.mean - b.mean) * inv
-    phi = dr.exp(-0.5 * dr.minimum(alpha * alpha, 200.0)) * 0.3989422804014327
-    Phi = 0.5 * (1.0 + dr.erf(alpha * 0.7071067811865476))
+    phi, Phi = normal_pdf_cdf(alpha)
     sa2 = a.mean * a.mean + a.var
     sb2 = b.mean * b.mean + b.var
     emax = a.mean * Phi + b.mean * (1.0 - Phi) + theta * phi
@@ -469,9 +672,61 @@ def _select(k, args, cov, params):
     return mean, var
 
 
+def _atan_scaled(k, mu, var, c):
+    """E[phi], E[phi^2] for phi = atan(Z / c), Z = (mu, var), c a nonzero constant."""
+    inv = 1.0 / c
+    return ATAN_MEAN_SQUARE(k, mu * inv, var * inv * inv, ())
+
+
+def _atan2_exact_x(k, y, c):
+    """atan2(Y, c) for a constant c, with phi = atan(Y / |c|) and s = sign(Y) (s(0) = 1):
+    c > 0: theta = phi; c < 0: theta = pi s - phi, so E = pi (2 P(Y >= 0) - 1) - E phi and
+    E theta^2 = pi^2 - 2 pi E|phi| + E phi^2 (E|phi| = E|Z| - E[|Z| - atan|Z|], the
+    first exact, the second, C^2 at 0, by quadrature);
+    c = 0: theta = (pi / 2) sign(Y)."""
+    ac = dr.maximum(dr.abs(c), 1e-20)
+    m_phi, sq_phi = _atan_scaled(k, y.mean, y.var, ac)
+    if isinstance(c, (int, float)) and c > 1e-20:      # a folded constant: one branch only
+        return _var_from_square(m_phi, sq_phi)
+    p_pos = _piece(k, y.mean, std(y.var), 0.0, None, c0=1.0)
+    # E|phi| = E|Z| - E[|Z| - atan|Z|]: E|Z| exact (partial moments), the remainder is C^2 at 0
+    mz, vz = y.mean / ac, y.var / (ac * ac)
+    sz = std(vz)
+    abs_z = _piece(k, mz, sz, 0.0, None, c1=1.0) - _piece(k, mz, sz, None, 0.0, c1=1.0)
+    abs_phi = abs_z - _quad(k, lambda t: dr.abs(t) - dr.atan(dr.abs(t)), mz, vz)[0]
+    m_neg = math.pi * (2.0 * p_pos - 1.0) - m_phi
+    sq_neg = math.pi * math.pi - 2.0 * math.pi * abs_phi + sq_phi
+    m_zero = 0.5 * math.pi * (2.0 * p_pos - 1.0)
+    sq_zero = 0.25 * math.pi * math.pi
+    pos, zero = c > 1e-20, dr.abs(c) <= 1e-20
+    mean = dr.select(pos, m_phi, dr.select(zero, m_zero, m_neg))
+    square = dr.select(pos, sq_phi, dr.select(zero, sq_zero, sq_neg))
+    return _var_from_square(mean, square)
+
+
+def _atan2_exact_y(k, c, x):
+    """atan2(c, X) for a constant c != 0: theta = sign(c) pi / 2 - atan(X / c) (smooth in X), so
+    E = sign(c) pi / 2 - E phi, E theta^2 = pi^2 / 4 - sign(c) pi E phi + E phi^2;
+    c = 0: theta = pi H(-X)."""
+    sc = dr.select(c < 0, -1.0, 1.0)
+    ac = dr.maximum(dr.abs(c), 1e-20)
+    m_phi, sq_phi = _atan_scaled(k, x.mean, x.var, sc * ac)
+    p_neg = _piece(k, x.mean, std(x.var), None, 0.0, c0=1.0)
+    zero = dr.abs(c) <= 1e-20
+    mean = dr.select(zero, math.pi * p_neg, sc * (0.5 * math.pi) - m_phi)
+    square = dr.select(zero, math.pi * math.pi * p_neg,
+                       0.25 * math.pi * math.pi - sc * math.pi * m_phi + sq_phi)
+    return _var_from_square(mean, square)
+
+
 def _atan2(k, args, cov, params):
-    """atan2(y, x): 3x3 kernel quadrature over the correlated pair."""
+    """atan2(y, x): with one constant operand, reduced to the atan rule and exact step terms;
+    two varying operands: 3x3 kernel quadrature over the correlated pair."""
     y, x = args
+    if x.exact and not y.exact:
+        return _atan2_exact_x(k, y, x.mean)
+    if y.exact and not x.exact:
+        return _atan2_exact_y(k, y.mean, x)
     return _var_from_square(*_quad2(k, dr.atan2, y, x, cov))
 
 
@@ -487,11 +742,11 @@ TABLE: dict[str, dict] = {
     "tan": all_kernels(quadrature("tan")),
     "asin": all_kernels(quadrature("asin")),
     "acos": all_kernels(quadrature("acos")),
-    "atan": all_kernels(quadrature("atan")),
+    "atan": all_kernels(unary(ATAN_MEAN_SQUARE)),
     "atan2": all_kernels(_atan2),
     "sinh": all_kernels(unary(_sinh)),
     "cosh": all_kernels(unary(_cosh)),
-    "tanh": all_kernels(quadrature("tanh")),
+    "tanh": all_kernels(unary(TANH_MEAN_SQUARE)),
     "exp": all_kernels(unary(_exp)),
     "log": all_kernels(quadrature("log")),
     "sqrt": all_kernels(quadrature("sqrt")),
@@ -500,6 +755,7 @@ TABLE: dict[str, dict] = {
     "heaviside": all_kernels(unary(_heaviside)),
     "floor": all_kernels(unary_mv(_floor)),
     "fract": all_kernels(unary_mv(_fract)),
+    "clamp": all_kernels(unary_mv(_clamp)),
     "min": all_kernels(_minmax("min")),
     "max": all_kernels(_minmax("max")),
     "select": all_kernels(_select),
@@ -507,11 +763,13 @@ TABLE: dict[str, dict] = {
 
 # Rules marked approximate (not exact convolutions); the tests use looser tolerances for them.
 APPROXIMATE: dict[str, str] = {
-    "tan": "quadrature", "asin": "quadrature", "acos": "quadrature", "atan": "quadrature",
-    "tanh": "quadrature", "log": "quadrature", "sqrt": "quadrature", "atan2": "quadrature 3x3",
+    "tan": "quadrature", "asin": "quadrature", "acos": "quadrature",
+    "atan": "erf-mixture fit + quadrature of the remainder (4e-3 mean, 2e-2 square)",
+    "tanh": "erf-mixture fit + quadrature of the remainder (6e-4 mean, 1.4e-3 square)",
+    "log": "quadrature", "sqrt": "quadrature",
+    "atan2": "one constant operand: the atan rule (+ E|atan|, C^2 remainder by quadrature); two: quadrature 3x3",
     "div": "quadrature of 1/b, delta-method covariance",
     "pow": "quadrature for negative / fractional exponents",
-    "floor": "variance above sigma 1/4 uses the Gaussian covariance for box/tent",
     "min": "Clark: exact for jointly Gaussian operands only",
     "max": "Clark: exact for jointly Gaussian operands only",
     "select": "assumes the condition independent of the branches",

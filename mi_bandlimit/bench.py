@@ -1,0 +1,170 @@
+"""Benchmark: plain vs smoothed shader evaluation on a 1-megapixel grid of inputs.
+
+    python -m mi_bandlimit.bench [--size 1024] [--repeats 7] [--write BENCHMARKS.md]
+
+For each shader and each rule, the grid (u, v) with a footprint sigma that
+varies across it is evaluated as one Dr.Jit kernel; we report the warm median
+wall time (trace + launch + execution, synchronised), the kernel's own
+execution time from Dr.Jit's kernel history, and both as ratios to the plain
+shader measured in the same run, interleaved, so the ratios are stable on a
+shared machine. Target (issue 2): all-gaussian <= 4x plain.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import platform
+import statistics
+import time
+
+import drjit as dr
+
+from . import ops as o
+from . import smooth
+
+
+def stripes(u, v):
+    """Stripes with a sinusoidal warp: step(0.5, fract(u + 0.3 sin v))."""
+    return o.step(0.5, o.fract(u + 0.3 * o.sin(v)))
+
+
+def checker(u, v):
+    """Checkerboard of period 2 from two steps."""
+    s = o.step(0.5, o.fract(0.5 * u))
+    t = o.step(0.5, o.fract(0.5 * v))
+    return s * t + (1.0 - s) * (1.0 - t)
+
+
+def sin_quadratic(u, v):
+    """fract(0.2 sin(u + v) + 0.003 (3 u^2 + 2 v^2 + u v)) (the paper's sin_quadratic pattern)."""
+    return o.fract(0.2 * o.sin(u + v) + 0.003 * (3.0 * u * u + 2.0 * v * v + u * v))
+
+
+def rings(u, v):
+    """Concentric rings with a specular-like power: pow(0.5 + 0.5 cos(|uv|), 8)."""
+    r = o.sqrt(u * u + v * v)
+    return o.pow(0.5 + 0.5 * o.cos(3.0 * r), 8)
+
+
+SHADERS = {f.__name__: f for f in (stripes, checker, sin_quadratic, rings)}
+RULES = ("none", "dorn", "gaussian", "box", "tent", "mc")
+
+
+def _grid(size: int):
+    from drjit.llvm.ad import Float, UInt32
+    idx = dr.arange(UInt32, size * size)
+    x = Float(idx % size) / size
+    y = Float(idx // size) / size
+    u = 40.0 * x
+    v = 40.0 * y
+    # footprint grows towards the "horizon" (y -> 1), as on the paper's plane
+    su = 0.01 + 0.5 * y * y
+    sv = 0.02 + 0.8 * y * y
+    return u, v, su, sv
+
+
+def _time(fn, repeats: int) -> tuple[float, float]:
+    """Median wall seconds and median kernel execution seconds of fn() (warm)."""
+    out = fn()
+    dr.eval(out)
+    dr.sync_thread()
+    walls, kernels = [], []
+    for _ in range(repeats):
+        dr.kernel_history()   # clear
+        t0 = time.perf_counter()
+        out = fn()
+        dr.eval(out)
+        dr.sync_thread()
+        walls.append(time.perf_counter() - t0)
+        hist = dr.kernel_history()
+        kernels.append(sum(h.get("execution_time", 0.0) for h in hist) / 1000.0)
+    return statistics.median(walls), statistics.median(kernels)
+
+
+def run(size: int = 1024, repeats: int = 7, shaders=None, rules=RULES) -> list[dict]:
+    """Measure every (shader, rule); returns rows with absolute and relative times."""
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    u, v, su, sv = _grid(size)
+    dr.eval(u, v, su, sv)
+    rows = []
+    for name in shaders or SHADERS:
+        fn = SHADERS[name]
+        progs = {r: smooth(fn, rule=r, samples=8) for r in rules}
+        plain_w, plain_k = _time(lambda: fn(u, v), repeats)
+        for r in rules:
+            w, k = _time(lambda: progs[r](u, v, sigma=(su, sv)), repeats)
+            # re-measure plain right after, interleaved, and use the mean of the two plain runs
+            pw2, pk2 = _time(lambda: fn(u, v), repeats)
+            pw, pk = 0.5 * (plain_w + pw2), 0.5 * (plain_k + pk2)
+            rows.append(dict(shader=name, rule=r, nodes=len(progs[r].program),
+                             plain_ms=pw * 1e3, ms=w * 1e3, ratio=w / pw,
+                             kernel_ratio=(k / pk) if pk > 0 else float("nan")))
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| shader | nodes | rule | plain ms | smoothed ms | time / plain | kernel time / plain |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['shader']} | {r['nodes']} | {r['rule']} | {r['plain_ms']:.2f} | {r['ms']:.2f} "
+                     f"| {r['ratio']:.2f}x | {r['kernel_ratio']:.2f}x |")
+    return "\n".join(lines)
+
+
+def machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
+
+
+def write(path: str, section: str, body: str) -> None:
+    """Replace (or append) the section titled ``section`` in the markdown file ``path``."""
+    text = open(path).read() if os.path.exists(path) else "# Benchmarks\n"
+    head = f"## {section}"
+    parts = text.split("\n## ")
+    kept = [p for p in parts[1:] if not p.startswith(section)]
+    text = parts[0].rstrip() + "\n" + "".join("\n## " + p.rstrip() + "\n" for p in kept)
+    text += f"\n{head}\n\n{body}\n"
+    with open(path, "w") as f:
+        f.write(text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m mi_bandlimit.bench", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--size", type=int, default=1024, help="grid is size x size (default 1024: 1 Mpx)")
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--shaders", default=",".join(SHADERS), help="comma-separated: " + ", ".join(SHADERS))
+    ap.add_argument("--write", default=None, help="record the table in this markdown file (e.g. BENCHMARKS.md)")
+    args = ap.parse_args(argv)
+    names = [s for s in args.shaders.split(",") if s]
+    bad = [s for s in names if s not in SHADERS]
+    if bad:
+        ap.error(f"unknown shader(s) {bad}; allowed: {', '.join(SHADERS)}")
+    dr.set_thread_count(os.cpu_count() or 1)
+    rows = run(args.size, args.repeats, names)
+    t = table(rows)
+    print(t)
+    g = [r["ratio"] for r in rows if r["rule"] == "gaussian"]
+    summary = (f"all-gaussian / plain: median {statistics.median(g):.2f}x, max {max(g):.2f}x "
+               f"(target <= 4x)") if g else ""
+    print(summary)
+    if args.write:
+        body = (f"Measured {_dt.datetime.now():%Y-%m-%d %H:%M} on {machine()}, LLVM backend, "
+                f"{args.size}x{args.size} inputs, warm median of {args.repeats}.\n"
+                f"Command: `python -m mi_bandlimit.bench --write {args.write}`\n\n{t}\n\n{summary}")
+        write(args.write, "Core: plain vs smoothed evaluation (1 Mpx grid)", body)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

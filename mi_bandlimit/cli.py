@@ -1,0 +1,383 @@
+"""Command line: ``python -m mi_bandlimit <command> [options]``.
+
+Commands are rows of :data:`COMMANDS` (name -> ``"module:function"`` and a
+one-line help); each function takes ``argv: list[str]`` and returns an exit
+code. A command whose module is not installed is hidden. To add one, add a row
+(or call :func:`add_command`).
+
+    python -m mi_bandlimit render scenes/plane.xml -D shader=bricks --out bricks.png
+    python -m mi_bandlimit compare scenes/plane.xml -D shader=bricks --width 240 --height 160
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import json
+import os
+import re
+import sys
+from typing import Callable, Sequence
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "render": ("mi_bandlimit.cli:render_main", "render a scene file to PNG / EXR / NPY"),
+    "compare": ("mi_bandlimit.cli:compare_main",
+                "ground truth vs no AA, Dorn, Gaussian and supersampling: error, time, image grid"),
+    "gallery": ("mi_bandlimit.gallery:main", "render the built-in shaders (a gallery)"),
+}
+
+
+def add_command(name: str, target: str, help: str) -> None:
+    """Register a subcommand: ``target`` is ``"module:function"``, function(argv) -> int."""
+    COMMANDS[name] = (target, help)
+
+
+def _available(target: str) -> bool:
+    module = target.split(":", 1)[0]
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def _load(target: str) -> Callable[[list[str]], int]:
+    module, _, fn = target.partition(":")
+    return getattr(importlib.import_module(module), fn or "main")
+
+
+def _usage() -> str:
+    rows = [(n, h) for n, (t, h) in COMMANDS.items() if _available(t)]
+    width = max(len(n) for n, _ in rows)
+    lines = ["usage: python -m mi_bandlimit <command> [options]", "", "commands:"]
+    lines += [f"  {n.ljust(width)}  {h}" for n, h in rows]
+    lines += ["", "python -m mi_bandlimit <command> --help  for a command's options"]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Dispatch ``argv[0]`` to its command."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    entry = COMMANDS.get(name)
+    if entry is None or not _available(entry[0]):
+        known = [n for n, (t, _) in COMMANDS.items() if _available(t)]
+        print(f"error: unknown command {name!r}; commands: {', '.join(known)}", file=sys.stderr)
+        return 2
+    return int(_load(entry[0])(rest) or 0)
+
+
+# ---- shared helpers -------------------------------------------------------------------------------
+class UsageError(Exception):
+    """Bad command-line input (printed without a traceback)."""
+
+
+def _define(values: list[str] | None) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for item in values or []:
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", key):
+            raise UsageError(f"-D expects key=value (a scene parameter), got {item!r}")
+        out[key] = value
+    return out
+
+
+def _common(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("scene", help="scene file (.xml)")
+    ap.add_argument("-D", dest="define", action="append", metavar="KEY=VALUE",
+                    help="scene parameter ($KEY in the file), e.g. -D shader=bricks; repeatable")
+    ap.add_argument("--width", type=int, help="image width (sets -D width=...)")
+    ap.add_argument("--height", type=int, help="image height (sets -D height=...)")
+    ap.add_argument("--variant", default="llvm_ad_rgb", help="Mitsuba variant (default llvm_ad_rgb)")
+    ap.add_argument("--threads", type=int, help="Dr.Jit thread count")
+
+
+def _setup(args) -> dict[str, str]:
+    if not os.path.isfile(args.scene):
+        raise UsageError(f"scene file {args.scene!r} does not exist")
+    params = _define(args.define)
+    for name in ("width", "height"):
+        value = getattr(args, name)
+        if value is not None:
+            if value < 1:
+                raise UsageError(f"--{name} must be >= 1, got {value}")
+            params[name] = str(value)
+    import mitsuba as mi
+
+    try:
+        mi.set_variant(args.variant)
+    except Exception as e:
+        raise UsageError(f"--variant {args.variant!r}: {e}") from None
+    import drjit as dr
+
+    import mi_bandlimit  # noqa: F401
+    from mi_bandlimit import plugins
+
+    plugins.register()
+    if args.threads:
+        dr.set_thread_count(args.threads)
+    return params
+
+
+def format_error(exc: BaseException) -> str:
+    """A one-paragraph message for a loading/rendering error (no Python traceback)."""
+    from mi_bandlimit.plugins.properties import user_message
+
+    text = str(exc)
+    ours = user_message(exc)
+    where = re.search(r"(?:At|Error while loading) ([^\n]*?\(line \d+, col \d+\))", text)
+    if ours:
+        return f"{where.group(1)}: {ours}" if where else ours
+    text = re.sub(r"\[[\w.]+:\d+\]\s*", "", text)
+    lines = [ln for ln in text.strip().splitlines() if ln.strip()]
+    if "Traceback (most recent call last)" in text:
+        lines = [lines[0].split("Traceback")[0].strip(), lines[-1].strip()]
+    return " ".join(ln for ln in lines if ln)
+
+
+def _run(fn: Callable[[], int]) -> int:
+    try:
+        return fn()
+    except UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except (RuntimeError, ValueError, TypeError, FileNotFoundError, ImportError) as e:
+        print(f"error: {format_error(e)}", file=sys.stderr)
+        return 1
+
+
+def write_image(path: str, img, srgb: bool = False) -> None:
+    """Write an (H, W, C) float image: .png (clamp01, 8 bit; values are display values as in
+    the paper, or sRGB-encoded with ``srgb``), .exr (linear float), .npy (raw)."""
+    import numpy as np
+
+    ext = os.path.splitext(path)[1].lower()
+    img = np.asarray(img, dtype=np.float32)
+    if srgb and ext == ".png":
+        a = np.clip(img, 0.0, 1.0)
+        img = np.where(a <= 0.0031308, 12.92 * a, 1.055 * np.power(a, 1 / 2.4) - 0.055)
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    if ext == ".npy":
+        np.save(path, img)
+    elif ext == ".exr":
+        import mitsuba as mi
+
+        mi.Bitmap(img).write(path)
+    elif ext == ".png":
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        a = np.clip(np.nan_to_num(img), 0.0, 1.0)
+        if a.ndim == 3 and a.shape[2] == 1:
+            a = a[..., 0]
+        plt.imsave(path, a, cmap="gray" if a.ndim == 2 else None, vmin=0.0, vmax=1.0)
+    else:
+        raise UsageError(f"--out {path!r}: unsupported format {ext or '(none)'}; use .png, .exr or .npy")
+
+
+# ---- render ---------------------------------------------------------------------------------------
+def render_main(argv: list[str]) -> int:
+    """``render SCENE.xml [-D key=value] [--spp N] [--out FILE]``."""
+    ap = argparse.ArgumentParser(prog="python -m mi_bandlimit render",
+                                 description="Render a scene file (its $parameters via -D).")
+    _common(ap)
+    ap.add_argument("--spp", type=int, help="samples per pixel (default: the scene's)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", help="output .png / .exr / .npy (default: <scene name>.png)")
+    ap.add_argument("--srgb", action="store_true",
+                    help="sRGB-encode a PNG (for lit scenes; the paper's shaders output display values)")
+    args = ap.parse_args(argv)
+
+    def run() -> int:
+        import time
+
+        params = _setup(args)
+        from mi_bandlimit import measure
+
+        if args.spp is not None and args.spp < 1:
+            raise UsageError(f"--spp must be >= 1, got {args.spp}")
+        out = args.out or os.path.splitext(os.path.basename(args.scene))[0] + ".png"
+        if os.path.splitext(out)[1].lower() not in (".png", ".exr", ".npy"):
+            raise UsageError(f"--out {out!r}: use .png, .exr or .npy")
+        t0 = time.perf_counter()
+        scene = measure.load_scene(args.scene, params)
+        t1 = time.perf_counter()
+        img = measure.render(scene, spp=args.spp, seed=args.seed)
+        t2 = time.perf_counter()
+        write_image(out, img, srgb=args.srgb)
+        h, w = img.shape[:2]
+        spp = args.spp or scene.sensors()[0].sampler().sample_count()
+        print(f"wrote {out} ({w}x{h}, {spp} spp; load {t1 - t0:.2f} s, render {t2 - t1:.2f} s)")
+        return 0
+
+    return _run(run)
+
+
+# ---- compare --------------------------------------------------------------------------------------
+def _spp_list(text: str) -> list[int]:
+    try:
+        values = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise UsageError(f"--ss expects comma-separated sample counts, got {text!r}") from None
+    if any(v < 1 for v in values):
+        raise UsageError(f"--ss sample counts must be >= 1, got {text!r}")
+    return values
+
+
+def methods(ss: Sequence[int], choices: str | None = None) -> list[tuple[str, dict[str, str], int]]:
+    """The compared configurations: (label, scene parameters, spp)."""
+    from .measure import NO_AA, SUPERSAMPLING
+
+    rows = [("no AA", dict(NO_AA), 1),
+            ("Dorn", {**NO_AA, "rule": "dorn"}, 1),
+            ("Gaussian", {**NO_AA, "rule": "gaussian"}, 1)]
+    if choices:
+        rows.append(("tuned", {**NO_AA, "rule": os.path.abspath(choices)}, 1))
+    for n in ss:
+        rows.append((f"SS {n}", dict(SUPERSAMPLING), n))
+    return rows
+
+
+def compare_main(argv: list[str]) -> int:
+    """``compare SCENE.xml``: error and warm time of each method against a cached ground truth."""
+    ap = argparse.ArgumentParser(
+        prog="python -m mi_bandlimit compare",
+        description="Render ground truth (cached), no AA, Dorn, adaptive Gaussian and "
+                    "supersampling; print RMS error (clamp01) and warm render time; write an "
+                    "image grid with per-pixel error heat maps.")
+    _common(ap)
+    ap.add_argument("--gt-spp", type=int, default=1024, help="ground-truth samples per pixel (1024)")
+    ap.add_argument("--ss", default="4,16,64", help="supersampling sample counts (4,16,64)")
+    ap.add_argument("--choices", help="a tuned choice file: adds a 'tuned' row")
+    ap.add_argument("--repeats", type=int, default=5, help="warm renders timed per method (5)")
+    ap.add_argument("--out", default="compare.png",
+                    help="image grid .png (default compare.png); a folder: FOLDER/compare.png "
+                         "and FOLDER/compare.json")
+    ap.add_argument("--json", help="also write the table as JSON")
+    ap.add_argument("--cache", help="ground-truth cache folder (default ./.cache/ground_truth)")
+    ap.add_argument("--no-cache", action="store_true", help="do not read or write the cache")
+    args = ap.parse_args(argv)
+
+    def run() -> int:
+        import time
+
+        import numpy as np
+
+        params = _setup(args)
+        from mi_bandlimit import measure
+
+        ss = _spp_list(args.ss)
+        out, table = args.out, args.json
+        if not out.lower().endswith(".png"):          # a folder
+            table = table or os.path.join(out, "compare.json")
+            out = os.path.join(out, "compare.png")
+        if args.gt_spp < 1 or args.repeats < 1:
+            raise UsageError("--gt-spp and --repeats must be >= 1")
+        if args.choices and not os.path.isfile(args.choices):
+            raise UsageError(f"--choices {args.choices!r} does not exist")
+        for key in ("rule", "rfilter", "jitter", "spp"):
+            if key in params:
+                print(f"note: -D {key}=... is set by each method and ignored", file=sys.stderr)
+                params.pop(key)
+        t0 = time.perf_counter()
+        gt = measure.ground_truth(args.scene, params, spp=args.gt_spp,
+                                  cache_dir=False if args.no_cache else args.cache)
+        print(f"ground truth: {args.gt_spp} spp ({time.perf_counter() - t0:.1f} s incl. cache)")
+        results = []
+        for label, extra, spp in methods(ss, args.choices):
+            scene = measure.load_scene(args.scene, {**params, **extra, "spp": str(spp)})
+            timing = measure.time_render_detailed(scene, spp=spp, repeats=args.repeats)
+            img = timing.image
+            actual = int(scene.sensors()[0].sampler().sample_count())
+            results.append({"method": label, "spp": actual, "error": measure.rms_error(img, gt),
+                            "time_ms": timing.median_s * 1e3, "kernel_ms": timing.kernel_s * 1e3,
+                            "compile_ms": timing.compile_s * 1e3, "image": img})
+        base = results[0]
+        print_table(results, base)
+        write_grid(out, gt, results, title=_title(args.scene, params))
+        print(f"wrote {out}")
+        if table:
+            rows = [{k: v for k, v in r.items() if k != "image"} for r in results]
+            os.makedirs(os.path.dirname(os.path.abspath(table)), exist_ok=True)
+            with open(table, "w") as f:
+                json.dump({"scene": args.scene, "params": params, "gt_spp": args.gt_spp,
+                           "results": rows}, f, indent=1)
+            print(f"wrote {table}")
+        return 0 if all(np.isfinite(r["error"]) for r in results) else 1
+
+    return _run(run)
+
+
+def _title(scene: str, params: dict[str, str]) -> str:
+    extra = ", ".join(f"{k}={v}" for k, v in params.items())
+    return os.path.basename(scene) + (f" ({extra})" if extra else "")
+
+
+def print_table(results: list[dict], base: dict) -> None:
+    """The comparison table: error and time, absolute and relative to no AA."""
+    head = f"{'method':<10} {'spp':>5} {'RMS error':>10} {'vs noAA':>8} {'time ms':>9} {'vs noAA':>8} " \
+           f"{'kernel ms':>9} {'compile ms':>10}"
+    print(head)
+    print("-" * len(head))
+    for r in results:
+        e_rel = r["error"] / base["error"] if base["error"] > 0 else float("nan")
+        t_rel = r["time_ms"] / base["time_ms"] if base["time_ms"] > 0 else float("nan")
+        print(f"{r['method']:<10} {r['spp']:>5} {r['error']:>10.4f} {e_rel:>7.2f}x {r['time_ms']:>9.1f} "
+              f"{t_rel:>7.2f}x {r['kernel_ms']:>9.1f} {r['compile_ms']:>10.0f}")
+
+
+def write_grid(path: str, gt, results: list[dict], title: str = "") -> None:
+    """One PNG: ground truth and each method (top), per-pixel error heat maps (bottom)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from .measure import error_map
+
+    n = len(results) + 1
+    h, w = gt.shape[:2]
+    fig_w = min(3.2 * n, 26.0)
+    fig, axes = plt.subplots(2, n, figsize=(fig_w, fig_w / n * 2 * h / w + 0.9), squeeze=False)
+    maps = [error_map(r["image"], gt) for r in results]
+    vmax = max(float(np.percentile(maps[0], 99)), 1e-3)
+
+    def show(ax, img):
+        a = np.clip(np.nan_to_num(np.asarray(img, dtype=np.float32)), 0, 1)
+        ax.imshow(a[..., 0] if a.shape[2] == 1 else a, cmap="gray", vmin=0, vmax=1,
+                  interpolation="nearest")
+        ax.set_xticks([])
+        ax.set_yticks([])
+
+    show(axes[0, 0], gt)
+    axes[0, 0].set_title("ground truth", fontsize=9)
+    axes[1, 0].axis("off")
+    im = None
+    for j, (r, m) in enumerate(zip(results, maps), start=1):
+        show(axes[0, j], r["image"])
+        axes[0, j].set_title(f"{r['method']}: {r['error']:.4f}\n{r['time_ms']:.1f} ms", fontsize=9)
+        im = axes[1, j].imshow(m, cmap="inferno", vmin=0, vmax=vmax, interpolation="nearest")
+        axes[1, j].set_xticks([])
+        axes[1, j].set_yticks([])
+    if im is not None:
+        cax = axes[1, 0].inset_axes([0.45, 0.05, 0.1, 0.9])
+        fig.colorbar(im, cax=cax, label="|error| (RMS over channels)")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

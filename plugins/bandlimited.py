@@ -1,0 +1,570 @@
+"""The ``bandlimited`` texture: a procedural shader smoothed over the pixel footprint.
+
+Plugin parameters
+-----------------
+
+============== =========== ======================= ==============================================
+name           type        default                 meaning
+============== =========== ======================= ==============================================
+shader         string      (required)              a built-in shader name
+                                                   (``mi_bandlimit.shaders.NAMES``) or
+                                                   ``"package.module:function"``; from Python
+                                                   also a :class:`Shader` object wrapping a
+                                                   function
+rule           string      ``gaussian``            ``none | dorn | gaussian | box | tent | mc``,
+                                                   or the path of a tuned choice file (.json)
+rho            string      ``zero``                correlation rule: ``zero | affine | sampled``
+samples        integer     8                       Monte Carlo samples of the ``mc`` rule (2..32)
+choices        string      (none)                  path of a tuned per-node choice file;
+                                                   overrides ``rule``/``rho``/``samples``
+parallax       string      ``none``                ``none | ripples | spheres`` mapping applied
+                                                   in front of the shader (smoothed with it)
+time           float       0                       the shader's time input ``t`` (exact)
+light          vector      normalize(0.3, 0.8, 1)  the light direction input ``light`` (exact)
+sigma_pixel    float       0.5                     pixel kernel std-dev, in pixels
+to_uv          transform   identity                applied to the surface uv (2D part of the
+                                                   4x4: ``<scale>``, ``<translate>``, ``<rotate
+                                                   z>``)
+<uniform>      float/rgb   shader default          each shader parameter with a default
+                                                   (a float or a 3-tuple) is a property of the
+                                                   same name
+============== =========== ======================= ==============================================
+
+Shader inputs
+-------------
+A shader's positional parameters name its inputs, taken from this fixed set
+(only those it asks for are computed):
+
+=========== ====== =================================================================
+feature     width  value (world space)
+=========== ====== =================================================================
+u, v        1      surface uv after ``to_uv``
+p           3      hit position
+n           3      shading normal, flipped to face the viewer (as the reference does)
+view        3      unit vector from the hit point to the viewer
+light       3      the ``light`` property (exact)
+t           1      the ``time`` property (exact)
+dpdu, dpdv  3      surface tangents dp/du, dp/dv after ``to_uv`` (exact)
+=========== ====== =================================================================
+
+Footprint
+---------
+With screen-space uv partials (the ``footprint`` integrators fill them) the
+texture computes, for every varying feature f, its screen-space Jacobian by the
+chain rule::
+
+    dp/dx    = dp/du du/dx + dp/dv dv/dx          (and d/dy alike)
+    dn/dx    = dn/du du/dx + dn/dv dv/dx          (Mitsuba's shading-normal partials)
+    dview/dx = -(I - view view^T) dp/dx / |o - p| (pinhole camera: do/dx = 0)
+    d(u', v')/dx = A duv/dx                       (to_uv = A uv + b)
+
+and evaluates the smoothed program with inputs X ~ N(mean, F F^T), F =
+sigma_pixel J (rows: flattened features; columns: screen x and y), the
+pixel's Gaussian footprint pushed through the local linearisation: full and
+correlated, not diagonal. (Inside the program the correlation of two operands
+survives only under the ``affine`` rho rule; ``zero`` treats them as
+independent.) ``si.dn_du, si.dn_dv`` must be uv derivatives: the footprint
+integrators provide them (Mitsuba's meshes report barycentric ones). Without differentials (the built-in integrators, or
+deeper bounces of ``footprint_path``), with ``sigma_pixel = 0`` or with
+``rule = none``, the plain shader runs.
+
+Render smoothed images at 1 spp with ``<rfilter type="box"/>`` and a
+stratified sampler without jitter (the pixel centre): the smoothing already is
+the pixel kernel, a gaussian film filter would blur a second time.
+
+Parameters exposed to ``mi.traverse`` (``time``, ``light``, ``sigma_pixel``
+and the shader's uniforms) are opaque Dr.Jit values: editing them re-runs the
+same kernel, no recompilation (except switching ``sigma_pixel`` to or from 0,
+which switches between the plain and the smoothed program).
+
+Example::
+
+    <texture type="bandlimited" name="reflectance">
+        <string name="shader" value="bricks"/>
+        <string name="rule" value="gaussian"/>
+        <string name="parallax" value="ripples"/>
+        <float name="time" value="0.3"/>
+    </texture>
+
+    # Python: a function of mi_bandlimit.ops, wrapped for load_dict
+    {"type": "bandlimited", "shader": Shader(lambda u, v: o.step(0.5, o.fract(u)))}
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import math
+import os
+import threading
+from typing import Any, Callable
+
+import drjit as dr
+import mitsuba as mi
+
+from .properties import PluginError, Reader
+
+VARIANT = mi.variant()   # the variant these classes were built for
+
+FEATURES = ("u", "v", "p", "n", "view", "light", "t", "dpdu", "dpdv")
+VECTOR_FEATURES = frozenset({"p", "n", "view", "light", "dpdu", "dpdv"})
+EXACT_FEATURES = frozenset({"light", "t", "dpdu", "dpdv"})   # no footprint: no variance
+IDENTITY = ((1.0, 0.0), (0.0, 1.0))
+PROPERTIES = ("shader", "rule", "rho", "samples", "choices", "parallax", "time", "light",
+              "sigma_pixel", "to_uv")
+_n = math.sqrt(0.3 ** 2 + 0.8 ** 2 + 1.0)
+DEFAULT_LIGHT = (0.3 / _n, 0.8 / _n, 1.0 / _n)
+RULES_FALLBACK = ("none", "dorn", "gaussian", "box", "tent", "mc")
+RHOS_FALLBACK = ("zero", "affine", "sampled")
+PARALLAX_FALLBACK = ("none", "ripples", "spheres")
+# Mitsuba instantiates plugins on several threads; tracing a shader is Python code: one at a time
+_TRACE_LOCK = threading.RLock()
+
+
+class Shader(mi.Object):
+    """A Python shader function wrapped so that ``mi.load_dict`` accepts it.
+
+    Mitsuba's dictionary parser refuses plain Python callables, so pass
+    ``{"type": "bandlimited", "shader": Shader(fn)}``.
+    """
+
+    def __init__(self, fn: Callable) -> None:
+        super().__init__()
+        if not callable(fn):
+            raise PluginError(f"Shader() needs a shader function, got {type(fn).__name__}")
+        self.fn = fn
+
+    def to_string(self) -> str:
+        return f"Shader[{getattr(self.fn, '__name__', 'shader')}]"
+
+
+# ---- shader resolution -------------------------------------------------------------------------
+def _shaders_module():
+    try:
+        from mi_bandlimit import shaders
+    except ImportError:
+        return None
+    return shaders
+
+
+def builtin_names() -> tuple[str, ...]:
+    """Names of the built-in shaders (empty while mi_bandlimit.shaders is unavailable)."""
+    shaders = _shaders_module()
+    return tuple(getattr(shaders, "NAMES", ())) if shaders is not None else ()
+
+
+def parallax_names() -> tuple[str, ...]:
+    shaders = _shaders_module()
+    return tuple(getattr(shaders, "PARALLAX", PARALLAX_FALLBACK)) if shaders is not None else PARALLAX_FALLBACK
+
+
+def resolve_shader(spec: Any, where: str = "bandlimited") -> Callable:
+    """A shader function from a callable, a :class:`Shader`, a built-in name or "module:function"."""
+    if isinstance(spec, Shader) or (hasattr(spec, "fn") and callable(getattr(spec, "fn"))):
+        return spec.fn
+    if callable(spec):
+        return spec
+    if not isinstance(spec, str) or not spec.strip():
+        raise PluginError(f"{where}: property 'shader' must be a built-in shader name or "
+                          f"'package.module:function', got {spec!r}")
+    spec = spec.strip()
+    if ":" in spec:
+        mod_name, _, fn_name = spec.partition(":")
+        if not mod_name or not fn_name:
+            raise PluginError(f"{where}: property 'shader' = {spec!r}: write 'package.module:function'")
+        try:
+            module = importlib.import_module(mod_name)
+        except Exception as e:  # ImportError, SyntaxError, anything the module raises
+            raise PluginError(f"{where}: property 'shader' = {spec!r}: module {mod_name!r} could not "
+                              f"be imported ({type(e).__name__}: {e})") from None
+        fn = getattr(module, fn_name, None)
+        if fn is None:
+            public = [k for k, v in vars(module).items() if callable(v) and not k.startswith("_")]
+            raise PluginError(f"{where}: property 'shader' = {spec!r}: module {mod_name!r} has no "
+                              f"function {fn_name!r}" + (f"; it has: {', '.join(sorted(public)[:20])}"
+                                                         if public else ""))
+        if not callable(fn):
+            raise PluginError(f"{where}: property 'shader' = {spec!r}: {fn_name!r} is not a function")
+        return fn
+    shaders = _shaders_module()
+    if shaders is None:
+        raise PluginError(f"{where}: property 'shader' = {spec!r}: the built-in shaders "
+                          "(mi_bandlimit.shaders) are not available; give 'package.module:function'")
+    names = tuple(getattr(shaders, "NAMES", ()))
+    if names and spec not in names:
+        raise PluginError(f"{where}: property 'shader' = {spec!r}: unknown shader; built-in shaders: "
+                          f"{', '.join(names)} (or 'package.module:function')")
+    try:
+        return shaders.get(spec)
+    except (KeyError, ValueError) as e:
+        raise PluginError(f"{where}: property 'shader' = {spec!r}: {e}") from None
+
+
+def shader_signature(fn: Callable, where: str = "bandlimited") -> tuple[list[str], dict[str, Any]]:
+    """(features, uniform defaults) of a shader function; checks every feature name."""
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError) as e:
+        raise PluginError(f"{where}: cannot read the shader's parameters: {e}") from None
+    features: list[str] = []
+    uniforms: dict[str, Any] = {}
+    for name, p in sig.parameters.items():
+        if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            raise PluginError(f"{where}: shader {_fn_name(fn)!r} has *args/**kwargs; "
+                              "name its inputs explicitly")
+        if p.default is inspect.Parameter.empty:
+            if name not in FEATURES:
+                raise PluginError(f"{where}: shader {_fn_name(fn)!r} asks for input {name!r}; the "
+                                  f"bandlimited texture supplies: {', '.join(FEATURES)} "
+                                  "(give constants a default value to make them uniforms)")
+            features.append(name)
+        else:
+            d = p.default
+            if isinstance(d, (int, float)) and not isinstance(d, bool):
+                uniforms[name] = float(d)
+            elif isinstance(d, (tuple, list)) and len(d) == 3 and all(
+                    isinstance(x, (int, float)) and not isinstance(x, bool) for x in d):
+                uniforms[name] = tuple(float(x) for x in d)
+    clash = [u for u in uniforms if u in PROPERTIES]
+    if clash:
+        raise PluginError(f"{where}: shader {_fn_name(fn)!r} has a constant named {clash[0]!r}, "
+                          f"which is a property of the texture ({', '.join(PROPERTIES)}); rename it")
+    return features, uniforms
+
+
+def _fn_name(fn: Callable) -> str:
+    return getattr(fn, "__name__", type(fn).__name__)
+
+
+def _core():
+    import mi_bandlimit as mb
+    return mb
+
+
+def _is_literal_zero(x) -> bool:
+    """True when ``x`` is a Dr.Jit literal 0 (the uv partials nobody computed)."""
+    try:
+        return x.state == dr.VarState.Literal and float(x[0]) == 0.0
+    except Exception:
+        return False
+
+
+class BandlimitedTexture(mi.Texture):
+    __doc__ = __doc__
+
+    def __init__(self, props: mi.Properties) -> None:
+        mi.Texture.__init__(self, props)
+        r = Reader(props, "bandlimited texture")
+        self._where = r.where
+        if not mi.is_rgb and not mi.is_monochromatic:
+            raise PluginError(f"{r.where}: variant {mi.variant()!r} is spectral; the bandlimited "
+                              "texture supports the *_rgb and *_mono variants")
+        mb = _core()
+        rules = tuple(getattr(mb, "RULES", RULES_FALLBACK))
+        rhos = tuple(getattr(mb, "RHOS", RHOS_FALLBACK))
+
+        # --- the shader --------------------------------------------------------------------
+        if not r.has("shader"):
+            names = builtin_names()
+            raise PluginError(f"{r.where}: property 'shader' is required: a built-in name"
+                              + (f" ({', '.join(names)})" if names else "")
+                              + " or 'package.module:function'")
+        kind = r.kind("shader")
+        if kind not in ("String", "Object", "Any"):
+            raise r._wrong_type("shader", "a string (shader name or 'package.module:function')")
+        spec = props.get("shader")
+        base_fn = resolve_shader(spec, r.where)
+        self.shader_name = spec if isinstance(spec, str) else _fn_name(base_fn)
+        self.parallax = r.string("parallax", "none", parallax_names())
+        fn = base_fn
+        if self.parallax != "none":
+            shaders = _shaders_module()
+            if shaders is None or not hasattr(shaders, "compose"):
+                raise PluginError(f"{r.where}: property 'parallax' = {self.parallax!r} needs "
+                                  "mi_bandlimit.shaders.compose, which is not available")
+            fn = shaders.compose(base_fn, self.parallax)
+        self._fn = fn
+        self.features, uniform_defaults = shader_signature(fn, r.where)
+
+        # --- rules ------------------------------------------------------------------------------
+        rule = r.string("rule", "gaussian")
+        choices, choices_prop = r.string("choices", None), "choices"
+        if choices is not None and not choices.strip():
+            choices = None
+        if rule.endswith(".json"):
+            choices, rule, choices_prop = rule, "gaussian", "rule"
+        elif rule not in rules:
+            raise r.error("rule", rule, f"allowed: {', '.join(rules)}, or a choice file (.json)")
+        self.rule = rule
+        self.rho = r.string("rho", "zero", rhos)
+        self.samples = r.integer("samples", 8, tuple(getattr(mb, "MC_SAMPLES", (2, 4, 8, 16, 32))))
+        self.choices_path = _resolve_path(choices, r, choices_prop) if choices is not None else None
+
+        # --- exact inputs and parameters ----------------------------------------------------------
+        self.time = dr.opaque(mi.Float, r.float("time", 0.0))
+        light = r.vector3("light", DEFAULT_LIGHT)
+        ln = math.sqrt(sum(x * x for x in light))
+        if not ln > 0:
+            raise r.error("light", light, "the light direction must not be zero")
+        self.light = dr.opaque(mi.Vector3f, [x / ln for x in light])
+        sigma = r.float("sigma_pixel", 0.5, minimum=0.0)
+        self.sigma_pixel = dr.opaque(mi.Float, sigma)
+        self._sigma_zero = sigma == 0.0
+        (self._A, self._b) = r.transform_uv("to_uv")
+        (a, b), (c, d) = self._A
+        det = a * d - b * c
+        self._Ainv = ((d / det, -b / det), (-c / det, a / det))
+
+        # --- shader uniforms -------------------------------------------------------------------------
+        self.uniforms: dict[str, Any] = {}
+        for name, default in uniform_defaults.items():
+            if isinstance(default, tuple):
+                self.uniforms[name] = dr.opaque(mi.Vector3f, list(r.vector3(name, default)))
+            else:
+                self.uniforms[name] = dr.opaque(mi.Float, r.float(name, default))
+        r.reject_unknown(list(PROPERTIES) + list(self.uniforms))
+
+        # --- the smoothed program (traced once; also validates the shader for rule=none) ----------
+        self._smoothed = None
+        shapes = {f: 3 for f in self.features if f in VECTOR_FEATURES}
+        try:
+            with _TRACE_LOCK:
+                if self.rule != "none" or self.choices_path is not None:
+                    self._smoothed = mb.smooth(fn, rule=self.rule, rho=self.rho, samples=self.samples,
+                                               shapes=shapes, choices=self.choices_path)
+                else:
+                    mb.trace(fn, shapes=shapes)
+        except (ValueError, TypeError, FileNotFoundError) as e:
+            raise PluginError(f"{r.where}: shader {self.shader_name!r} with rule={self.rule!r}"
+                              + (f", choices={self.choices_path!r}" if self.choices_path else "")
+                              + f": {e}") from None
+        self._stats: tuple[float, float] | None = None
+
+    # ---- Texture interface ----------------------------------------------------------------------
+    def eval(self, si: mi.SurfaceInteraction3f, active: mi.Bool = True):
+        """The (smoothed) shader colour at ``si`` (Color3f; luminance in mono variants)."""
+        chans = self._channels(si, active)
+        if mi.is_monochromatic:
+            return mi.UnpolarizedSpectrum(_luminance(chans))
+        return mi.Color3f(*chans) if len(chans) == 3 else mi.Color3f(chans[0])
+
+    def eval_1(self, si: mi.SurfaceInteraction3f, active: mi.Bool = True):
+        """A scalar: the shader's value, or the luminance of its colour."""
+        return _luminance(self._channels(si, active))
+
+    def eval_3(self, si: mi.SurfaceInteraction3f, active: mi.Bool = True):
+        """An RGB triple (a scalar shader is repeated)."""
+        chans = self._channels(si, active)
+        return mi.Color3f(*chans) if len(chans) == 3 else mi.Color3f(chans[0])
+
+    def mean(self) -> float:
+        """Mean of the plain shader over a 64 x 64 uv patch (an estimate; procedural)."""
+        return self._patch_stats()[0]
+
+    def max(self) -> float:
+        """Maximum of the plain shader over the same uv patch (an estimate)."""
+        return self._patch_stats()[1]
+
+    def is_spatially_varying(self) -> bool:
+        return True
+
+    def traverse(self, callback) -> None:
+        callback.put("time", self.time, mi.ParamFlags.NonDifferentiable)
+        callback.put("light", self.light, mi.ParamFlags.NonDifferentiable)
+        callback.put("sigma_pixel", self.sigma_pixel, mi.ParamFlags.NonDifferentiable)
+        for name, value in self.uniforms.items():
+            callback.put(name, value, mi.ParamFlags.NonDifferentiable)
+
+    def parameters_changed(self, keys: list[str] | None = None) -> None:
+        dr.make_opaque(self.time, self.light, self.sigma_pixel, *self.uniforms.values())
+        try:
+            self._sigma_zero = float(self.sigma_pixel[0]) == 0.0
+        except Exception:
+            self._sigma_zero = False
+        self._stats = None
+
+    def to_string(self) -> str:
+        nodes = len(self._smoothed.program) if self._smoothed is not None else 0
+        return (f"BandlimitedTexture[shader={self.shader_name!r}, parallax={self.parallax!r}, "
+                f"rule={self.rule!r}, rho={self.rho!r}, choices={self.choices_path!r}, "
+                f"inputs={self.features}, program_nodes={nodes}]")
+
+    # ---- internals ------------------------------------------------------------------------------
+    @property
+    def program(self):
+        """The smoothed program (a SmoothedProgram), or None when the plain shader runs."""
+        return self._smoothed
+
+    @property
+    def shader(self) -> Callable:
+        """The shader function (with the parallax mapping in front, if any)."""
+        return self._fn
+
+    def _channels(self, si: mi.SurfaceInteraction3f, active) -> list:
+        has_footprint = not (_is_literal_zero(si.duv_dx.x) and _is_literal_zero(si.duv_dx.y)
+                             and _is_literal_zero(si.duv_dy.x) and _is_literal_zero(si.duv_dy.y))
+        smooth = self._smoothed is not None and has_footprint and not self._sigma_zero
+        values, jac = features(si, self.features, self._A, self._b, self._Ainv, self.time,
+                               self.light, with_jacobian=smooth)
+        if not smooth:
+            kwargs = {}
+            for f in self.features:
+                v = values[f]
+                kwargs[f] = mi.Vector3f(*v) if f in VECTOR_FEATURES else v[0]
+            kwargs.update(self.uniforms)
+            return _as_channels(self._fn(**kwargs), self._where)
+        prog = self._smoothed.program
+        means, factor = [], []
+        sigma = self.sigma_pixel
+        for name in prog.inputs:
+            feat, _, comp = name.partition(".")
+            i = "xyz".index(comp) if comp else 0
+            means.append(values[feat][i])
+            rows = jac.get(feat)
+            factor.append(None if rows is None else [sigma * rows[i][0], sigma * rows[i][1]])
+        uniforms = {}
+        for name, value in self.uniforms.items():
+            if isinstance(value, mi.Vector3f):
+                for i, c in enumerate("xyz"):
+                    uniforms[f"{name}.{c}"] = value[i]
+            else:
+                uniforms[name] = value
+        out = self._smoothed.evaluate(means, factor, uniforms)
+        return [m for m, _ in out]
+
+    def _patch_stats(self) -> tuple[float, float]:
+        if self._stats is None:
+            self._stats = _patch_stats(self)
+        return self._stats
+
+
+def features(si: mi.SurfaceInteraction3f, names, A, b, Ainv, time, light, with_jacobian: bool = True):
+    """The shader inputs at ``si`` and (optionally) their screen-space Jacobians.
+
+    Returns ``(values, jacobian)``: ``values[name]`` is a list of 1 or 3 Floats;
+    ``jacobian[name]`` a list (per component) of ``(d/dx, d/dy)`` pairs, or None
+    for an exact input. Chain rule as in the module docstring; ``A, b`` is the
+    to_uv transform and ``Ainv`` the inverse of ``A``.
+    """
+    names = set(names)
+    values: dict[str, list] = {}
+    jac: dict[str, list | None] = {}
+    dudx, dvdx = si.duv_dx.x, si.duv_dx.y
+    dudy, dvdy = si.duv_dy.x, si.duv_dy.y
+
+    def along(d_du, d_dv):   # d/dx, d/dy of a quantity with partials d_du, d_dv
+        return d_du * dudx + d_dv * dvdx, d_du * dudy + d_dv * dvdy
+
+    if names & {"u", "v"}:
+        if A == IDENTITY and tuple(b) == (0.0, 0.0):
+            values["u"], values["v"] = [si.uv.x], [si.uv.y]
+            if with_jacobian:
+                jac["u"], jac["v"] = [(dudx, dudy)], [(dvdx, dvdy)]
+        else:
+            (a00, a01), (a10, a11) = A
+            values["u"] = [a00 * si.uv.x + a01 * si.uv.y + b[0]]
+            values["v"] = [a10 * si.uv.x + a11 * si.uv.y + b[1]]
+            if with_jacobian:
+                jac["u"] = [(a00 * dudx + a01 * dvdx, a00 * dudy + a01 * dvdy)]
+                jac["v"] = [(a10 * dudx + a11 * dvdx, a10 * dudy + a11 * dvdy)]
+    need_view = bool(names & {"view", "n"})
+    need_dp = with_jacobian and bool(names & {"p", "view"})
+    if need_dp:
+        dp_dx, dp_dy = along(si.dp_du, si.dp_dv)
+    if "p" in names:
+        values["p"] = [si.p.x, si.p.y, si.p.z]
+        if with_jacobian:
+            jac["p"] = [(dp_dx[i], dp_dy[i]) for i in range(3)]
+    if need_view:
+        view = si.to_world(si.wi)
+    if "view" in names:
+        values["view"] = [view.x, view.y, view.z]
+        if with_jacobian:
+            inv_t = dr.select(si.t > 0, dr.rcp(si.t), 0.0)
+            inv_t = dr.select(dr.isfinite(inv_t), inv_t, 0.0)
+            gx = -(dp_dx - view * dr.dot(view, dp_dx)) * inv_t
+            gy = -(dp_dy - view * dr.dot(view, dp_dy)) * inv_t
+            jac["view"] = [(gx[i], gy[i]) for i in range(3)]
+    if "n" in names:
+        n = si.sh_frame.n
+        s = dr.select(dr.dot(n, view) < 0, -1.0, 1.0)
+        n = n * s
+        values["n"] = [n.x, n.y, n.z]
+        if with_jacobian:
+            dn_dx, dn_dy = along(si.dn_du, si.dn_dv)
+            jac["n"] = [(s * dn_dx[i], s * dn_dy[i]) for i in range(3)]
+    if names & {"dpdu", "dpdv"}:
+        (i00, i01), (i10, i11) = Ainv
+        tu = si.dp_du * i00 + si.dp_dv * i10
+        tv = si.dp_du * i01 + si.dp_dv * i11
+        values["dpdu"] = [tu.x, tu.y, tu.z]
+        values["dpdv"] = [tv.x, tv.y, tv.z]
+        jac["dpdu"] = jac["dpdv"] = None
+    if "light" in names:
+        values["light"] = [light.x, light.y, light.z]
+        jac["light"] = None
+    if "t" in names:
+        values["t"] = [time]
+        jac["t"] = None
+    return values, jac
+
+
+def _as_channels(out, where: str) -> list:
+    """A shader result (scalar, 3-vector, Vec3, tuple) as a list of 1 or 3 Floats."""
+    if isinstance(out, (int, float)):
+        return [mi.Float(out)]
+    try:
+        n = len(out)
+    except TypeError:
+        return [out]
+    if dr.is_array_v(out) and dr.depth_v(out) == 1:
+        return [out]
+    if n == 3:
+        return [mi.Float(out[i]) if isinstance(out[i], (int, float)) else out[i] for i in range(3)]
+    if n == 1:
+        return [out[0]]
+    raise PluginError(f"{where}: the shader returned {n} values; return a scalar or a colour (o.vec3)")
+
+
+def _luminance(chans: list):
+    if len(chans) == 1:
+        return chans[0]
+    return 0.212671 * chans[0] + 0.715160 * chans[1] + 0.072169 * chans[2]
+
+
+def _resolve_path(path: str, r: Reader, prop: str) -> str:
+    """A choice file path, resolved like Mitsuba resolves scene files (scene folder first)."""
+    candidates = [path]
+    try:
+        resolver = mi.file_resolver() if hasattr(mi, "file_resolver") else mi.Thread.thread().file_resolver()
+        candidates.insert(0, str(resolver.resolve(path)))
+    except Exception:
+        pass
+    for c in candidates:
+        if os.path.isfile(c):
+            return c
+    raise r.error(prop, path, "the choice file does not exist")
+
+
+def _patch_stats(tex: BandlimitedTexture) -> tuple[float, float]:
+    import numpy as np
+    try:
+        n = 64
+        g = dr.meshgrid(dr.arange(mi.Float, n) + 0.5, dr.arange(mi.Float, n) + 0.5)
+        z, one = dr.zeros(mi.Float, n * n), dr.full(mi.Float, 1.0, n * n)
+        vals = {"u": g[0], "v": g[1], "p": mi.Vector3f(g[0], g[1], z), "n": mi.Vector3f(z, z, one),
+                "view": mi.Vector3f(z, z, one), "light": tex.light, "t": tex.time,
+                "dpdu": mi.Vector3f(one, z, z), "dpdv": mi.Vector3f(z, one, z)}
+        out = tex._fn(**{f: vals[f] for f in tex.features}, **tex.uniforms)
+        lum = _luminance(_as_channels(out, tex._where))
+        arr = np.asarray(lum, dtype=np.float64).ravel()
+        arr = arr[np.isfinite(arr)]
+        return (float(arr.mean()), float(arr.max())) if arr.size else (0.5, 1.0)
+    except Exception:
+        return 0.5, 1.0
+
+
+def register() -> None:
+    """Register ``bandlimited`` for the active variant."""
+    cls = BandlimitedTexture      # bound now: a reload for another variant rebinds the name
+    mi.register_texture("bandlimited", lambda props: cls(props))

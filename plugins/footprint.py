@@ -1,0 +1,289 @@
+"""Integrators that give textures their pixel footprint: ``footprint`` and ``footprint_path``.
+
+Mitsuba's built-in integrators never fill ``si.duv_dx`` / ``si.duv_dy`` (the
+path tracer turns the camera's ray differential into a plain ray), so a
+band-limited texture would see no footprint. These two intersect the camera's
+``RayDifferential3f`` themselves and fill the uv partials by forward-mode AD
+through the intersection, seeded with the ray differentials (which ``mi.render``
+scales to 1/sqrt(spp) of a pixel); see :func:`camera_hit`.
+
+``footprint``
+    A primary-hit integrator: the BSDF's diffuse reflectance (for ``diffuse``,
+    its ``reflectance`` texture) at the camera hit, ``background`` for misses.
+    No lights are needed: the paper's shaders light themselves. This is how
+    the paper's images are rendered and measured.
+
+    ============ ========= ======= ==================================================
+    name         type      default meaning
+    ============ ========= ======= ==================================================
+    background   rgb/float 0       value of pixels whose ray misses every shape
+    ============ ========= ======= ==================================================
+
+``footprint_path``
+    The same footprint at the camera hit, then an ordinary unidirectional path
+    tracer (emitter sampling + BSDF sampling, multiple importance sampling
+    with the power heuristic, Russian roulette), so a band-limited texture
+    works in a normally lit scene. Deeper bounces carry no differentials: the
+    texture runs its plain shader there.
+
+    ============= ======= ======= =================================================
+    name          type    default meaning
+    ============= ======= ======= =================================================
+    max_depth     integer -1      longest path (-1: unbounded; 1: emitters only)
+    rr_depth      integer 5       depth from which Russian roulette starts
+    hide_emitters boolean false   hide directly visible emitters
+    ============= ======= ======= =================================================
+
+Example::
+
+    <integrator type="footprint"/>
+    <integrator type="footprint_path"><integer name="max_depth" value="6"/></integrator>
+
+Render smoothed textures at 1 spp with ``<rfilter type="box"/>`` (see
+``BandlimitedTexture``).
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+
+from .properties import PluginError, Reader
+
+VARIANT = mi.variant()   # the variant these classes were built for
+
+# dNSdUV: the shading-normal partials the texture's normal footprint needs (not in RayFlags.All)
+RAY_FLAGS = mi.RayFlags.All | mi.RayFlags.dNSdUV
+
+
+def _forward(pi, ray, do, dd, active):
+    """Forward-mode derivative of (uv, shading normal) at the hit when the ray moves by (do, dd)."""
+    with dr.resume_grad():
+        o, d = mi.Point3f(dr.detach(ray.o)), mi.Vector3f(dr.detach(ray.d))
+        dr.enable_grad(o, d)
+        dr.set_grad(o, do)
+        dr.set_grad(d, dd)
+        r = mi.Ray3f(o, d, ray.maxt, ray.time, ray.wavelengths)
+        si = pi.compute_surface_interaction(r, RAY_FLAGS, active)
+        uv, n = si.uv, si.sh_frame.n
+        dr.forward_to(uv, n)
+        return dr.detach(dr.grad(uv)), dr.detach(dr.grad(n))
+
+
+def camera_hit(scene: mi.Scene, ray: mi.RayDifferential3f, active: mi.Bool) -> mi.SurfaceInteraction3f:
+    """Intersect the camera ray; fill the uv partials and uv-derivatives of the shading normal.
+
+    The screen-space derivatives come from forward-mode AD through the
+    intersection, seeded with the ray differentials (``o_x - o``, ``d_x - d``):
+    ``duv_dx = d uv / dx`` exactly at the pixel (``si.compute_uv_partials`` would
+    give the secant to the next pixel, off by ~1-2%). Mitsuba's meshes report
+    ``dn_du, dn_dv`` with respect to *barycentrics*; here they are replaced by
+    true uv derivatives, ``[dn_du dn_dv] = [dn/dx dn/dy] [duv/dx duv/dy]^-1``, so
+    that a texture's chain rule ``dn/dx = dn_du du/dx + dn_dv dv/dx`` holds.
+    Without AD (non-``_ad`` variants) it falls back to ``compute_uv_partials``.
+    """
+    active = mi.Bool(active)
+    pi = scene.ray_intersect_preliminary(ray, True, active)
+    si = pi.compute_surface_interaction(ray, RAY_FLAGS, active)
+    if not getattr(ray, "has_differentials", False):
+        return si
+    if not dr.is_diff_v(mi.Float):
+        si.compute_uv_partials(ray)
+        return si
+    valid = active & si.is_valid()
+    duv_dx, dn_dx = _forward(pi, ray, ray.o_x - ray.o, ray.d_x - ray.d, valid)
+    duv_dy, dn_dy = _forward(pi, ray, ray.o_y - ray.o, ray.d_y - ray.d, valid)
+    finite = dr.all(dr.isfinite(duv_dx) & dr.isfinite(duv_dy))
+    ok = valid & finite
+    si.duv_dx = dr.select(ok, duv_dx, 0.0)
+    si.duv_dy = dr.select(ok, duv_dy, 0.0)
+    det = duv_dx.x * duv_dy.y - duv_dy.x * duv_dx.y
+    scale = dr.maximum(dr.abs(duv_dx.x * duv_dy.y), dr.abs(duv_dy.x * duv_dx.y))
+    inv = dr.select(ok & (dr.abs(det) > 1e-6 * scale) & (det != 0.0), dr.rcp(det), 0.0)
+    dn_ok = ok & dr.all(dr.isfinite(dn_dx) & dr.isfinite(dn_dy))
+    si.dn_du = dr.select(dn_ok, (dn_dx * duv_dy.y - dn_dy * duv_dx.y) * inv, 0.0)
+    si.dn_dv = dr.select(dn_ok, (dn_dy * duv_dx.x - dn_dx * duv_dy.x) * inv, 0.0)
+    return si
+
+
+def _uses_bandlimited(shape) -> bool:
+    keys = list(mi.traverse(shape).keys())
+    prefixes = {k[: -len("sigma_pixel")] for k in keys if k.endswith("sigma_pixel")}
+    return any(p + "time" in keys and p + "light" in keys for p in prefixes)
+
+
+def check_scene(scene: mi.Scene) -> None:
+    """Raise PluginError for a mesh without uv that carries a bandlimited texture.
+
+    A mesh without texture coordinates gets per-triangle uv from Mitsuba:
+    useless for texturing, and its footprint is meaningless.
+    """
+    for shape in scene.shapes():
+        if shape.is_mesh() and not shape.has_vertex_texcoords() and _uses_bandlimited(shape):
+            name = shape.id() or type(shape).__name__
+            raise PluginError(f"shape {name!r} is a mesh without uv (vertex texture coordinates), but "
+                              "its BSDF has a bandlimited texture, which needs uv: export the mesh with "
+                              "texture coordinates (PLY 's, t' / 'u, v', OBJ 'vt'), e.g. as "
+                              "scenes/make_meshes.py does")
+
+
+def _check_once(integrator, scene: mi.Scene) -> None:
+    """Run :func:`check_scene` once per scene and integrator (at the first sample() call)."""
+    key = (id(scene), len(scene.shapes()))
+    if getattr(integrator, "_checked", None) != key:
+        check_scene(scene)
+        integrator._checked = key
+
+
+class FootprintIntegrator(mi.SamplingIntegrator):
+    __doc__ = __doc__
+
+    def __init__(self, props: mi.Properties) -> None:
+        mi.SamplingIntegrator.__init__(self, props)
+        r = Reader(props, "footprint integrator")
+        bg = r.vector3("background", (0.0, 0.0, 0.0))
+        if mi.is_rgb:
+            self.background = mi.Spectrum(*bg)
+        else:   # mono: its luminance; spectral: a flat spectrum of that luminance
+            self.background = mi.Spectrum(0.212671 * bg[0] + 0.715160 * bg[1] + 0.072169 * bg[2])
+        r.reject_unknown(["background", "samples_per_pass", "timeout", "hide_emitters"])
+
+    def sample(self, scene, sampler, ray, medium=None, active=True):
+        """Diffuse reflectance at the camera hit (with uv partials), background for misses."""
+        _check_once(self, scene)
+        active = mi.Bool(active)
+        si = camera_hit(scene, ray, active)
+        valid = active & si.is_valid()
+        bsdf = si.bsdf(ray)
+        value = bsdf.eval_diffuse_reflectance(si, valid)
+        result = dr.select(valid, mi.Spectrum(value), mi.Spectrum(self.background))
+        return result, valid, []
+
+    def aov_names(self):
+        return []
+
+    def to_string(self) -> str:
+        return "FootprintIntegrator[]"
+
+
+def _mis_weight(pdf_a, pdf_b):
+    """Power heuristic pdf_a^2 / (pdf_a^2 + pdf_b^2), 0 where undefined."""
+    a2 = dr.square(pdf_a)
+    w = a2 / (a2 + dr.square(pdf_b))
+    return dr.select(dr.isfinite(w), w, 0.0)
+
+
+class FootprintPathIntegrator(mi.SamplingIntegrator):
+    """Path tracer whose camera vertex has a texture footprint (see the module docstring)."""
+
+    def __init__(self, props: mi.Properties) -> None:
+        mi.SamplingIntegrator.__init__(self, props)
+        r = Reader(props, "footprint_path integrator")
+        max_depth = r.integer("max_depth", -1)
+        if max_depth < -1:
+            raise r.error("max_depth", max_depth, "must be -1 (unbounded) or >= 0")
+        self.max_depth = 0xFFFFFFFF if max_depth == -1 else max_depth
+        self.rr_depth = r.integer("rr_depth", 5)
+        if self.rr_depth <= 0:
+            raise r.error("rr_depth", self.rr_depth, "must be > 0")
+        self.hide_emitters_ = False
+        if r.has("hide_emitters"):
+            if r.kind("hide_emitters") != "Bool":
+                raise r._wrong_type("hide_emitters", "a boolean")
+            self.hide_emitters_ = bool(props.get("hide_emitters"))
+        r.reject_unknown(["max_depth", "rr_depth", "hide_emitters", "samples_per_pass", "timeout"])
+
+    def _vertex(self, scene, sampler, ray, si, L, beta, eta, depth, si_prev, pdf_prev, delta_prev, active):
+        """One path vertex: emission (MIS), emitter sampling, BSDF sampling, roulette."""
+        ctx = mi.BSDFContext()
+        bsdf = si.bsdf(ray)
+        # emission at si, weighted against the emitter sampling of the previous vertex
+        ds = mi.DirectionSample3f(scene, si=si, ref=si_prev)
+        em_pdf = scene.pdf_emitter_direction(si_prev, ds, ~delta_prev)
+        mis = _mis_weight(pdf_prev, em_pdf)
+        emit_active = active
+        if self.hide_emitters_:
+            emit_active = active & (depth > 0)
+        L = L + dr.select(emit_active, beta * mis * ds.emitter.eval(si, emit_active), 0.0)
+
+        active_next = active & (depth + 1 < self.max_depth) & si.is_valid()
+        # emitter sampling
+        active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+        ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True, active_em)
+        active_em &= ds.pdf != 0.0
+        wo = si.to_local(ds.d)
+        bsdf_val, bsdf_pdf = bsdf.eval_pdf(ctx, si, wo, active_em)
+        mis_em = dr.select(ds.delta, 1.0, _mis_weight(ds.pdf, bsdf_pdf))
+        L = L + dr.select(active_em, beta * mis_em * bsdf_val * em_weight, 0.0)
+        # BSDF sampling
+        bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), active_next)
+        ray = si.spawn_ray(si.to_world(bs.wo))
+        beta = beta * bsdf_weight
+        eta = eta * bs.eta
+        si_prev = mi.Interaction3f(si)
+        pdf_prev = bs.pdf
+        delta_prev = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+        depth = dr.select(active, depth + 1, depth)
+        # Russian roulette
+        beta_max = dr.max(mi.unpolarized_spectrum(beta))
+        active_next &= beta_max != 0.0
+        rr_prob = dr.minimum(beta_max * dr.square(eta), 0.95)
+        rr_active = depth >= self.rr_depth
+        beta = dr.select(rr_active, beta * dr.rcp(rr_prob), beta)
+        rr_continue = sampler.next_1d() < rr_prob
+        active_next &= ~rr_active | rr_continue
+        return ray, L, beta, eta, depth, si_prev, pdf_prev, delta_prev, active_next
+
+    def sample(self, scene, sampler, ray_, medium=None, active=True):
+        """Radiance along the camera ray; the first vertex sees the texture footprint."""
+        _check_once(self, scene)
+        active = mi.Bool(active)
+        L = mi.Spectrum(0.0)
+        beta = mi.Spectrum(1.0)
+        eta = mi.Float(1.0)
+        depth = mi.UInt32(0)
+        si_prev = dr.zeros(mi.Interaction3f)
+        pdf_prev = mi.Float(1.0)
+        delta_prev = mi.Bool(True)
+        si = camera_hit(scene, ray_, active)
+        valid = active & si.is_valid()
+        ray = mi.Ray3f(ray_)
+        if self.max_depth == 0:
+            return L, valid, []
+        ray, L, beta, eta, depth, si_prev, pdf_prev, delta_prev, active = self._vertex(
+            scene, sampler, ray, si, L, beta, eta, depth, si_prev, pdf_prev, delta_prev, active)
+
+        def body(sampler, ray, L, beta, eta, depth, si_prev, pdf_prev, delta_prev, active):
+            si = scene.ray_intersect(ray, mi.RayFlags.All, False, active)
+            out = self._vertex(scene, sampler, ray, si, L, beta, eta, depth, si_prev, pdf_prev,
+                               delta_prev, active)
+            return (sampler,) + out
+
+        state = dr.while_loop(
+            state=(sampler, ray, L, beta, eta, depth, si_prev, pdf_prev, delta_prev, active),
+            cond=lambda sampler, ray, L, beta, eta, depth, si_prev, pdf_prev, delta_prev, active: active,
+            body=body,
+            labels=("sampler", "ray", "L", "beta", "eta", "depth", "si_prev", "pdf_prev",
+                    "delta_prev", "active"),
+            label="footprint_path")
+        L = state[2]
+        return L, valid, []
+
+    def aov_names(self):
+        return []
+
+    def to_string(self) -> str:
+        return (f"FootprintPathIntegrator[max_depth={self.max_depth}, rr_depth={self.rr_depth}, "
+                f"hide_emitters={self.hide_emitters_}]")
+
+
+def register() -> None:
+    """Register ``footprint`` and ``footprint_path`` for the active variant."""
+    # bind the classes now: a later reload (another variant) rebinds the module's names
+    fp, fpp = FootprintIntegrator, FootprintPathIntegrator
+    mi.register_integrator("footprint", lambda props: fp(props))
+    mi.register_integrator("footprint_path", lambda props: fpp(props))
+
+
+__all__ = ["FootprintIntegrator", "FootprintPathIntegrator", "camera_hit", "check_scene", "register",
+           "PluginError"]
