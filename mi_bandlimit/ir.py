@@ -96,7 +96,57 @@ def _is_const(n: Node, v: float) -> bool:
     return n.op == "const" and n.value == v
 
 
+def _affine_of(b: "Builder", i: int):
+    """(alpha, beta, base) with node i = alpha * base + beta through constant scalings and shifts."""
+    alpha, beta = 1.0, 0.0
+    while True:
+        n = b.nodes[i]
+        args = [b.nodes[a] for a in n.args]
+        if n.op == "neg":
+            alpha, beta, i = -alpha, beta, n.args[0]
+        elif n.op in ("add", "sub", "mul") and args[1].op == "const":
+            c = args[1].value
+            if n.op == "mul":
+                alpha, i = alpha * c, n.args[0]
+            else:
+                beta, i = beta + alpha * (c if n.op == "add" else -c), n.args[0]
+        elif n.op in ("add", "mul") and args[0].op == "const":
+            c = args[0].value
+            if n.op == "mul":
+                alpha, i = alpha * c, n.args[1]
+            else:
+                beta, i = beta + alpha * c, n.args[1]
+        elif n.op == "sub" and args[0].op == "const":
+            beta, alpha, i = beta + alpha * args[0].value, -alpha, n.args[1]
+        elif n.op == "div" and args[1].op == "const" and args[1].value != 0.0:
+            alpha, i = alpha / args[1].value, n.args[0]
+        else:
+            return alpha, beta, i
+
+
+def _heaviside_of_pattern(b: "Builder", op: str, n, a, p):
+    """H(alpha fract(y) + beta) = [fract(y) > -beta/alpha] (alpha > 0) or [fract(y) < -beta/alpha]:
+    one periodic square wave, smoothed exactly, instead of a step of fract's Gaussian model
+    (which fails at fract's wrap-around); H(alpha select(c, x, y) + beta) distributes over the
+    branches (c is 0/1) so each branch can match."""
+    if op != "heaviside":
+        return None
+    alpha, beta, base = _affine_of(b, a[0])
+    if alpha == 0.0:
+        return None
+    node = b.nodes[base]
+    if node.op == "fract":
+        return b.apply("fract_step", (node.args[0],), (-beta / alpha, 1.0 if alpha > 0 else 0.0))
+    if node.op == "select":
+        c, x, y = node.args
+        hx = b.apply("heaviside", (b.apply("add", (b.apply("mul", (b.const(alpha), x)), b.const(beta))),))
+        hy = b.apply("heaviside", (b.apply("add", (b.apply("mul", (b.const(alpha), y)), b.const(beta))),))
+        return b.apply("select", (c, hx, hy))
+    return None
+
+
 REWRITES: list[Callable[..., int | None]] = [
+    _heaviside_of_pattern,
     # x + 0 = x, 0 + x = x, x - 0 = x
     lambda b, op, n, a, p: a[0] if op in ("add", "sub") and _is_const(n[1], 0.0) else None,
     lambda b, op, n, a, p: a[1] if op == "add" and _is_const(n[0], 0.0) else None,

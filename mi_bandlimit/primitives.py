@@ -73,6 +73,23 @@ def _smooth_sign(mu, var):
     return dr.select(var > 0, dr.erf(mu * dr.rsqrt(2.0 * dr.maximum(var, 1e-30))), plain)
 
 
+def _fract_step(x, c, above):
+    f = x - dr.floor(x)
+    return dr.select(f > c, 1.0, 0.0) if above else dr.select(f < c, 1.0, 0.0)
+
+
+def _fract_step_deriv(m, v, p):
+    """d/dmu of the Gaussian-smoothed square wave: densities at its up and down edges."""
+    c, above = p
+    mu, var = m[0], v[0]
+    r = mu - dr.floor(mu)
+    d = 0.0
+    for j in (-1.0, 0.0, 1.0):
+        # 'above': on over [j + c, j + 1): up edge at j + c, down edge at j + 1
+        d = d + _gauss_pdf(r - (j + c), var) - _gauss_pdf(r - (j + 1.0), var)
+    return (d if above else -d,)
+
+
 def _tan_pole_distance(x, p=None):
     # poles at pi/2 + k pi: distance = pi/2 - |x - pi * round(x / pi)|
     return PI / 2 - dr.abs(x - PI * dr.round(x / PI))
@@ -167,6 +184,9 @@ _PRIMS = [
     _p("heaviside", 1, lambda x: dr.select(x > 0, 1.0, 0.0),
        lambda m, v, p: (_gauss_pdf(m[0], v[0]),), bounds=(0.0, 1.0),
        doc="H(x): 1 for x > 0 else 0 (comparisons and step are built on it)"),
+    _p("fract_step", 1, _fract_step, _fract_step_deriv, bounds=(0.0, 1.0), params=("c", "above"),
+       doc="square wave [fract(x) > c] (above) or [fract(x) < c]: H(a fract(x) + b) after the "
+           "tracer's rewrite; smoothed exactly as a periodic function"),
     _p("floor", 1, dr.floor, lambda m, v, p: (0.0,), doc="floor x"),
     _p("fract", 1, lambda x: x - dr.floor(x), lambda m, v, p: (1.0,), bounds=(0.0, 1.0),
        doc="x - floor x"),

@@ -55,6 +55,11 @@ def _ints(mu: float, s: float) -> list[float]:
     return [float(i) for i in range(int(math.floor(mu - r)), int(math.ceil(mu + r)) + 1)]
 
 
+def _ints_and(c: float):
+    """The jumps of a square wave [fract(x) > c]: the integers and the integers + c."""
+    return lambda mu, s: sorted(_ints(mu, s) + [i + c for i in _ints(mu, s)])
+
+
 def _zero(mu: float, s: float) -> list[float]:
     return [0.0]
 
@@ -118,6 +123,11 @@ UNARY: list[Unary] = [
     Unary("heaviside", "heaviside", o.heaviside, lambda x: (x > 0).astype(float), breaks=_zero),
     Unary("fract", "fract", o.fract, lambda x: x - np.floor(x), FRACT_MUS, FRACT_SIGMAS, _ints),
     Unary("floor", "floor", o.floor, np.floor, FRACT_MUS, FRACT_SIGMAS, _ints),
+    # H(a fract(x) + b) is traced as the square wave fract_step (ir._heaviside_of_pattern)
+    Unary("step(.3,fract)", "fract_step", lambda x: o.step(0.3, o.fract(x)),
+          lambda x: ((x - np.floor(x)) >= 0.3).astype(float), FRACT_MUS, FRACT_SIGMAS, _ints_and(0.3)),
+    Unary("H(fract-.8)", "fract_step", lambda x: o.heaviside(2.0 * o.fract(x) - 1.6),
+          lambda x: ((x - np.floor(x)) > 0.8).astype(float), FRACT_MUS, FRACT_SIGMAS, _ints_and(0.8)),
     Unary("clamp", "clamp", lambda x: o.clamp(x, -0.3, 0.8), lambda x: np.clip(x, -0.3, 0.8),
           breaks=lambda m, s: [-0.3, 0.8]),
     # ---- quadrature rules (APPROXIMATE) -----------------------------------------------------------

@@ -267,6 +267,51 @@ def _abs(k, mu, var, params):
     return m, mu * mu + var
 
 
+def _fract_step(k, mu, var, params):
+    """Square wave w(x) = [fract(x) > c] (or its complement [fract(x) < c]); w^2 = w, var = m (1 - m).
+
+    sigma < 1/8: exact window sum over its edges within 8 sigma, in the local frame
+    Y = r + s W: P(c-1 <= Y < 0) + P(c <= Y < 1) + P(Y >= 1 + c).
+    Above, Gaussian: Fourier series w = (1 - c) + sum [a_k cos 2 pi k x + b_k sin 2 pi k x],
+    a_k = -sin(2 pi k c) / (pi k), b_k = (cos(2 pi k c) - 1) / (pi k), attenuated by
+    exp(-2 pi^2 k^2 s^2); box / tent: the periodic-function formulas (eqs. 17-21) with
+    F_p(x) = max(x - c, 0), F_p2(x) = max(x - c, 0)^2 / 2.
+    """
+    c, above = params
+    c = min(max(float(c), 0.0), 1.0)
+    s = std(var)
+    sw = dr.minimum(s, SMALL_SIGMA)
+    r = mu - dr.floor(mu)
+    inv = 1.0 / dr.maximum(sw, 1e-30)
+
+    def G(x):
+        return k.cdf_moments((x - r) * inv)[0]
+    win = (G(0.0) - G(c - 1.0)) + (G(1.0) - G(c)) + (1.0 - G(1.0 + c))
+    sl = dr.maximum(s, SMALL_SIGMA)
+    if k.name == "gaussian":
+        s1, c1 = dr.sincos(TWO_PI * r)
+        q = dr.exp(-2.0 * math.pi ** 2 * dr.minimum(sl * sl, 10.0))
+        q2 = q * q
+        att, step = q, q2 * q
+        sn, cs = s1, c1
+        large = 1.0 - c
+        for kk in range(1, FOURIER_TERMS + 1):
+            ak = -math.sin(TWO_PI * kk * c) / (math.pi * kk)
+            bk = (math.cos(TWO_PI * kk * c) - 1.0) / (math.pi * kk)
+            large = large + att * (ak * cs + bk * sn)
+            if kk < FOURIER_TERMS:
+                sn, cs = sn * c1 + cs * s1, cs * c1 - sn * s1
+                att, step = att * step, step * q2
+    else:
+        F, F2 = _periodic(lambda x: dr.maximum(x - c, 0.0), 1.0 - c,
+                          lambda x: 0.5 * dr.maximum(x - c, 0.0) ** 2, 0.5 * (1.0 - c) ** 2)
+        large = _compact_periodic(k, r, sl, F, F2)
+    m = dr.clip(dr.select(s < SMALL_SIGMA, win, large), 0.0, 1.0)
+    if not above:
+        m = 1.0 - m
+    return m, m * (1.0 - m)
+
+
 def _clamp(k, mu, var, params):
     """clamp(x, lo, hi): three pieces lo | x | hi, each exact through partial moments."""
     lo, hi = params
@@ -756,6 +801,7 @@ TABLE: dict[str, dict] = {
     "floor": all_kernels(unary_mv(_floor)),
     "fract": all_kernels(unary_mv(_fract)),
     "clamp": all_kernels(unary_mv(_clamp)),
+    "fract_step": all_kernels(unary_mv(_fract_step)),
     "min": all_kernels(_minmax("min")),
     "max": all_kernels(_minmax("max")),
     "select": all_kernels(_select),
