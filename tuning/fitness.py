@@ -1,0 +1,408 @@
+"""Render-based fitness: how wrong and how slow one choice of per-node rules is.
+
+For a :class:`Problem` (shader, geometry, parallax mapping, image size), a candidate
+choice dict (:meth:`tuning.search.SearchSpace.to_choices`) is rendered through the
+``bandlimited`` texture in the project's scene ``scenes/<geometry>.xml`` at 1 spp (pixel
+centre, box film filter, the ``footprint`` integrator), and scored as the paper does:
+
+* ``error`` = RMS over pixels and channels of ``clamp01(candidate) - clamp01(truth)``; the
+  ground truth is the plain shader at ``gt_spp`` Gaussian-jittered samples per pixel
+  (gaussian film filter, stddev 0.5 px), rendered once and cached on disk;
+* ``time`` = the candidate's warm 1-spp render time / the plain shader's warm 1-spp render
+  time, measured interleaved (plain, candidate, plain, candidate, ...) in the same process
+  and taken as the median of the per-pair ratios, so the figure is stable on a loaded
+  machine and comparable across machines. Each timing sample lasts at least 30 ms (small
+  images are timed as batches of back-to-back renders: a 1 ms render on a loaded 2-core
+  machine measures the OS scheduler's wake-up latency, not the kernel). Renders are replayed through ``@dr.freeze``
+  (MITSUBA.md: the Python side of a render re-traces every op of the texture; a frozen
+  render replays the recorded kernels, which is what a tuned program costs in use).
+  ``time_measure="ops"`` instead uses the kernel's operation count / the plain shader's
+  (deterministic; for tests and reproducible runs);
+* recorded too: ``compile_s`` (Dr.Jit codegen + LLVM backend time of the first render,
+  from ``dr.kernel_history()``; 0 when the kernel came from Dr.Jit's cache), ``ops`` (the
+  operation count of the render's kernels), ``render_ms`` and ``plain_ms``.
+
+The object is picklable (only the problem travels) and builds its scenes lazily in the
+process that evaluates, so it works unchanged in a dask worker: each worker times its own
+candidates against its own plain renders.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import re
+import statistics
+import threading
+import time as _time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .run import UsageError
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENES = ROOT / "scenes"
+VARIANT = "llvm_ad_rgb"
+GT_VERSION = 1            # bump when the ground-truth protocol changes (invalidates the cache)
+GT_PASS_SPP = 64          # ground truth is rendered in passes of this many samples
+MIN_SAMPLE_S = 0.03       # each timing sample lasts at least this long (batches of renders)
+
+
+#: The paper's geometries (PAPER.md); each is a scene ``scenes/<name>.xml`` rendered with the
+#: ``footprint`` integrator. Other scenes there (``lit``: path traced) are not tuning targets.
+GEOMETRIES = ("plane", "sphere", "saddle", "hyperboloid")
+
+
+def geometries() -> tuple[str, ...]:
+    """The tuning geometries whose scene file exists."""
+    return tuple(g for g in GEOMETRIES if (SCENES / f"{g}.xml").exists())
+
+
+def _shader_lists() -> tuple[tuple[str, ...], tuple[str, ...]]:
+    from mi_bandlimit import shaders
+    return tuple(shaders.NAMES), tuple(shaders.PARALLAX)
+
+
+class ProblemError(UsageError):
+    """A tuning problem that cannot be set up; the message lists what is allowed."""
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One tuning configuration (what the checkpoint's ``config`` identifies).
+
+    Attributes:
+        shader: a built-in shader (``mi_bandlimit.shaders.NAMES``).
+        geometry: a scene of ``scenes/`` (plane, sphere, saddle, hyperboloid).
+        parallax: ``none | ripples | spheres``.
+        width, height: image size (the paper's protocol is 480 x 320; the default is a
+            quarter of its pixels, to tune in minutes on 2 cores).
+        time: the shader's time input (animated shaders and ripples).
+        gt_spp: ground-truth samples per pixel.
+        repeats: interleaved (plain, candidate) timing pairs per candidate.
+        time_measure: ``render`` (relative warm render time) or ``ops`` (relative op count).
+    """
+
+    shader: str
+    geometry: str = "plane"
+    parallax: str = "none"
+    width: int = 240
+    height: int = 160
+    time: float = 0.0
+    gt_spp: int = 1024
+    repeats: int = 3
+    time_measure: str = "render"
+
+    def check(self) -> "Problem":
+        names, parallax = _shader_lists()
+        if self.shader not in names:
+            raise ProblemError(f"unknown shader {self.shader!r}; allowed: {', '.join(names)}")
+        geos = geometries()
+        if not geos:
+            raise ProblemError(f"no scene files in {SCENES}: the tuner renders the project's scenes/ "
+                               "folder; run it from a source checkout (pip install -e .)")
+        if self.geometry not in geos:
+            raise ProblemError(f"unknown geometry {self.geometry!r}; allowed: {', '.join(geos)}")
+        if self.parallax not in parallax:
+            raise ProblemError(f"unknown parallax {self.parallax!r}; allowed: {', '.join(parallax)}")
+        for k in ("width", "height"):
+            v = getattr(self, k)
+            if not isinstance(v, int) or not 4 <= v <= 4096:
+                raise ProblemError(f"{k} must be an integer in 4..4096, got {v!r}")
+        if not isinstance(self.gt_spp, int) or self.gt_spp < 16:
+            raise ProblemError(f"gt_spp (ground-truth samples per pixel) must be >= 16, got {self.gt_spp!r}")
+        if not isinstance(self.repeats, int) or self.repeats < 1:
+            raise ProblemError(f"repeats must be a positive integer, got {self.repeats!r}")
+        if self.time_measure not in ("render", "ops"):
+            raise ProblemError(f"time_measure must be 'render' or 'ops', got {self.time_measure!r}")
+        if not math.isfinite(self.time):
+            raise ProblemError(f"time must be finite, got {self.time!r}")
+        return self
+
+    def config(self) -> dict:
+        """The identifying fields (``repeats`` only changes noise, so it is left out)."""
+        d = asdict(self)
+        d.pop("repeats")
+        return d
+
+    @classmethod
+    def from_config(cls, cfg: dict) -> "Problem":
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in cfg.items() if k in names})
+
+    def key(self) -> str:
+        """Hash of what the ground truth depends on."""
+        d = {k: getattr(self, k) for k in ("shader", "geometry", "parallax", "width", "height", "time", "gt_spp")}
+        d["v"] = GT_VERSION
+        return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def rms_error(img: np.ndarray, truth: np.ndarray) -> float:
+    """RMS over pixels and channels of clamp01(img) - clamp01(truth) (PAPER.md protocol)."""
+    a, b = np.asarray(img, dtype=np.float64), np.asarray(truth, dtype=np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"image shape {a.shape} differs from the ground truth's {b.shape}")
+    d = np.clip(a, 0.0, 1.0) - np.clip(b, 0.0, 1.0)
+    return float(np.sqrt(np.mean(d * d)))
+
+
+class _State:
+    """Per-process rendering state of one problem (scenes, plain render, ground truth)."""
+
+    def __init__(self, problem: Problem, cache: Path) -> None:
+        import mitsuba as mi
+        if mi.variant() != VARIANT:
+            mi.set_variant(VARIANT)
+        import drjit as dr
+        import mi_bandlimit  # noqa: F401  (registers the plugins for the variant)
+        mi_bandlimit.plugins.register()
+        self.mi, self.dr = mi, dr
+        self.problem = problem
+        self.cache = cache
+        self.lock = threading.Lock()
+        dr.set_flag(dr.JitFlag.KernelHistory, True)
+        self.plain_scene = self.load(rule="none")
+        self.plain_render = self.frozen()
+        self.plain_img, info = self.first_render(self.plain_scene, self.plain_render)
+        self.plain_ops = max(1, info["ops"])
+        self.plain_compile_s = info["compile_s"]
+        self.calibrate_batch()
+        self._truth: np.ndarray | None = None
+
+    # scenes ------------------------------------------------------------------------------
+    def load(self, independent: bool = False, **params: Any):
+        """The problem's scene with ``params``; ``independent``: swap the scene's stratified
+        sampler for an independent one (any spp; stratified rounds to squares: 8 -> 9)."""
+        p = self.problem
+        args = {"shader": p.shader, "parallax": p.parallax, "width": p.width, "height": p.height,
+                "time": p.time, **params}
+        path = SCENES / f"{p.geometry}.xml"
+        try:
+            if independent:
+                xml = path.read_text()
+                xml2 = re.sub(r'<sampler type="stratified">(.*?)</sampler>',
+                              lambda m: '<sampler type="independent">' + re.sub(
+                                  r'<boolean name="jitter"[^>]*/>', "", m.group(1)) + "</sampler>",
+                              xml, flags=re.S)
+                if xml2 == xml:
+                    raise RuntimeError(f"{path} has no <sampler type=\"stratified\"> to replace")
+                args.pop("jitter", None)
+                resolver = self.mi.file_resolver()
+                if str(SCENES) not in [str(x) for x in resolver]:
+                    resolver.prepend(str(SCENES))
+                return self.mi.load_string(xml2, **{k: str(v) for k, v in args.items()})
+            return self.mi.load_file(str(path), **{k: str(v) for k, v in args.items()})
+        except Exception as e:
+            from mi_bandlimit.plugins import user_message
+            msg = user_message(e)
+            if msg:
+                raise RuntimeError(msg) from None
+            raise
+
+    def frozen(self, spp: int = 1):
+        mi = self.mi
+        return self.dr.freeze(lambda scene: mi.render(scene, spp=spp))
+
+    def _kernels(self) -> list[dict]:
+        dr = self.dr
+        return [k for k in dr.kernel_history() if k.get("type") == dr.KernelType.JIT]
+
+    def first_render(self, scene, fn) -> tuple[np.ndarray, dict]:
+        """Render once (compiling), return the image and compile time / op count."""
+        dr = self.dr
+        dr.set_flag(dr.JitFlag.KernelHistory, True)   # flags are per thread (dask worker threads)
+        dr.kernel_history()
+        t0 = _time.perf_counter()
+        img = fn(scene)
+        dr.eval(img)
+        dr.sync_thread()
+        wall = _time.perf_counter() - t0
+        ks = self._kernels()
+        compile_s = sum(k.get("codegen_time", 0.0) + k.get("backend_time", 0.0) for k in ks) / 1000.0
+        ops = int(sum(k.get("operation_count", 0) for k in ks))
+        return np.array(img, dtype=np.float64), {"compile_s": compile_s, "ops": ops, "first_s": wall}
+
+    def timed(self, scene, fn) -> float:
+        """Seconds per render, over a batch of ``self.batch`` back-to-back renders."""
+        dr = self.dr
+        t0 = _time.perf_counter()
+        for _ in range(self.batch):
+            img = fn(scene)
+            dr.eval(img)
+            dr.sync_thread()
+        return (_time.perf_counter() - t0) / self.batch
+
+    def calibrate_batch(self) -> None:
+        """Renders shorter than MIN_SAMPLE_S are timed in batches: a single millisecond render
+        on a loaded machine measures the OS scheduler, not the kernel."""
+        self.batch = 1
+        self.timed(self.plain_scene, self.plain_render)
+        t = min(self.timed(self.plain_scene, self.plain_render) for _ in range(3))
+        self.batch = max(1, min(200, math.ceil(MIN_SAMPLE_S / max(t, 1e-6))))
+
+    def relative_time(self, scene, fn, repeats: int | None = None, warm: bool = True) -> tuple[float, float, float]:
+        """Median of interleaved (candidate / plain) warm render-time ratios, and the medians."""
+        if warm:
+            self.timed(scene, fn)                  # the frozen function's first replay
+        ratios, ts, ps = [], [], []
+        for _ in range(repeats or self.problem.repeats):
+            p = self.timed(self.plain_scene, self.plain_render)
+            t = self.timed(scene, fn)
+            ratios.append(t / p)
+            ts.append(t)
+            ps.append(p)
+        return statistics.median(ratios), statistics.median(ts), statistics.median(ps)
+
+    # ground truth ------------------------------------------------------------------------
+    def truth(self) -> np.ndarray:
+        if self._truth is None:
+            path = self.cache / f"truth-{self.problem.key()}.npy"
+            if path.exists():
+                self._truth = np.load(path)
+            else:
+                self._truth = self.render_gt()
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_name(path.name + f".{os.getpid()}.tmp.npy")
+                np.save(tmp, self._truth)
+                os.replace(tmp, path)
+        return self._truth
+
+    def render_gt(self) -> np.ndarray:
+        """The plain shader at gt_spp jittered samples (gaussian filter), in passes."""
+        spp = self.problem.gt_spp
+        passes = max(1, math.ceil(spp / GT_PASS_SPP))
+        per = math.ceil(spp / passes)
+        scene = self.load(rule="none", rfilter="gaussian", jitter="true", spp=per)
+        acc = None
+        for k in range(passes):
+            img = np.array(self.mi.render(scene, spp=per, seed=1000 + k), dtype=np.float64)
+            acc = img if acc is None else acc + img
+        return acc / passes
+
+    def supersample(self, spp: int):
+        """Plain shader, ``spp`` independent samples per pixel, gaussian film filter."""
+        scene = self.load(independent=True, rule="none", rfilter="gaussian", spp=spp)
+        return scene, self.frozen(spp)
+
+
+class RenderFitness:
+    """Render-based fitness of a :class:`Problem`; ``fitness(choices) -> dict``.
+
+    Args:
+        problem: the tuning configuration (checked here: unknown shader, geometry or
+            parallax raise :class:`ProblemError` naming what is allowed).
+        cache: folder for the ground truth and the candidates' choice files
+            (default ``results/.cache`` under the repository).
+    """
+
+    _states: dict[tuple, _State] = {}
+    _states_lock = threading.Lock()
+
+    def __init__(self, problem: Problem, cache: str | os.PathLike | None = None) -> None:
+        self.problem = problem.check()
+        self.cache = Path(cache) if cache else ROOT / "results" / ".cache"
+
+    def __getstate__(self) -> dict:
+        return {"problem": self.problem, "cache": str(self.cache)}
+
+    def __setstate__(self, d: dict) -> None:
+        self.problem, self.cache = d["problem"], Path(d["cache"])
+
+    def _st(self) -> _State:
+        key = (self.problem, str(self.cache))
+        with RenderFitness._states_lock:
+            st = RenderFitness._states.get(key)
+            if st is None:
+                st = RenderFitness._states[key] = _State(self.problem, self.cache)
+        return st
+
+    # Fitness interface ---------------------------------------------------------------------
+    def config(self) -> dict:
+        return self.problem.config()
+
+    def program(self):
+        """The traced program the ``bandlimited`` texture smooths (shader + parallax), read
+        from a texture instance so that node ids are the texture's."""
+        st = self._st()
+        tex = st.mi.load_dict({"type": "bandlimited", "shader": self.problem.shader,
+                               "parallax": self.problem.parallax, "rule": "gaussian"})
+        return tex.program.program
+
+    def truth(self) -> np.ndarray:
+        st = self._st()
+        with st.lock:
+            return st.truth()
+
+    def choice_file(self, choices: dict) -> Path:
+        """The choice dict as a JSON file in the cache (named by its content)."""
+        text = json.dumps(choices, sort_keys=True)
+        path = self.cache / "choices" / f"{hashlib.sha1(text.encode()).hexdigest()[:20]}.json"
+        if not path.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(path.name + f".{os.getpid()}.{threading.get_ident()}.tmp")
+            tmp.write_text(text)
+            os.replace(tmp, path)
+        return path
+
+    def _measure(self, st: _State, scene, fn, spp: int = 1) -> dict:
+        """Render once (compile time, op count, error), then time it against the plain render.
+        Long supersampled renders (>= 16 spp) are timed once, without a warm-up replay."""
+        img, info = st.first_render(scene, fn)
+        if not np.all(np.isfinite(img)):
+            bad = int(np.sum(~np.isfinite(img)))
+            raise FloatingPointError(f"the render has {bad} non-finite pixel values")
+        err = rms_error(img, st.truth())
+        out = {"error": err, "compile_s": info["compile_s"], "ops": info["ops"]}
+        if self.problem.time_measure == "ops":
+            out["time"] = info["ops"] / st.plain_ops
+        else:
+            long = spp >= 16
+            ratio, t, p = st.relative_time(scene, fn, repeats=1 if long else None, warm=not long)
+            out.update(time=ratio, render_ms=1e3 * t, plain_ms=1e3 * p, batch=st.batch)
+        return out
+
+    def __call__(self, choices: dict) -> dict:
+        """Render the program with ``choices``; {"time", "error", "compile_s", "ops", ...}."""
+        st = self._st()
+        with st.lock:
+            st.truth()
+            scene = st.load(rule=self.choice_file(choices))
+            return self._measure(st, scene, st.frozen())
+
+    def baseline(self, name: str, spp: int = 1) -> dict:
+        """``plain`` (the shader without antialiasing) or ``supersample`` at ``spp``."""
+        st = self._st()
+        with st.lock:
+            st.truth()
+            if name == "plain":
+                out = self._measure(st, st.plain_scene, st.plain_render)
+                # plain / plain is 1 by definition; the measured ratio shows the timing noise
+                out.update(compile_s=st.plain_compile_s, time=1.0, time_measured=out["time"])
+                return out
+            if name == "supersample":
+                scene, fn = st.supersample(spp)
+                out = self._measure(st, scene, fn, spp)
+                out["spp"] = spp
+                if self.problem.time_measure == "ops":
+                    out["time"] = spp * out["ops"] / st.plain_ops
+                return out
+        raise ValueError(f"unknown baseline {name!r}; allowed: plain, supersample")
+
+    def image(self, spec: dict) -> np.ndarray:
+        """An image for images.png: {"plain": 1}, {"choices": dict} or {"spp": n}."""
+        st = self._st()
+        with st.lock:
+            if "choices" in spec:
+                scene = st.load(rule=self.choice_file(spec["choices"]))
+                img = st.mi.render(scene, spp=1)
+            elif "spp" in spec:
+                scene, fn = st.supersample(int(spec["spp"]))
+                img = fn(scene)
+            else:
+                return st.plain_img
+            return np.array(img, dtype=np.float64)

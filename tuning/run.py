@@ -1,0 +1,311 @@
+"""Tuning runs: search + baselines + output folder (frontier, choice files, charts, images).
+
+The driver is written against a small fitness interface (:class:`Fitness`), which
+:class:`tuning.fitness.RenderFitness` implements by rendering; tests may inject another.
+
+Output folder of ``tune``::
+
+    checkpoint.json      every evaluated program and the populations (resume from here)
+    frontier.json        the Pareto-optimal programs: time, error, compile_s, ops, choices
+    choices/NNN.json     one choice file per frontier program (mb.smooth(choices=...) and the
+                         ``choices`` property of the ``bandlimited`` texture take it)
+    chart.png            time vs error (supplement Fig. 7), chart_cost.png (ops, compile time)
+    images.png           truth, no AA, frontier at ~2x time, Dorn, supersampling (paper Fig. 1)
+    failures.log         candidates whose render raised or gave NaN
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time as _time
+from concurrent.futures import Executor
+from pathlib import Path
+from typing import Any, Protocol, Sequence
+
+import numpy as np
+
+from . import charts, checkpoint
+from .search import GeneticSearch, InlineExecutor, Record, SearchConfig, SearchSpace, is_dominated
+
+log = logging.getLogger("tuning")
+
+SUPERSAMPLING = (2, 4, 8, 16, 32, 64)
+UNIFORM_BASELINES = ("dorn", "gaussian", "box")
+
+
+class Fitness(Protocol):
+    """What the driver needs from a fitness (see :class:`tuning.fitness.RenderFitness`)."""
+
+    def __call__(self, choices: dict) -> dict: ...          # {"time", "error", "compile_s", "ops"}
+    def config(self) -> dict: ...                           # identifies the problem
+    def program(self) -> Any: ...                           # the traced Program being tuned
+    def baseline(self, name: str, spp: int = 1) -> dict: ...  # "plain" | "supersample"
+    def truth(self) -> np.ndarray: ...
+    def image(self, spec: dict) -> np.ndarray: ...          # {"plain": 1} | {"choices": ...} | {"spp": n}
+
+
+class UsageError(ValueError):
+    """Bad command-line input; the message says what is allowed."""
+
+
+# ---------------------------------------------------------------------------------------
+# baselines
+# ---------------------------------------------------------------------------------------
+def measure_baselines(fitness: Fitness, space: SearchSpace, executor: Executor,
+                      supersampling: Sequence[int] = SUPERSAMPLING) -> dict:
+    """Plain, Dorn / Gaussian / box everywhere, supersampling at ``supersampling`` spp,
+    all with the fitness's own time measure."""
+    jobs: dict[str, Any] = {"plain": executor.submit(fitness.baseline, "plain", 1)}
+    for r in UNIFORM_BASELINES:
+        jobs[r] = executor.submit(fitness, space.to_choices(space.uniform(r)))
+    ss = {n: executor.submit(fitness.baseline, "supersample", n) for n in supersampling}
+    out: dict[str, Any] = {}
+    for name, f in jobs.items():
+        out[name] = _result(f, name)
+        if name in UNIFORM_BASELINES:
+            out[name]["choices"] = space.to_choices(space.uniform(name))
+    out["supersample"] = [{"spp": n, **_result(f, f"supersampling {n} spp")} for n, f in ss.items()]
+    return out
+
+
+def _result(future, what: str) -> dict:
+    try:
+        r = dict(future.result())
+        ok = all(isinstance(r.get(k), (int, float)) and math.isfinite(r[k]) for k in ("time", "error"))
+        r["status"] = "ok" if ok else "failed"
+        return r
+    except Exception as e:  # noqa: BLE001 -- a failed baseline is reported, the run goes on
+        log.warning("baseline %s failed: %s: %s", what, type(e).__name__, e)
+        return {"status": "failed", "time": None, "error": None, "message": f"{type(e).__name__}: {e}"}
+
+
+# ---------------------------------------------------------------------------------------
+# outputs
+# ---------------------------------------------------------------------------------------
+def _point(r: Record, space: SearchSpace) -> dict:
+    return {"time": r.time, "error": r.error, "generation": r.generation,
+            **{k: v for k, v in r.info.items() if k != "message"},
+            "choices": space.to_choices(r.genome)}
+
+
+def write_outputs(out: Path, search: GeneticSearch, baselines: dict, config: dict,
+                  program_name: str, charts_too: bool = True) -> list[dict]:
+    """frontier.json, choices/*.json, failures.log (and chart*.png); returns the frontier."""
+    out = Path(out)
+    space = search.space
+    front = search.frontier()
+    cdir = out / "choices"
+    cdir.mkdir(parents=True, exist_ok=True)
+    for old in cdir.glob("*.json"):
+        old.unlink()
+    points = []
+    for k, r in enumerate(front):
+        p = _point(r, space)
+        name = f"choices/{k:03d}.json"
+        checkpoint.write_json(out / name, {
+            "shader": program_name, "parallax": config.get("parallax"),
+            "meta": {"time": r.time, "error": r.error, "geometry": config.get("geometry"),
+                     "tuned": {k2: config.get(k2) for k2 in ("shader", "geometry", "parallax",
+                                                               "width", "height")}},
+            **p["choices"]})
+        p["choices_file"] = name
+        points.append(p)
+    failed = [r for r in search.records if r.status != "ok"]
+    summary = {"config": config, "generations": search.generation, "evaluations": len(search.records),
+               "failed": len(failed), "elapsed_s": search.elapsed_s, "stopped": search.stopped,
+               "best_error_at_2x": search.best_error(2.0), "frontier": points, "baselines": baselines}
+    checkpoint.write_json(out / "frontier.json", summary)
+    if failed:
+        with open(out / "failures.log", "w") as f:
+            for r in failed:
+                f.write(json.dumps({"generation": r.generation, "message": r.info.get("message"),
+                                    "choices": space.to_choices(r.genome)}) + "\n")
+    if charts_too:
+        others = [{"time": r.time, "error": r.error, **r.info} for r in search.records if r.status == "ok"]
+        title = _title(config)
+        charts.time_error_chart(out / "chart.png", {"tuned frontier": points}, baselines, title=title,
+                                others=others)
+        charts.cost_chart(out / "chart_cost.png", points, others, baselines, title=title)
+    return points
+
+
+def _title(config: dict) -> str:
+    return (f"{config.get('shader')} on {config.get('geometry')}, parallax {config.get('parallax')}"
+            f" ({config.get('width')}x{config.get('height')})")
+
+
+def pick_at(points: Sequence[dict], max_time: float = 2.0) -> dict | None:
+    """The lowest-error point with time <= max_time, else the fastest."""
+    ok = [p for p in points if p.get("time") is not None and p.get("error") is not None]
+    under = [p for p in ok if p["time"] <= max_time]
+    if under:
+        return min(under, key=lambda p: p["error"])
+    return min(ok, key=lambda p: p["time"]) if ok else None
+
+
+def write_images(out: Path, fitness: Fitness, points: Sequence[dict], baselines: dict, config: dict) -> Path | None:
+    """images.png: ground truth, no AA, frontier program at ~2x time, Dorn, supersampling
+    at the time closest to that program's."""
+    pick = pick_at(points)
+    if pick is None:
+        return None
+    truth = fitness.truth()
+    panels = []
+
+    def add(label, spec, res):
+        if res and res.get("status", "ok") == "ok" and res.get("time") is not None:
+            panels.append((label, fitness.image(spec), res["error"], res["time"]))
+
+    add("no antialiasing", {"plain": 1}, baselines.get("plain"))
+    add("tuned frontier", {"choices": pick["choices"]}, pick)
+    dorn = baselines.get("dorn")
+    if dorn and dorn.get("status") == "ok":
+        add("Dorn et al. everywhere", {"choices": dorn.get("choices")}, dorn)
+    ss = [p for p in baselines.get("supersample", []) if p.get("status") == "ok"]
+    if ss:
+        s = min(ss, key=lambda p: abs(math.log(p["time"] / pick["time"])))
+        add(f"supersampling {s['spp']} spp", {"spp": s["spp"]}, s)
+    return charts.images_figure(Path(out) / "images.png", truth, panels, title=_title(config))
+
+
+# ---------------------------------------------------------------------------------------
+# tune
+# ---------------------------------------------------------------------------------------
+def tune(fitness: Fitness, out: Path, search_config: SearchConfig, resume: bool = False,
+         executor: Executor | None = None, progress: bool = True, images: bool = True,
+         exclude_rhos: Sequence[str] = ("sampled",), max_generations: int | None = None,
+         samples: Sequence[int] | None = None, mc_budget: float | None = 2.0) -> dict:
+    """Run (or resume) one tuning; write the output folder; return frontier.json's content.
+
+    ``exclude_rhos``: rho rules kept out of the genome (``sampled`` needs a calibration pass);
+    ``samples``: the mc sample counts (default ``mb.MC_SAMPLES``); ``mc_budget``: the most mc
+    samples per gene on average (see :class:`SearchSpace`; None: unlimited); ``max_generations``: stop
+    after this many more generations (the checkpoint stays resumable).
+
+    Raises:
+        checkpoint.CheckpointMismatch: ``out`` holds another configuration's checkpoint.
+        UsageError: ``out`` holds this configuration's checkpoint and ``resume`` is False.
+    """
+    out = Path(out)
+    executor = executor or InlineExecutor()
+    program = fitness.program()
+    from mi_bandlimit import MC_SAMPLES
+    space = SearchSpace.from_program(program, samples or MC_SAMPLES, exclude_rhos=exclude_rhos,
+                                     mc_budget=mc_budget)
+    config = {**fitness.config(), "seed": search_config.seed, "population": search_config.population,
+              "elitism": search_config.elitism, "crossover": search_config.crossover,
+              "initial_crossover": search_config.initial_crossover, "tournament": search_config.tournament,
+              "exclude_rhos": list(exclude_rhos), "samples": list(space.samples), "mc_budget": mc_budget,
+              "genome": space.describe()}
+    search = GeneticSearch(space, fitness, search_config, executor=executor, progress=progress)
+    saved = checkpoint.load(out)
+    baselines: dict = {}
+    if saved is not None:
+        checkpoint.check_config(saved["config"], config, out)
+        if not resume:
+            raise UsageError(f"{out} already holds a checkpoint of this configuration "
+                             f"({len(saved['search']['populations'])} generation(s)); pass --resume "
+                             "to continue it, or choose another --out folder")
+        search.load_state(saved["search"])
+        baselines = saved.get("baselines") or {}
+        log.info("resuming %s after generation %d (%d evaluations)", out, search.generation, len(search.records))
+    out.mkdir(parents=True, exist_ok=True)
+    if not baselines:
+        t0 = _time.perf_counter()
+        baselines = measure_baselines(fitness, space, executor)
+        baselines["elapsed_s"] = _time.perf_counter() - t0
+        checkpoint.save(out, config, search.state(), baselines)
+
+    def on_generation(s: GeneticSearch) -> None:
+        checkpoint.save(out, config, s.state(), baselines)
+        write_outputs(out, s, baselines, config, program.name, charts_too=False)
+
+    search.on_generation = on_generation
+    search.run(max_generations=max_generations)
+    checkpoint.save(out, config, search.state(), baselines)
+    points = write_outputs(out, search, baselines, config, program.name)
+    if images:
+        write_images(out, fitness, points, baselines, config)
+    return json.loads((out / "frontier.json").read_text())
+
+
+# ---------------------------------------------------------------------------------------
+# transfer and comparison
+# ---------------------------------------------------------------------------------------
+def load_run(folder: Path) -> dict:
+    """frontier.json of a finished (or partial) run, with a clear error if missing."""
+    path = Path(folder) / "frontier.json"
+    if not path.exists():
+        raise UsageError(f"{folder} holds no tuning result (no frontier.json); run `python -m tuning tune` first")
+    return json.loads(path.read_text())
+
+
+def transfer(fitness: Fitness, source: Path, out: Path, against: Path | None = None,
+             executor: Executor | None = None, images: bool = True) -> dict:
+    """Re-render the frontier programs of ``source`` with ``fitness`` (another geometry);
+    chart them against ``against`` (that geometry's own tuning) if given (supplement Fig. 9)."""
+    executor = executor or InlineExecutor()
+    src = load_run(source)
+    program = fitness.program()
+    from mi_bandlimit import MC_SAMPLES
+    space = SearchSpace.from_program(program, src["config"].get("samples") or MC_SAMPLES,
+                                     exclude_rhos=src["config"].get("exclude_rhos", ()))
+    if space.describe() != src["config"].get("genome"):
+        raise UsageError(f"the program tuned in {source} ({src['config'].get('shader')}, parallax "
+                         f"{src['config'].get('parallax')}) does not match this one: transfer needs the same "
+                         "shader and parallax")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    baselines = measure_baselines(fitness, space, executor)
+    futures = [executor.submit(fitness, p["choices"]) for p in src["frontier"]]
+    points = []
+    for p, f in zip(src["frontier"], futures):
+        r = _result(f, "transferred program")
+        points.append({**{k: v for k, v in r.items()}, "choices": p["choices"],
+                       "source": {"time": p["time"], "error": p["error"]}})
+    ok = [p for p in points if p["status"] == "ok"]
+    objs = [(p["time"], p["error"]) for p in ok]
+    for p in ok:
+        p["non_dominated"] = not is_dominated((p["time"], p["error"]), objs)
+    cdir = out / "choices"
+    cdir.mkdir(exist_ok=True)
+    for old in cdir.glob("*.json"):
+        old.unlink()
+    for k, p in enumerate(points):
+        p["choices_file"] = f"choices/{k:03d}.json"
+        checkpoint.write_json(out / p["choices_file"], {"shader": program.name, "parallax": fitness.config().get("parallax"),
+                                                        "meta": {"time": p.get("time"), "error": p.get("error"),
+                                                                 "transferred_from": str(source)},
+                                                        **p["choices"]})
+    config = {**fitness.config(), "transferred_from": src["config"]}
+    result = {"config": config, "frontier": points, "baselines": baselines}
+    fronts = {f"transferred from {src['config'].get('geometry')}": ok}
+    if against is not None:
+        own = load_run(against)
+        fronts[f"tuned on {own['config'].get('geometry')}"] = own["frontier"]
+        result["against"] = {"folder": str(against), "frontier": own["frontier"]}
+    checkpoint.write_json(out / "frontier.json", result)
+    charts.time_error_chart(out / "chart.png", fronts, baselines, title="geometry transfer: " + _title(fitness.config()))
+    if images and ok:
+        write_images(out, fitness, ok, baselines, fitness.config())
+    return result
+
+
+def compare(runs: Sequence[Path], labels: Sequence[str] | None, out: Path) -> Path:
+    """One chart with the frontiers of several runs of the same configuration (e.g. short vs
+    full tuning, supplement Fig. 8); baselines from the first run."""
+    data = [load_run(r) for r in runs]
+    labels = list(labels or [Path(r).name for r in runs])
+    if len(labels) != len(data):
+        raise UsageError(f"--labels gives {len(labels)} labels for {len(data)} runs")
+    keys = ("shader", "geometry", "parallax", "width", "height")
+    c0 = {k: data[0]["config"].get(k) for k in keys}
+    for r, d in zip(runs, data):
+        c = {k: d["config"].get(k) for k in keys}
+        if c != c0:
+            log.warning("%s tunes %s, not %s: the chart mixes configurations", r, c, c0)
+    fronts = {f"{lab} ({d['generations']} gen, {d['evaluations']} evals, {d['elapsed_s'] / 60:.1f} min)": d["frontier"]
+              for lab, d in zip(labels, data)}
+    return charts.time_error_chart(Path(out), fronts, data[0]["baselines"], title=_title(data[0]["config"]))

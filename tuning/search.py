@@ -1,0 +1,608 @@
+"""Genetic search over per-node rule choices, ranked on a (time, error) Pareto frontier.
+
+This module owns the *search only* (Yang & Barnes 2018, section 7 and PAPER.md "Tuner");
+what a candidate costs and how wrong it is comes from an injected ``fitness``: any
+picklable callable ``fitness(choices) -> {"time": float, "error": float, ...}`` taking
+the choice dict :func:`mi_bandlimit.smooth` accepts (see :meth:`SearchSpace.to_choices`).
+
+Genome: one gene ``(rule, rho, samples)`` per approximable node of the traced program,
+in ``program.approximable()`` order; ``samples`` only matters for the Monte Carlo rule
+and is canonicalised otherwise, so equal programs are equal genomes.
+
+Per generation (population ``P``):
+
+* generation 0: one all-same individual per rule (none, gaussian, dorn, box, tent, mc at
+  every sample count; a node lacking the rule falls back to one it allows), then two-point
+  crossovers of random pairs of those until ``P``;
+* later: ``25%`` elites by Pareto rank over *everything evaluated so far* (ties in the last
+  front broken by crowding distance in log space), ``20%`` two-point crossover of two
+  tournament winners (size 4), ``20%`` crossover of a winner with an initial individual,
+  the rest mutation of a winner: 1, 2 or 4 consecutive genes redrawn, or one choice set on
+  a whole subtree (the approximable nodes feeding a node, itself included).
+
+No genome is evaluated twice. A candidate whose fitness raises or returns a non-finite
+objective is recorded as failed (rank last) and the search goes on. Each generation's
+randomness comes from ``random.Random(f"{seed}:{generation}")``, so the same seed and the
+same fitness values give the same genomes, and a resumed search continues exactly where
+a finished generation left it (the checkpoint holds every record).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import random
+import time as _time
+from concurrent.futures import Executor, Future
+from dataclasses import asdict, dataclass, field
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+log = logging.getLogger("tuning")
+
+Gene = tuple[str, str, int]
+Genome = tuple[Gene, ...]
+
+#: Rules of the all-same initial individuals, in order (mc is added once per sample count).
+INITIAL_RULES = ("none", "gaussian", "dorn", "box", "tent")
+#: Per node, the rule used when a node does not allow the one asked for.
+FALLBACK = ("gaussian", "box", "tent", "dorn", "mc", "none")
+DEFAULT_SAMPLES = (2, 4, 8, 16, 32)
+CANONICAL_SAMPLES = 8
+
+
+# ---------------------------------------------------------------------------------------
+# the search space
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class GeneSpec:
+    """What one approximable node allows (mirrors ``mi_bandlimit.ir.NodeChoices``)."""
+
+    id: str
+    op: str
+    rules: tuple[str, ...]
+    rhos: tuple[str, ...]
+
+
+class SearchSpace:
+    """The genome layout: one :class:`GeneSpec` per gene plus the subtree of each gene.
+
+    Args:
+        genes: the approximable nodes, in genome order (objects with ``id``, ``op``,
+            ``rules``, ``rhos``; ``program.approximable()`` gives them).
+        subtrees: for gene ``i``, the gene indices of the approximable nodes feeding it
+            (itself included). Default: each gene alone.
+        samples: the Monte Carlo sample counts (``mi_bandlimit.MC_SAMPLES``).
+        exclude_rhos: rho rules left out of the search (``"sampled"`` needs a calibration
+            pass that the render fitness does not run; see :mod:`tuning.fitness`).
+        mc_budget: the most Monte Carlo samples per gene on average a genome may use
+            (``sum of samples over mc genes <= mc_budget * len(genes)``); None: no limit.
+            The mc rule costs ~170 kernel ops per sample per node and LLVM's compile time
+            grows faster than linearly (bricks, all-mc32: 325k ops, ~100 s to compile), so
+            an unbounded search spends its time compiling programs that supersampling beats.
+    """
+
+    def __init__(self, genes: Sequence[Any], subtrees: Sequence[Sequence[int]] | None = None,
+                 samples: Sequence[int] = DEFAULT_SAMPLES, exclude_rhos: Sequence[str] = (),
+                 mc_budget: float | None = None) -> None:
+        self.genes = []
+        for g in genes:
+            rhos = tuple(r for r in g.rhos if r not in exclude_rhos) or ("zero",)
+            self.genes.append(GeneSpec(g.id, g.op, tuple(g.rules), rhos))
+        if not self.genes:
+            raise ValueError("the program has no approximable node: there is nothing to tune")
+        for g in self.genes:
+            if not g.rules or not g.rhos:
+                raise ValueError(f"node {g.id} ({g.op}) allows no rule or no rho rule")
+        self.mc_budget = None if mc_budget is None else float(mc_budget)
+        self.samples = tuple(int(s) for s in samples)
+        if not self.samples:
+            raise ValueError("samples must list at least one Monte Carlo sample count")
+        n = len(self.genes)
+        self.subtrees = [tuple(sorted(set(s))) for s in subtrees] if subtrees else [(i,) for i in range(n)]
+        if len(self.subtrees) != n or any(not 0 <= j < n for s in self.subtrees for j in s):
+            raise ValueError("subtrees must give one list of gene indices per gene")
+
+    @classmethod
+    def from_program(cls, program: Any, samples: Sequence[int] = DEFAULT_SAMPLES,
+                     exclude_rhos: Sequence[str] = (), mc_budget: float | None = None) -> "SearchSpace":
+        """Genes from ``program.approximable()``; subtrees by walking ``program.nodes[i].args``."""
+        genes = list(program.approximable())
+        index = {int(g.id[1:]): k for k, g in enumerate(genes)}
+        memo: dict[int, frozenset] = {}
+
+        def feeding(i: int) -> frozenset:          # approximable genes in the cone of node i
+            if i not in memo:
+                acc = set()
+                for a in program.nodes[i].args:
+                    acc |= feeding(a)
+                if i in index:
+                    acc.add(index[i])
+                memo[i] = frozenset(acc)
+            return memo[i]
+
+        subtrees = [sorted(feeding(int(g.id[1:]))) for g in genes]
+        return cls(genes, subtrees, samples, exclude_rhos, mc_budget)
+
+    def __len__(self) -> int:
+        return len(self.genes)
+
+    def describe(self) -> list[list[str]]:
+        """``[[id, op], ...]``: identifies the layout in a checkpoint."""
+        return [[g.id, g.op] for g in self.genes]
+
+    # genes ------------------------------------------------------------------------------
+    def canonical(self, i: int, rule: str, rho: str, samples: int) -> Gene:
+        """A valid gene for node ``i`` close to (rule, rho, samples): rule and rho fall back
+        to allowed ones; samples is kept only where it matters (the mc rule)."""
+        spec = self.genes[i]
+        if rule not in spec.rules:
+            rule = next((r for r in FALLBACK if r in spec.rules), spec.rules[0])
+        if rho not in spec.rhos:
+            rho = "zero" if "zero" in spec.rhos else spec.rhos[0]
+        if rule == "mc":
+            samples = int(samples) if int(samples) in self.samples else min(
+                self.samples, key=lambda s: abs(s - int(samples)))
+        else:
+            samples = CANONICAL_SAMPLES
+        return (rule, rho, samples)
+
+    def uniform(self, rule: str, rho: str = "zero", samples: int = CANONICAL_SAMPLES) -> Genome:
+        """The all-same genome: every node takes ``rule`` (or its fallback)."""
+        return tuple(self.canonical(i, rule, rho, samples) for i in range(len(self)))
+
+    def random_gene(self, i: int, rng: random.Random) -> Gene:
+        spec = self.genes[i]
+        return self.canonical(i, rng.choice(spec.rules), rng.choice(spec.rhos), rng.choice(self.samples))
+
+    def mc_work(self, genome: Genome) -> int:
+        """Total Monte Carlo samples of a genome (sum over its mc genes)."""
+        return sum(g[2] for g in genome if g[0] == "mc")
+
+    def feasible(self, genome: Genome) -> bool:
+        """Within the mc budget (always True without one)."""
+        return self.mc_budget is None or self.mc_work(genome) <= self.mc_budget * len(self.genes)
+
+    def initial(self) -> list[Genome]:
+        """The all-same individuals (duplicates, from fallbacks, and those over the mc budget
+        removed), in a fixed order."""
+        out: list[Genome] = []
+        for r in INITIAL_RULES:
+            out.append(self.uniform(r))
+        for s in self.samples:
+            out.append(self.uniform("mc", "zero", s))
+        return [g for g in dict.fromkeys(out) if self.feasible(g)]
+
+    def validate(self, genome: Sequence[Sequence]) -> Genome:
+        """Check a genome (from a checkpoint) against the layout; return it as tuples."""
+        if len(genome) != len(self):
+            raise ValueError(f"genome has {len(genome)} genes, the program has {len(self)} approximable nodes")
+        out = []
+        for i, gene in enumerate(genome):
+            rule, rho, samples = gene
+            spec = self.genes[i]
+            if rule not in spec.rules or rho not in spec.rhos:
+                raise ValueError(f"gene {spec.id} ({spec.op}) = {gene}: allowed rules {spec.rules}, rhos {spec.rhos}")
+            out.append(self.canonical(i, rule, rho, samples))
+        return tuple(out)
+
+    # choice files -----------------------------------------------------------------------
+    def to_choices(self, genome: Genome) -> dict:
+        """The choice dict of ``mb.smooth(..., choices=...)`` for a genome.
+
+        The most common gene becomes ``default``; ``nodes`` lists the others by node id::
+
+            {"default": {"rule": "gaussian", "rho": "zero", "samples": 8},
+             "nodes": {"n12": {"rule": "dorn", "rho": "affine", "samples": 4}}}
+        """
+        counts: dict[Gene, int] = {}
+        for g in genome:
+            counts[g] = counts.get(g, 0) + 1
+        default = max(counts, key=lambda g: (counts[g], g == genome[0]))
+        nodes = {self.genes[i].id: _gene_dict(g) for i, g in enumerate(genome) if g != default}
+        return {"default": _gene_dict(default), "nodes": nodes}
+
+    def from_choices(self, choices: dict) -> Genome:
+        """Inverse of :meth:`to_choices` (nodes not listed take the default)."""
+        d = choices.get("default", {})
+        base = (d.get("rule", "gaussian"), d.get("rho", "zero"), int(d.get("samples", CANONICAL_SAMPLES)))
+        nodes = choices.get("nodes", {})
+        unknown = set(nodes) - {g.id for g in self.genes}
+        if unknown:
+            raise ValueError(f"choices name nodes {sorted(unknown)} that are not approximable nodes of this program")
+        out = []
+        for i, spec in enumerate(self.genes):
+            n = nodes.get(spec.id)
+            gene = base if n is None else (n.get("rule", base[0]), n.get("rho", base[1]),
+                                           int(n.get("samples", base[2])))
+            out.append(self.canonical(i, *gene))
+        return tuple(out)
+
+
+def _gene_dict(g: Gene) -> dict:
+    return {"rule": g[0], "rho": g[1], "samples": int(g[2])}
+
+
+# ---------------------------------------------------------------------------------------
+# genetic operators (pure functions of the rng)
+# ---------------------------------------------------------------------------------------
+def two_point_crossover(a: Genome, b: Genome, rng: random.Random) -> Genome:
+    """``a[:i] + b[i:j] + a[j:]`` for random cut points ``0 <= i < j <= len``."""
+    n = len(a)
+    if n < 2:
+        return b if rng.random() < 0.5 else a
+    i, j = sorted(rng.sample(range(n + 1), 2))
+    return a[:i] + b[i:j] + a[j:]
+
+
+def mutate(genome: Genome, space: SearchSpace, rng: random.Random) -> Genome:
+    """Redraw 1, 2 or 4 consecutive genes, or set one choice on a whole subtree (1 in 4)."""
+    n = len(genome)
+    g = list(genome)
+    kind = rng.randrange(4)
+    if kind < 3:
+        width = min((1, 2, 4)[kind], n)
+        start = rng.randrange(n - width + 1)
+        for i in range(start, start + width):
+            g[i] = space.random_gene(i, rng)
+    else:
+        root = rng.randrange(n)
+        rule, rho, samples = space.random_gene(root, rng)
+        for i in space.subtrees[root]:
+            g[i] = space.canonical(i, rule, rho, samples)
+    return tuple(g)
+
+
+# ---------------------------------------------------------------------------------------
+# ranking
+# ---------------------------------------------------------------------------------------
+def pareto_ranks(objectives: np.ndarray) -> np.ndarray:
+    """Pareto rank (0 = non-dominated) of each row of an ``(n, 2)`` array (minimised).
+
+    Rows with a non-finite objective (failed candidates) get rank ``n`` (last).
+    We use pymoo's ``NonDominatedSorting`` rather than our own loop: it is a maintained,
+    tested implementation (Deb et al.'s fast sort and faster variants) that treats equal
+    points correctly (neither dominates), and the archive grows to ~800 points in a full
+    run where an O(n^2) Python sort would start to show. The rest of NSGA-II's machinery
+    (pymoo's operators work on real/integer vectors, its survival on one population) does
+    not fit a categorical genome ranked over an archive, so it is written here.
+    """
+    from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
+
+    F = np.asarray(objectives, dtype=float).reshape(-1, 2)
+    ranks = np.full(len(F), len(F), dtype=int)
+    ok = np.flatnonzero(np.isfinite(F).all(axis=1))
+    if len(ok):
+        fronts = NonDominatedSorting().do(F[ok])
+        for r, front in enumerate(fronts):
+            ranks[ok[front]] = r
+    return ranks
+
+
+def crowding(objectives: np.ndarray) -> np.ndarray:
+    """Crowding distance (pymoo's) of points of one front, in log(time), log(error)."""
+    from pymoo.operators.survival.rank_and_crowding.metrics import calc_crowding_distance
+
+    F = np.log(np.maximum(np.asarray(objectives, dtype=float).reshape(-1, 2), 1e-12))
+    if len(F) <= 2:
+        return np.full(len(F), np.inf)
+    return calc_crowding_distance(F)
+
+
+def is_dominated(p: Sequence[float], others: Iterable[Sequence[float]]) -> bool:
+    """True if some point of ``others`` is <= ``p`` in both objectives and < in one."""
+    return any(o[0] <= p[0] and o[1] <= p[1] and (o[0] < p[0] or o[1] < p[1]) for o in others)
+
+
+# ---------------------------------------------------------------------------------------
+# records and configuration
+# ---------------------------------------------------------------------------------------
+@dataclass
+class Record:
+    """One evaluated genome."""
+
+    genome: Genome
+    generation: int
+    time: float
+    error: float
+    status: str = "ok"                 # "ok" | "failed"
+    info: dict = field(default_factory=dict)   # compile_s, ops, message, ...
+
+    @property
+    def objectives(self) -> tuple[float, float]:
+        return (self.time, self.error) if self.status == "ok" else (math.inf, math.inf)
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["genome"] = [list(g) for g in self.genome]
+        for k in ("time", "error"):
+            if not math.isfinite(d[k]):
+                d[k] = None
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict, space: SearchSpace) -> "Record":
+        def num(x):
+            return math.inf if x is None else float(x)
+        return cls(space.validate(d["genome"]), int(d["generation"]), num(d["time"]),
+                   num(d["error"]), d.get("status", "ok"), dict(d.get("info", {})))
+
+
+@dataclass
+class SearchConfig:
+    """Parameters of the genetic search (PAPER.md "Tuner"; defaults are the full tuning)."""
+
+    population: int = 40
+    generations: int = 20
+    seed: int = 0
+    elitism: float = 0.25
+    crossover: float = 0.20
+    initial_crossover: float = 0.20
+    tournament: int = 4
+    minutes: float | None = None       # stop after the generation that passes this budget
+
+    def check(self) -> None:
+        if self.population < 2:
+            raise ValueError(f"population must be at least 2, got {self.population}")
+        if self.generations < 1:
+            raise ValueError(f"generations must be at least 1, got {self.generations}")
+        if not (0 <= self.elitism < 1 and 0 <= self.crossover and 0 <= self.initial_crossover
+                and self.elitism + self.crossover + self.initial_crossover <= 1):
+            raise ValueError("elitism, crossover and initial_crossover must be fractions summing to <= 1")
+        if self.tournament < 1:
+            raise ValueError(f"tournament size must be >= 1, got {self.tournament}")
+        if self.minutes is not None and self.minutes <= 0:
+            raise ValueError(f"minutes must be positive, got {self.minutes}")
+
+    def counts(self) -> tuple[int, int, int, int]:
+        """(elites, crossovers, initial crossovers, mutations) per generation."""
+        P = self.population
+        e = max(1, round(self.elitism * P))
+        c = round(self.crossover * P)
+        ic = round(self.initial_crossover * P)
+        return e, c, ic, max(0, P - e - c - ic)
+
+
+class InlineExecutor(Executor):
+    """A concurrent.futures Executor that runs each call at once, in this process.
+
+    The default: render timings must not compete with each other for the 2 cores.
+    """
+
+    def submit(self, fn: Callable, /, *args: Any, **kwargs: Any) -> Future:
+        f: Future = Future()
+        try:
+            f.set_result(fn(*args, **kwargs))
+        except BaseException as e:  # noqa: BLE001 -- delivered through the future
+            if isinstance(e, (KeyboardInterrupt, SystemExit)):
+                raise
+            f.set_exception(e)
+        return f
+
+
+# ---------------------------------------------------------------------------------------
+# the search
+# ---------------------------------------------------------------------------------------
+class GeneticSearch:
+    """Runs the genetic search; state is ``records`` (the archive) and ``populations``.
+
+    Args:
+        space: the genome layout.
+        fitness: picklable ``fitness(choices: dict) -> {"time", "error", ...}``.
+        config: search parameters.
+        executor: where candidates are evaluated (default :class:`InlineExecutor`).
+        on_generation: called as ``on_generation(search)`` after every finished generation
+            (the checkpoint writer).
+        progress: show a tqdm bar.
+    """
+
+    def __init__(self, space: SearchSpace, fitness: Callable[[dict], dict],
+                 config: SearchConfig | None = None, executor: Executor | None = None,
+                 on_generation: Callable[["GeneticSearch"], None] | None = None,
+                 progress: bool = False) -> None:
+        self.space = space
+        self.fitness = fitness
+        self.config = config or SearchConfig()
+        self.config.check()
+        self.executor = executor or InlineExecutor()
+        self.on_generation = on_generation
+        self.progress = progress
+        self.records: list[Record] = []
+        self.populations: list[list[int]] = []      # record indices of each generation
+        self.elapsed_s = 0.0
+        self.stopped = ""                          # why the search stopped
+
+    # state -------------------------------------------------------------------------------
+    @property
+    def generation(self) -> int:
+        """Number of finished generations."""
+        return len(self.populations)
+
+    def state(self) -> dict:
+        """JSON-ready search state (see :mod:`tuning.checkpoint`)."""
+        return {"records": [r.to_json() for r in self.records], "populations": self.populations,
+                "elapsed_s": self.elapsed_s}
+
+    def load_state(self, state: dict) -> None:
+        self.records = [Record.from_json(d, self.space) for d in state["records"]]
+        self.populations = [list(map(int, p)) for p in state["populations"]]
+        self.elapsed_s = float(state.get("elapsed_s", 0.0))
+        n = len(self.records)
+        if any(not 0 <= i < n for p in self.populations for i in p):
+            raise ValueError("checkpoint populations refer to records that are not there")
+        # records past the last finished generation (a killed run) are dropped
+        last = max((i for p in self.populations for i in p), default=-1)
+        self.records = self.records[:last + 1]
+
+    def ranks(self) -> np.ndarray:
+        return pareto_ranks(np.array([r.objectives for r in self.records], dtype=float))
+
+    def frontier(self) -> list[Record]:
+        """Non-dominated successful records over everything evaluated, by time."""
+        if not self.records:
+            return []
+        ranks = self.ranks()
+        front = [r for r, k in zip(self.records, ranks) if k == 0 and r.status == "ok"]
+        return sorted(front, key=lambda r: (r.time, r.error))
+
+    def best_error(self, max_time: float = 2.0) -> float:
+        errs = [r.error for r in self.records if r.status == "ok" and r.time <= max_time]
+        return min(errs) if errs else math.inf
+
+    # breeding ----------------------------------------------------------------------------
+    def _rng(self, generation: int) -> random.Random:
+        return random.Random(f"tuning:{self.config.seed}:{generation}")
+
+    def _elites(self, ranks: np.ndarray, k: int) -> list[int]:
+        ok = [i for i, r in enumerate(self.records) if r.status == "ok"]
+        chosen: list[int] = []
+        for rank in sorted({int(ranks[i]) for i in ok}):
+            front = [i for i in ok if ranks[i] == rank]
+            if len(chosen) + len(front) <= k:
+                chosen += front
+            else:
+                cd = crowding(np.array([self.records[i].objectives for i in front]))
+                order = sorted(range(len(front)), key=lambda j: (-cd[j], front[j]))
+                chosen += [front[j] for j in order[:k - len(chosen)]]
+            if len(chosen) >= k:
+                break
+        return chosen
+
+    def _tournament(self, pool: list[int], ranks: np.ndarray, rng: random.Random) -> Genome:
+        entrants = [rng.choice(pool) for _ in range(self.config.tournament)]
+        best = min(entrants, key=lambda i: (ranks[i], self.records[i].error, i))
+        return self.records[best].genome
+
+    def breed(self, generation: int) -> tuple[list[int], list[Genome]]:
+        """Elites (record indices) and the new genomes of ``generation``."""
+        rng = self._rng(generation)
+        space = self.space
+        seen = {r.genome for r in self.records}
+        new: list[Genome] = []
+
+        def fresh(g: Genome) -> bool:
+            if g in seen or not space.feasible(g):
+                return False
+            seen.add(g)
+            new.append(g)
+            return True
+
+        def add(make: Callable[[], Genome], tries: int = 60) -> None:
+            for _ in range(tries):
+                if fresh(make()):
+                    return
+            # the operator keeps producing known genomes: fall back to a fresh mutation chain
+            g = make()
+            for _ in range(tries):
+                g = mutate(g, space, rng)
+                if fresh(g):
+                    return
+
+        initial = space.initial()
+        if generation == 0:
+            for g in initial:
+                add(lambda g=g: g, tries=1)
+            while len(new) < self.config.population and len(initial) >= 2:
+                before = len(new)
+                add(lambda: two_point_crossover(*rng.sample(initial, 2), rng))
+                if len(new) == before:
+                    break
+            return [], new
+
+        ranks = self.ranks()
+        e, c, ic, m = self.config.counts()
+        elites = self._elites(ranks, e)
+        pool = [i for i in self.populations[-1] if self.records[i].status == "ok"] or elites \
+            or list(range(len(self.records)))
+        for _ in range(c):
+            add(lambda: two_point_crossover(self._tournament(pool, ranks, rng),
+                                            self._tournament(pool, ranks, rng), rng))
+        for _ in range(ic):
+            add(lambda: two_point_crossover(self._tournament(pool, ranks, rng), rng.choice(initial), rng))
+        for _ in range(m):
+            add(lambda: mutate(self._tournament(pool, ranks, rng), space, rng))
+        return elites, new
+
+    # evaluation --------------------------------------------------------------------------
+    def _evaluate(self, genomes: list[Genome], generation: int, bar: Any) -> list[int]:
+        futures = [self.executor.submit(self.fitness, self.space.to_choices(g)) for g in genomes]
+        out = []
+        for g, f in zip(genomes, futures):
+            rec = _score(g, generation, f)
+            if rec.status != "ok":
+                log.warning("candidate failed (generation %d): %s -- %s", generation,
+                            self.space.to_choices(g), rec.info.get("message"))
+            self.records.append(rec)
+            out.append(len(self.records) - 1)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(self._postfix(generation), refresh=False)
+        return out
+
+    def _postfix(self, generation: int) -> str:
+        best = self.best_error(2.0)
+        return (f"gen {generation + 1}/{self.config.generations} evals {len(self.records)} "
+                f"best@2x {best:.4g} frontier {len(self.frontier())}")
+
+    def run(self, max_generations: int | None = None) -> "GeneticSearch":
+        """Run (or continue) until ``config.generations`` generations are finished, the
+        minutes budget is spent, or ``max_generations`` more generations have run."""
+        cfg = self.config
+        start = _time.perf_counter()
+        base_elapsed = self.elapsed_s
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+            e, c, ic, m = cfg.counts()
+            per = c + ic + m
+            first = max(cfg.population, len(self.space.initial()))
+            total = first + per * (cfg.generations - 1)
+            bar = tqdm(total=total, initial=min(len(self.records), total), unit="eval",
+                       desc="tuning", dynamic_ncols=True)
+        ran = 0
+        try:
+            while self.generation < cfg.generations:
+                if max_generations is not None and ran >= max_generations:
+                    self.stopped = "max_generations"
+                    break
+                if cfg.minutes is not None and self.elapsed_s >= 60 * cfg.minutes:
+                    self.stopped = "minutes"
+                    break
+                gen = self.generation
+                elites, genomes = self.breed(gen)
+                if not genomes and gen > 0:
+                    log.info("no new genome could be bred: the search space is exhausted")
+                    self.stopped = "exhausted"
+                    break
+                fresh = self._evaluate(genomes, gen, bar)
+                self.populations.append(elites + fresh)
+                self.elapsed_s = base_elapsed + _time.perf_counter() - start
+                ran += 1
+                if self.on_generation is not None:
+                    self.on_generation(self)
+            else:
+                self.stopped = "generations"
+        finally:
+            if bar is not None:
+                bar.close()
+        return self
+
+
+def _score(genome: Genome, generation: int, future: Future) -> Record:
+    """A finished future -> Record; exceptions and non-finite objectives are 'failed'."""
+    try:
+        res = future.result()
+    except Exception as e:  # noqa: BLE001 -- a failing candidate must not stop the search
+        return Record(genome, generation, math.inf, math.inf, "failed",
+                      {"message": f"{type(e).__name__}: {e}"})
+    try:
+        t, err = float(res["time"]), float(res["error"])
+    except (KeyError, TypeError, ValueError) as e:
+        return Record(genome, generation, math.inf, math.inf, "failed",
+                      {"message": f"fitness returned {res!r}: needs numeric 'time' and 'error' ({e})"})
+    info = {k: v for k, v in res.items() if k not in ("time", "error")}
+    if not (math.isfinite(t) and math.isfinite(err)) or t <= 0 or err < 0:
+        info["message"] = f"non-finite or invalid objectives: time={t}, error={err}"
+        return Record(genome, generation, math.inf, math.inf, "failed", info)
+    return Record(genome, generation, t, err, "ok", info)
