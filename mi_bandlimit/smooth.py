@@ -440,7 +440,15 @@ class _Interpreter:
         return g
 
     def covariance(self, i: int, node, choice: Choice, a: RV, b: RV):
-        if choice.rho == "zero" or a.exact or b.exact:
+        if a.exact or b.exact:
+            return 0.0
+        na_, nb_ = (self.prog.nodes[j] for j in node.args[:2])
+        if na_.op == "input" and nb_.op == "input":
+            # two program inputs: their covariance is known exactly, (F F^T)_ab, whatever the rule
+            ra = self.factor[self.prog.inputs.index(na_.name)]
+            rb = self.factor[self.prog.inputs.index(nb_.name)]
+            return sum(x * y for x, y in zip(ra, rb))
+        if choice.rho == "zero":
             return 0.0
         sab = std(a.var) * std(b.var)
         if choice.rho == "sampled":

@@ -80,11 +80,16 @@ def test_correlated_inputs_sum_difference_product(suv):
     np.testing.assert_allclose(m, mu32 * mv32 + suv, rtol=1e-5, atol=1e-6)
     want = mu32 ** 2 * svv + mv32 ** 2 * suu + 2 * mu32 * mv32 * suv + suu * svv + suv ** 2
     np.testing.assert_allclose(v, want, rtol=1e-5, atol=1e-7)
-    # rho = zero ignores the input covariance between the operands
+    # two raw inputs: their covariance is known exactly, so even rho = zero uses it
     m, v = _sv(lambda u, w: u + w, "zero", [mu, mv], cov=cov)
-    np.testing.assert_allclose(v, suu + svv, rtol=1e-5)
+    np.testing.assert_allclose(v, suu + svv + 2 * suv, rtol=1e-5)
     m, v = _sv(lambda u, w: u * w, "zero", [mu, mv], cov=cov)
-    np.testing.assert_allclose(m, mu32 * mv32, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(m, mu32 * mv32 + suv, rtol=1e-5, atol=1e-6)
+    # derived operands: rho = zero ignores their correlation, affine recovers it
+    m, v = _sv(lambda u, w: (2.0 * u) + (3.0 * w), "zero", [mu, mv], cov=cov)
+    np.testing.assert_allclose(v, 4 * suu + 9 * svv, rtol=1e-5)
+    m, v = _sv(lambda u, w: (2.0 * u) + (3.0 * w), "affine", [mu, mv], cov=cov)
+    np.testing.assert_allclose(v, 4 * suu + 9 * svv + 12 * suv, rtol=1e-5)
 
 
 @pytest.mark.parametrize("c", [3.0, -3.0])

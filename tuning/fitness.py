@@ -142,13 +142,8 @@ class Problem:
         return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def rms_error(img: np.ndarray, truth: np.ndarray) -> float:
-    """RMS over pixels and channels of clamp01(img) - clamp01(truth) (PAPER.md protocol)."""
-    a, b = np.asarray(img, dtype=np.float64), np.asarray(truth, dtype=np.float64)
-    if a.shape != b.shape:
-        raise ValueError(f"image shape {a.shape} differs from the ground truth's {b.shape}")
-    d = np.clip(a, 0.0, 1.0) - np.clip(b, 0.0, 1.0)
-    return float(np.sqrt(np.mean(d * d)))
+# the paper's error metric lives in one place: mi_bandlimit.measure.rms_error
+from mi_bandlimit.measure import rms_error  # noqa: E402
 
 
 class _State:

@@ -90,12 +90,15 @@ def missing_rules() -> list[tuple[str, str]]:
     return [(op, r) for op in sorted(P.PRIMITIVES) for r in RULES if not has_rule(op, r)]
 
 
-def register_op(prim: P.Primitive, rules: dict[str, Callable]) -> P.Primitive:
+def register_op(prim: P.Primitive, rules: dict[str, Callable],
+                approximate: dict[str, str] | str | None = None) -> P.Primitive:
     """Declare a new primitive with its kernel rules, without touching the core.
 
     ``rules`` maps kernel names ('gaussian', 'box', 'tent') to functions
     ``(kernel, args: list[RV], cov, params) -> (mean, var)``; 'none', 'dorn'
-    (when a 'gaussian' rule is given) and 'mc' come for free.
+    (when a 'gaussian' rule is given) and 'mc' come for free. ``approximate``
+    says which rules are not exact convolutions (a note, recorded in
+    :data:`APPROXIMATE` under the op's name).
     """
     unknown = set(rules) - set(KERNEL_RULES)
     if unknown:
@@ -106,6 +109,9 @@ def register_op(prim: P.Primitive, rules: dict[str, Callable]) -> P.Primitive:
             return P.PRIMITIVES[prim.name]
     P.PRIMITIVES[prim.name] = prim
     TABLE[prim.name] = dict(rules)
+    if approximate:
+        APPROXIMATE[prim.name] = (approximate if isinstance(approximate, str)
+                                  else "; ".join(f"{k}: {v}" for k, v in approximate.items()))
     return prim
 
 
