@@ -144,13 +144,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--size", type=int, default=1024, help="grid is size x size (default 1024: 1 Mpx)")
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--shaders", default=",".join(SHADERS), help="comma-separated: " + ", ".join(SHADERS))
+    ap.add_argument("--threads", type=int, default=None,
+                    help="Dr.Jit worker threads (default: all cores; 1 avoids thread-pool wake-up noise)")
     ap.add_argument("--write", default=None, help="record the table in this markdown file (e.g. BENCHMARKS.md)")
     args = ap.parse_args(argv)
     names = [s for s in args.shaders.split(",") if s]
     bad = [s for s in names if s not in SHADERS]
     if bad:
         ap.error(f"unknown shader(s) {bad}; allowed: {', '.join(SHADERS)}")
-    dr.set_thread_count(os.cpu_count() or 1)
+    threads = args.threads or os.cpu_count() or 1
+    dr.set_thread_count(threads)
     rows = run(args.size, args.repeats, names)
     t = table(rows)
     print(t)
@@ -160,8 +163,8 @@ def main(argv: list[str] | None = None) -> int:
     print(summary)
     if args.write:
         body = (f"Measured {_dt.datetime.now():%Y-%m-%d %H:%M} on {machine()}, LLVM backend, "
-                f"{args.size}x{args.size} inputs, warm median of {args.repeats}.\n"
-                f"Command: `python -m mi_bandlimit.bench --write {args.write}`\n\n{t}\n\n{summary}")
+                f"{args.size}x{args.size} inputs, {threads} Dr.Jit thread(s), warm median of {args.repeats}.\n"
+                f"Command: `python -m mi_bandlimit.bench --threads {threads} --write {args.write}`\n\n{t}\n\n{summary}")
         write(args.write, "Core: plain vs smoothed evaluation (1 Mpx grid)", body)
     return 0
 

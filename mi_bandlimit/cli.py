@@ -261,6 +261,8 @@ def compare_main(argv: list[str]) -> int:
                     help="image grid .png (default compare.png); a folder: FOLDER/compare.png "
                          "and FOLDER/compare.json")
     ap.add_argument("--json", help="also write the table as JSON")
+    ap.add_argument("--write", metavar="FILE.md",
+                    help="record the table in this markdown file (e.g. BENCHMARKS.md) with machine and date")
     ap.add_argument("--cache", help="ground-truth cache folder (default ./.cache/ground_truth)")
     ap.add_argument("--no-cache", action="store_true", help="do not read or write the cache")
     args = ap.parse_args(argv)
@@ -310,6 +312,9 @@ def compare_main(argv: list[str]) -> int:
                 json.dump({"scene": args.scene, "params": params, "gt_spp": args.gt_spp,
                            "results": rows}, f, indent=1)
             print(f"wrote {table}")
+        if args.write:
+            record_table(args.write, _title(args.scene, params), results, base, args, argv)
+            print(f"recorded the table in {args.write}")
         return 0 if all(np.isfinite(r["error"]) for r in results) else 1
 
     return _run(run)
@@ -318,6 +323,22 @@ def compare_main(argv: list[str]) -> int:
 def _title(scene: str, params: dict[str, str]) -> str:
     extra = ", ".join(f"{k}={v}" for k, v in params.items())
     return os.path.basename(scene) + (f" ({extra})" if extra else "")
+
+
+def record_table(path: str, title: str, results: list[dict], base: dict, args, argv) -> None:
+    """Write the comparison as a markdown section of ``path`` (one section per scene title)."""
+    import datetime as _dt
+
+    from .bench import machine, write
+    lines = ["| method | spp | RMS error | error / no AA | warm time ms | time / no AA | compile ms |",
+             "|---|---|---|---|---|---|---|"]
+    for r in results:
+        lines.append(f"| {r['method']} | {r['spp']} | {r['error']:.4f} | {r['error'] / base['error']:.2f}x "
+                     f"| {r['time_ms']:.1f} | {r['time_ms'] / base['time_ms']:.2f}x | {r['compile_ms']:.0f} |")
+    body = (f"Measured {_dt.datetime.now():%Y-%m-%d %H:%M} on {machine()}; ground truth {args.gt_spp} spp; "
+            f"warm median of {args.repeats} renders, all methods in one run.\n"
+            f"Command: `python -m mi_bandlimit compare {' '.join(argv)}`\n\n" + "\n".join(lines))
+    write(path, f"Render: {title}", body)
 
 
 def print_table(results: list[dict], base: dict) -> None:
