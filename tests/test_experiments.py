@@ -98,7 +98,11 @@ def test_summarize_a_synthetic_run():
                             for n in (2, 4, 8, 16, 32, 64)]}
     res = {"frontier": front, "baselines": base, "generations": 1, "evaluations": 3,
            "config": {"genome": [["n1", "fract"], ["n2", "mul"], ["n3", "sub"]]}}
-    row = E.summarize(res, E.Config("bricks", "plane"), E.Settings())
+    records = [{"status": "ok", "time": 1.0, "genome": [["none", "zero", 8]] * 3},
+               {"status": "ok", "time": 3.0, "genome": [["dorn", "zero", 8]] * 3},
+               {"status": "ok", "time": 2.0, "genome": [["dorn", "zero", 8]] * 3}]
+    row = E.summarize(res, E.Config("bricks", "plane"), E.Settings(), records)
+    assert row["timing_check"] == {"dorn": {"baseline": 2.5, "search": 3.0, "ratio": 1.2}}  # the first match
     assert row["no_aa_error"] == 0.3 and row["dorn"] == {"error": 0.1, "time": 2.5}
     assert row["best_1x"]["error"] == 0.2 and row["best_2x"]["error"] == 0.05 and row["best_4x"]["error"] == 0.02
     assert row["box"] is None

@@ -9,6 +9,8 @@
         --out results/bricks-plane-to-sphere [--against results/bricks-sphere-none]
     python -m tuning compare results/a-short results/a-full --labels short full --out short-vs-full.png
     python -m tuning report results/bricks-plane-none   # redraw charts and images from a checkpoint
+    python -m tuning experiments --short                # the experiment grid (tuning.experiments)
+    python -m tuning report                             # docs/RESULTS.md from results/ (tuning.report)
 """
 
 from __future__ import annotations
@@ -75,9 +77,11 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--labels", nargs="+", default=None)
     c.add_argument("--out", required=True, help="chart file (.png)")
 
-    r = sub.add_parser("report", help="redraw frontier.json, charts and images from a checkpoint")
+    r = sub.add_parser("report", help="redraw frontier.json, charts and images from a checkpoint; without a "
+                                      "folder: rebuild docs/RESULTS.md from results/ (tuning.report)")
     r.add_argument("folder")
     r.add_argument("--no-images", action="store_true")
+    sub.add_parser("experiments", add_help=False, help="the experiment grid: python -m tuning experiments --help")
     return ap
 
 
@@ -113,6 +117,13 @@ def _fitness(args: argparse.Namespace, shader: str, parallax: str, geometry: str
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["experiments"]:               # its own options: see tuning.experiments
+        from .experiments import main as experiments_main
+        return experiments_main(argv[1:])
+    if argv[:1] == ["report"] and (len(argv) == 1 or argv[1].startswith("--") and argv[1] != "--no-images"):
+        from .report import main as report_main   # no folder: docs/RESULTS.md (tuning.report)
+        return report_main(argv[1:])
     args = parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:

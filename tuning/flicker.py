@@ -1,0 +1,360 @@
+"""Temporal flicker of the animated configurations: frame-to-frame differences vs the truth's.
+
+For each animated configuration (``fire`` and ``sin_quadratic`` on the plane, and the
+``ripples`` parallax mapping, whose height moves with time), render ``frames`` frames at times
+``t_k = k dt`` with every method:
+
+* ``no AA`` -- the plain shader, 1 spp at the pixel centre, box filter;
+* ``Dorn`` -- Dorn et al. everywhere (``rule=dorn``), 1 spp;
+* ``supersampling`` -- the plain shader at ``ss_spp`` jittered samples, gaussian filter, the
+  same sample pattern in every frame; ``supersampling, reseeded`` -- a new seed every frame
+  (its noise then flickers too);
+* ``tuned`` -- the frontier program at <= 2x time of the configuration's tuning run
+  (``results/experiments/runs/<shader>-plane-<parallax>/frontier.json``), or, when no tuning
+  result exists, the adaptive Gaussian rule everywhere (``all-gaussian``);
+* the ground truth -- the plain shader at ``gt_spp`` jittered samples, the same sample pattern
+  in every frame (a still pixel does not change; the truth's flicker is the motion).
+
+Measures (images clamped to [0, 1], as the error protocol does)::
+
+    flicker(m) = RMS over pixels, channels, k of (I_m[k+1] - I_m[k])
+    excess(m)  = RMS of ((I_m[k+1] - I_m[k]) - (G[k+1] - G[k]))   # flicker that is not motion
+    error(m)   = mean over k of RMS(I_m[k] - G[k])
+
+The truth's own flicker is the true motion (its fixed sample pattern keeps its noise from
+flickering). ``excess`` is the temporal aliasing a viewer sees as crawling or popping.
+
+    python -m tuning.flicker                       # docs/flicker.png + results/flicker/flicker.json
+    python -m tuning.flicker --frames 8 --width 32 --height 24 --out /tmp/fl --docs /tmp/fl
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import math
+import platform
+import sys
+import time as _time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENES = ROOT / "scenes"
+#: (shader, parallax) on the plane
+ANIMATED = (("fire", "none"), ("sin_quadratic", "none"), ("checkerboard", "ripples"))
+METHODS = ("no AA", "Dorn", "supersampling", "supersampling, reseeded", "tuned")
+
+
+@dataclass(frozen=True)
+class FlickerSettings:
+    """Frames and image size of the flicker study."""
+
+    frames: int = 20
+    dt: float = 1.0 / 24.0
+    t0: float = 0.0
+    width: int = 64
+    height: int = 48
+    gt_spp: int = 256
+    ss_spp: int = 16
+
+    def check(self) -> "FlickerSettings":
+        if self.frames < 2:
+            raise ValueError(f"frames must be >= 2 (differences need two frames), got {self.frames}")
+        for k in ("width", "height"):
+            v = getattr(self, k)
+            if not isinstance(v, int) or not 4 <= v <= 4096:
+                raise ValueError(f"{k} must be an integer in 4..4096, got {v!r}")
+        if self.gt_spp < 4 or self.ss_spp < 1:
+            raise ValueError(f"gt_spp must be >= 4 and ss_spp >= 1, got {self.gt_spp}, {self.ss_spp}")
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"dt must be a positive time step, got {self.dt}")
+        return self
+
+    def times(self) -> list[float]:
+        return [self.t0 + k * self.dt for k in range(self.frames)]
+
+
+# ---------------------------------------------------------------------------------------
+# measures (pure numpy)
+# ---------------------------------------------------------------------------------------
+def _clamp(frames: np.ndarray) -> np.ndarray:
+    return np.clip(np.nan_to_num(np.asarray(frames, dtype=np.float64), nan=0.0), 0.0, 1.0)
+
+
+def flicker(frames: np.ndarray) -> float:
+    """RMS over pixels, channels and consecutive pairs of the frame-to-frame difference;
+    ``frames`` has shape (K, H, W[, C]) with K >= 2."""
+    f = _clamp(frames)
+    if f.shape[0] < 2:
+        raise ValueError(f"flicker needs at least 2 frames, got {f.shape[0]}")
+    d = f[1:] - f[:-1]
+    return float(np.sqrt(np.mean(d * d)))
+
+
+def excess_flicker(frames: np.ndarray, truth: np.ndarray) -> float:
+    """RMS of the difference between the method's and the truth's frame-to-frame changes."""
+    f, g = _clamp(frames), _clamp(truth)
+    if f.shape != g.shape:
+        raise ValueError(f"frames {f.shape} and truth {g.shape} differ in shape")
+    d = (f[1:] - f[:-1]) - (g[1:] - g[:-1])
+    return float(np.sqrt(np.mean(d * d)))
+
+
+def mean_error(frames: np.ndarray, truth: np.ndarray) -> float:
+    """Mean over frames of the per-frame RMS error (clamped)."""
+    f, g = _clamp(frames), _clamp(truth)
+    if f.shape != g.shape:
+        raise ValueError(f"frames {f.shape} and truth {g.shape} differ in shape")
+    axes = tuple(range(1, f.ndim))
+    return float(np.mean(np.sqrt(np.mean((f - g) ** 2, axis=axes))))
+
+
+def per_pair(frames: np.ndarray) -> list[float]:
+    """The flicker of each consecutive pair (for charts)."""
+    f = _clamp(frames)
+    d = f[1:] - f[:-1]
+    return [float(x) for x in np.sqrt(np.mean(d * d, axis=tuple(range(1, d.ndim))))]
+
+
+# ---------------------------------------------------------------------------------------
+# rendering
+# ---------------------------------------------------------------------------------------
+def tuned_choices(results: Path, shader: str, parallax: str, geometry: str = "plane") -> tuple[dict | None, str]:
+    """The choice dict of the tuned frontier program at <= 2x time, and where it came from."""
+    path = Path(results) / "runs" / f"{shader}-{geometry}-{parallax}" / "frontier.json"
+    if not path.exists():
+        return None, "all-gaussian (no tuning result)"
+    from .run import pick_at
+    data = json.loads(path.read_text())
+    pick = pick_at(data.get("frontier", []), 2.0)
+    if pick is None:
+        return None, "all-gaussian (empty frontier)"
+    c = data.get("config", {})
+    return pick["choices"], (f"the frontier's program at <= 2x of a {c.get('width')}x{c.get('height')} tuning "
+                             f"(population {c.get('population')}, {data.get('generations')} generations; there "
+                             f"error {pick['error']:.4f} @ {pick['time']:.2f}x)")
+
+
+class _Renderer:
+    """One scene per method, the time parameter edited between frames (no recompilation)."""
+
+    def __init__(self, shader: str, parallax: str, settings: FlickerSettings, extra: dict) -> None:
+        import mitsuba as mi
+        if mi.variant() is None:
+            mi.set_variant("llvm_ad_rgb")
+        from mi_bandlimit import measure
+        self.mi, self.measure = mi, measure
+        params = {"shader": shader, "parallax": parallax, "width": settings.width, "height": settings.height,
+                  "time": settings.t0, **{k: str(v) for k, v in extra.items()}}
+        self.scene = measure.load_scene(SCENES / "plane.xml", params)
+        self.params = mi.traverse(self.scene)
+        keys = [k for k in self.params.keys() if k.endswith("reflectance.time")]
+        if len(keys) != 1:
+            raise RuntimeError(f"expected one bandlimited texture 'time' parameter, found {keys}")
+        self.key = keys[0]
+
+    def frame(self, t: float, spp: int, seed: int) -> np.ndarray:
+        # a Python float assigned here is not written through to the texture (Mitsuba 3.9):
+        # assign a Dr.Jit Float
+        self.params[self.key] = self.mi.Float(t)
+        self.params.update()
+        return np.asarray(self.measure.render(self.scene, spp=spp, seed=seed), dtype=np.float64)
+
+
+def render_frames(shader: str, parallax: str, settings: FlickerSettings, method: str,
+                  choices_file: Path | None = None) -> tuple[np.ndarray, float]:
+    """Frames (K, H, W, C) of one method and the mean wall time per frame (s)."""
+    from mi_bandlimit import measure
+    if method == "no AA":
+        params, spp, base = dict(measure.NO_AA), 1, 0
+    elif method == "Dorn":
+        params, spp, base = {"rule": "dorn"}, 1, 0
+    elif method == "tuned":
+        params, spp, base = {"rule": choices_file or "gaussian"}, 1, 0
+    elif method in ("supersampling", "supersampling, reseeded"):
+        params, spp, base = {**measure.SUPERSAMPLING, "spp": min(settings.ss_spp, 64)}, settings.ss_spp, 5000
+    elif method == "truth":
+        params, spp, base = {**measure.GROUND_TRUTH, "spp": min(settings.gt_spp, 64)}, settings.gt_spp, 9000
+    else:
+        raise ValueError(f"unknown method {method!r}; allowed: {', '.join(METHODS)}, truth")
+    r = _Renderer(shader, parallax, settings, params)
+    r.frame(settings.t0, spp, base)          # compile outside the clock
+    step = 1 if method == "supersampling, reseeded" else 0
+    out, t0 = [], _time.perf_counter()
+    for k, t in enumerate(settings.times()):
+        out.append(r.frame(t, spp, base + step * k))
+    return np.stack(out), (_time.perf_counter() - t0) / settings.frames
+
+
+def study_config(shader: str, parallax: str, settings: FlickerSettings, results: Path,
+                 work: Path, progress: bool = True) -> dict:
+    """All methods on one configuration; returns its measures and one difference image each."""
+    choices, source = tuned_choices(results, shader, parallax)
+    cfile = None
+    if choices is not None:
+        cfile = Path(work) / f"{shader}-plane-{parallax}.choices.json"
+        cfile.parent.mkdir(parents=True, exist_ok=True)
+        cfile.write_text(json.dumps(choices))
+    truth, t_truth = render_frames(shader, parallax, settings, "truth")
+    res = {"shader": shader, "parallax": parallax, "name": f"{shader}-plane-{parallax}",
+           "truth": {"flicker": flicker(truth), "per_pair": per_pair(truth), "frame_s": t_truth},
+           "tuned_source": source, "methods": {}}
+    diffs = {"ground truth": _diff(truth)}
+    for m in METHODS:
+        t0 = _time.perf_counter()
+        frames, ft = render_frames(shader, parallax, settings, m, cfile)
+        res["methods"][m] = {"flicker": flicker(frames), "excess": excess_flicker(frames, truth),
+                             "error": mean_error(frames, truth), "per_pair": per_pair(frames), "frame_s": ft}
+        diffs[m] = _diff(frames)
+        if progress:
+            print(f"  {res['name']} {m}: flicker {res['methods'][m]['flicker']:.4f} (truth "
+                  f"{res['truth']['flicker']:.4f}), excess {res['methods'][m]['excess']:.4f} "
+                  f"[{_time.perf_counter() - t0:.1f} s]", file=sys.stderr, flush=True)
+    res["_diffs"] = diffs
+    return res
+
+
+def _diff(frames: np.ndarray) -> np.ndarray:
+    """|I[1] - I[0]| averaged over channels (the first pair), for the figure."""
+    f = _clamp(frames)
+    d = np.abs(f[1] - f[0])
+    return d.mean(axis=2) if d.ndim == 3 else d
+
+
+# ---------------------------------------------------------------------------------------
+# outputs
+# ---------------------------------------------------------------------------------------
+def figure(studies: Sequence[dict], path: Path) -> Path:
+    """One row per configuration: bars (flicker vs truth's, excess) and the first frame
+    difference of the truth and of each method."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    n = len(studies)
+    cols = 2 + len(METHODS)
+    fig, axes = plt.subplots(n, cols, figsize=(2.3 * cols + 1.5, 2.5 * n + 0.4), dpi=100, squeeze=False,
+                             gridspec_kw={"width_ratios": [2.2] + [1] * (cols - 1)})
+    colours = {"no AA": "black", "Dorn": "tab:red", "supersampling": "grey", "supersampling, reseeded": "silver",
+               "tuned": "tab:blue"}
+    short = {"supersampling": "SS", "supersampling, reseeded": "SS\nreseeded"}
+    for row, st in zip(axes, studies):
+        ax = row[0]
+        x = np.arange(len(METHODS))
+        fl = [st["methods"][m]["flicker"] for m in METHODS]
+        ex = [st["methods"][m]["excess"] for m in METHODS]
+        ax.bar(x - 0.2, fl, 0.4, color=[colours[m] for m in METHODS], label="flicker")
+        ax.bar(x + 0.2, ex, 0.4, color=[colours[m] for m in METHODS], alpha=0.45, hatch="//", label="excess")
+        ax.axhline(st["truth"]["flicker"], color="tab:green", lw=1.2, ls="--", label="truth's flicker")
+        ax.set_xticks(x)
+        ax.set_xticklabels([short.get(m, m) for m in METHODS], fontsize=7)
+        ax.set_title(st["name"], fontsize=8)
+        ax.tick_params(axis="y", labelsize=7)
+        ax.legend(fontsize=6)
+        vmax = max(float(d.max()) for d in st["_diffs"].values()) or 1.0
+        for ax, (label, d) in zip(row[1:], st["_diffs"].items()):
+            ax.imshow(d, cmap="magma", vmin=0, vmax=vmax, interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_title(f"|frame 1 - frame 0|\n{label}", fontsize=7)
+    fig.suptitle("temporal flicker (solid: RMS frame-to-frame difference; hatched: excess over the truth's)",
+                 fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def table_markdown(data: dict) -> str:
+    """Configurations x methods: flicker (/ truth's), excess, mean error, time per frame."""
+    lines = ["| configuration | method | flicker | flicker / truth's | excess (not motion) | mean error | "
+             "ms / frame |", "|" + "---|" * 7]
+    for st in data["configs"]:
+        tf = st["truth"]["flicker"]
+        lines.append(f"| `{st['name']}` | ground truth ({data['gt_spp']} spp) | {tf:.4f} | 1.00 | 0 | 0 | "
+                     f"{1e3 * st['truth']['frame_s']:.1f} |")
+        for m in METHODS:
+            r = st["methods"][m]
+            label = {"supersampling": f"supersampling {data['ss_spp']} spp",
+                     "supersampling, reseeded": f"supersampling {data['ss_spp']} spp, new seed per frame",
+                     "tuned": f"tuned: {st['tuned_source']}"}.get(m, m)
+            lines.append(f"| | {label} | {r['flicker']:.4f} | {r['flicker'] / tf if tf else float('nan'):.2f} | "
+                         f"{r['excess']:.4f} | {r['error']:.4f} | {1e3 * r['frame_s']:.1f} |")
+    return "\n".join(lines)
+
+
+def run(configs: Sequence[tuple[str, str]] = ANIMATED, settings: FlickerSettings = FlickerSettings(),
+        results: Path = ROOT / "results" / "experiments", out: Path = ROOT / "results" / "flicker",
+        docs: Path = ROOT / "docs", progress: bool = True, command: str | None = None) -> dict:
+    """The flicker study; writes ``out/flicker.json`` and ``docs/flicker.png``."""
+    settings.check()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    studies = []
+    for k, (s, p) in enumerate(configs):
+        if progress:
+            print(f"[flicker {k + 1}/{len(configs)}] {s}-plane-{p}: {settings.frames} frames x "
+                  f"{len(METHODS) + 1} methods", file=sys.stderr, flush=True)
+        studies.append(study_config(s, p, settings, results, out, progress))
+    figure(studies, Path(docs) / "flicker.png")
+    data = {"format": "mi_bandlimit-flicker", "version": 1, "date": _dt.datetime.now().isoformat(timespec="seconds"),
+            "machine": f"{platform.machine()}, {platform.system()}", **asdict(settings),
+            "command": command or "python -m tuning.flicker",
+            "configs": [{k: v for k, v in st.items() if not k.startswith("_")} for st in studies]}
+    from .checkpoint import write_json
+    write_json(out / "flicker.json", data)
+    return data
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    import shlex
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ap = argparse.ArgumentParser(prog="python -m tuning.flicker", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--configs", default=None,
+                    help="comma-separated shader:parallax on the plane (default fire:none,sin_quadratic:none,"
+                         "checkerboard:ripples)")
+    d = FlickerSettings()
+    ap.add_argument("--frames", type=int, default=d.frames)
+    ap.add_argument("--dt", type=float, default=d.dt, help="time step between frames (default 1/24)")
+    ap.add_argument("--width", type=int, default=d.width)
+    ap.add_argument("--height", type=int, default=d.height)
+    ap.add_argument("--gt-spp", type=int, default=d.gt_spp)
+    ap.add_argument("--ss-spp", type=int, default=d.ss_spp)
+    ap.add_argument("--results", default=str(ROOT / "results" / "experiments"),
+                    help="experiments folder whose tuning results give the 'tuned' program")
+    ap.add_argument("--out", default=str(ROOT / "results" / "flicker"))
+    ap.add_argument("--docs", default=str(ROOT / "docs"))
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        configs = ANIMATED
+        if args.configs:
+            from mi_bandlimit import shaders as sh
+            configs = []
+            for item in args.configs.split(","):
+                s, _, p = item.strip().partition(":")
+                p = p or "none"
+                if s not in sh.NAMES or p not in sh.PARALLAX:
+                    raise ValueError(f"bad configuration {item!r}: shader:parallax with a shader of "
+                                     f"{', '.join(sh.NAMES)} and a parallax of {', '.join(sh.PARALLAX)}")
+                configs.append((s, p))
+        settings = FlickerSettings(frames=args.frames, dt=args.dt, width=args.width, height=args.height,
+                                   gt_spp=args.gt_spp, ss_spp=args.ss_spp).check()
+        data = run(configs, settings, Path(args.results), Path(args.out), Path(args.docs), not args.quiet,
+                   command=("python -m tuning.flicker " + " ".join(shlex.quote(a) for a in argv)).strip())
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(table_markdown(data))
+    print(f"wrote {args.out}/flicker.json and {args.docs}/flicker.png")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
