@@ -17,6 +17,8 @@ from typing import Sequence
 
 import numpy as np
 
+from mi_bandlimit.measure import error_map  # the one per-pixel error metric
+
 
 def _plt():
     import matplotlib
@@ -115,14 +117,6 @@ def cost_chart(path: Path, frontier: Sequence[dict], records: Sequence[dict], ba
     fig.savefig(path)
     plt.close(fig)
     return Path(path)
-
-
-def error_map(img: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """Per-pixel RMS over channels of clamp01(img) - clamp01(truth)."""
-    d = np.clip(np.asarray(img, float), 0, 1) - np.clip(np.asarray(truth, float), 0, 1)
-    if d.ndim == 3:
-        return np.sqrt(np.mean(d * d, axis=2))
-    return np.abs(d)
 
 
 def images_figure(path: Path, truth: np.ndarray, panels: Sequence[tuple[str, np.ndarray, float, float]],
