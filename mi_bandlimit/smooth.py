@@ -212,39 +212,54 @@ class SmoothedProgram:
         """
         return _Interpreter(self, means, factor, uniforms).run()
 
+    def needs_calibration(self) -> list[str]:
+        """Ids of the ``sampled``-rho nodes that have no calibrated rho yet."""
+        return [f"n{i}" for i, c in self.choices.items() if c.rho == "sampled" and i not in self.rho_values]
+
     def calibrate(self, *means, sigma=None, cov=None, uniforms=None, samples: int = 16) -> dict:
         """Estimate the constant rho of every ``sampled`` node (supplement eq. 14).
 
-        Draws ``samples`` perturbations x = mu + F z of each given input point
-        (the points should come from the scene, e.g. a texture's lookups),
-        evaluates both operands of each binary node with the plain program,
-        and averages the per-point correlation coefficients.
+        ``means`` (with ``sigma`` or ``cov``) are input points drawn from the scene:
+        see :meth:`calibrate_flat`.
+        """
+        flat, factor = self._inputs(means, sigma, cov)
+        return self.calibrate_flat(flat, factor, uniforms, samples)
+
+    def calibrate_flat(self, means: Sequence, factor: Sequence, uniforms: dict | None = None,
+                       samples: int = 16, seed: int = 12345) -> dict:
+        """Estimate each ``sampled`` node's rho from points of the scene's input distribution.
+
+        For every given input point (one per lane: e.g. the features of a texture's
+        lookups) ``samples`` perturbations x = mu + F z, z ~ N(0, I), are run through
+        the plain program; per point the sample correlation of the node's two
+        operands (eq. 14) is computed, and the node's constant rho is their mean over
+        the points whose operands vary. Returns {node id: rho}; the values are kept
+        in the program (and written to its choice file by :meth:`save`).
         """
         import numpy as np
-        flat, factor = self._inputs(means, sigma, cov)
         targets = [i for i, c in self.choices.items() if c.rho == "sampled"]
         if not targets:
             return {}
+        if samples < 2:
+            raise ValueError(f"calibrate needs at least 2 samples per point, got {samples}")
         k = max((len(r) for r in factor if r is not None), default=0)
-        Float = _float_type(flat, factor)
-        rng = np.random.default_rng(12345)
+        Float = _float_type(means, factor)
+        width = max([dr.width(m) for m in means if dr.is_array_v(m)] + [1])
+        rng = np.random.default_rng(seed)
         vals: dict[int, list] = {i: [] for i in targets}
         for _ in range(samples):
-            z = [Float(rng.standard_normal(dr.width(flat[0]) if dr.is_array_v(flat[0]) else 1))
-                 for _ in range(k)]
-            x = []
-            for m, row in zip(flat, factor):
-                if row is None:
-                    x.append(m)
-                else:
-                    x.append(m + sum(r * zj for r, zj in zip(row, z)))
+            z = [Float(rng.standard_normal(width).astype(np.float32)) for _ in range(k)]
+            x = [m if row is None else m + sum(r * zj for r, zj in zip(row, z))
+                 for m, row in zip(means, factor)]
             nodes = plain_values(self.program, x, uniforms)
             for i in targets:
                 a, b = self.program.nodes[i].args[:2]
-                vals[i].append((np.array(nodes[a]).ravel(), np.array(nodes[b]).ravel()))
+                va = np.array(nodes[a], dtype=np.float64).ravel() * np.ones(width)
+                vb = np.array(nodes[b], dtype=np.float64).ravel() * np.ones(width)
+                vals[i].append((va, vb))
         for i in targets:
-            A = np.stack([v[0] * np.ones_like(v[1]) for v in vals[i]])
-            B = np.stack([v[1] * np.ones_like(v[0]) for v in vals[i]])
+            A = np.stack([v[0] for v in vals[i]])
+            B = np.stack([v[1] for v in vals[i]])
             A = A - A.mean(0)
             B = B - B.mean(0)
             den = np.sqrt((A * A).sum(0) * (B * B).sum(0))

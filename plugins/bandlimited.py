@@ -97,6 +97,7 @@ import inspect
 import math
 import os
 import threading
+import weakref
 from typing import Any, Callable
 
 import drjit as dr
@@ -119,6 +120,31 @@ RHOS_FALLBACK = ("zero", "affine", "sampled")
 PARALLAX_FALLBACK = ("none", "ripples", "spheres")
 # Mitsuba instantiates plugins on several threads; tracing a shader is Python code: one at a time
 _TRACE_LOCK = threading.RLock()
+_INSTANCES: "weakref.WeakSet" = weakref.WeakSet()   # live textures, for calibrate_scene()
+
+
+class _RenderScope(threading.local):
+    """The bandlimited textures of the scene being rendered (set by the footprint integrators).
+
+    Mitsuba traces a texture call as a virtual call over *every live instance* of
+    the class, other scenes' included: without a scope, each render would trace
+    (and compile into its kernel) the smoothed programs of all loaded scenes,
+    which costs time, changes the kernel with whatever else is alive, and fails
+    on another scene's uncalibrated program. Within a scope, a texture of
+    another scene returns 0 without tracing its program.
+    """
+
+    textures: frozenset | None = None
+
+
+SCOPE = _RenderScope()
+
+
+def scene_textures(scene: mi.Scene) -> frozenset:
+    """ids of the live bandlimited textures that belong to ``scene`` (found through mi.traverse)."""
+    values = [v for _, v in mi.traverse(scene).items()]   # kept alive while ids are compared
+    in_scene = {id(v) for v in values}
+    return frozenset(id(t) for t in list(_INSTANCES) if id(t.sigma_pixel) in in_scene)
 
 
 class Shader(mi.Object):
@@ -254,6 +280,7 @@ class BandlimitedTexture(mi.Texture):
 
     def __init__(self, props: mi.Properties) -> None:
         mi.Texture.__init__(self, props)
+        _INSTANCES.add(self)
         r = Reader(props, "bandlimited texture")
         self._where = r.where
         if not mi.is_rgb and not mi.is_monochromatic:
@@ -401,6 +428,8 @@ class BandlimitedTexture(mi.Texture):
         return self._fn
 
     def _channels(self, si: mi.SurfaceInteraction3f, active) -> list:
+        if SCOPE.textures is not None and id(self) not in SCOPE.textures:
+            return [dr.zeros(mi.Float, dr.width(si.uv.x))] * 3   # another scene's texture: not traced
         has_footprint = not (_is_literal_zero(si.duv_dx.x) and _is_literal_zero(si.duv_dx.y)
                              and _is_literal_zero(si.duv_dy.x) and _is_literal_zero(si.duv_dy.y))
         smooth = self._smoothed is not None and has_footprint and not self._sigma_zero
@@ -413,6 +442,12 @@ class BandlimitedTexture(mi.Texture):
                 kwargs[f] = mi.Vector3f(*v) if f in VECTOR_FEATURES else v[0]
             kwargs.update(self.uniforms)
             return _as_channels(self._fn(**kwargs), self._where)
+        means, factor, uniforms = self._program_inputs(values, jac)
+        out = self._smoothed.evaluate(means, factor, uniforms)
+        return [m for m, _ in out]
+
+    def _program_inputs(self, values: dict, jac: dict):
+        """(means, factor, uniforms) of the smoothed program from the features and Jacobians."""
         prog = self._smoothed.program
         means, factor = [], []
         sigma = self.sigma_pixel
@@ -429,8 +464,22 @@ class BandlimitedTexture(mi.Texture):
                     uniforms[f"{name}.{c}"] = value[i]
             else:
                 uniforms[name] = value
-        out = self._smoothed.evaluate(means, factor, uniforms)
-        return [m for m, _ in out]
+        return means, factor, uniforms
+
+    def calibrate(self, si: mi.SurfaceInteraction3f, samples: int = 16) -> dict:
+        """Estimate the constant rho of the program's ``sampled`` nodes from lookups ``si``.
+
+        ``si`` holds valid surface interactions with uv partials (e.g. camera hits from
+        :func:`mi_bandlimit.plugins.footprint.camera_hit`); each lookup's features and
+        footprint are one point of the scene's input distribution (supplement eq. 14,
+        :meth:`SmoothedProgram.calibrate_flat`). Returns {node id: rho}.
+        """
+        if self._smoothed is None:
+            return {}
+        values, jac = features(si, self.features, self._A, self._b, self._Ainv, self.time,
+                               self.light, with_jacobian=True)
+        means, factor, uniforms = self._program_inputs(values, jac)
+        return self._smoothed.calibrate_flat(means, factor, uniforms, samples)
 
     def _patch_stats(self) -> tuple[float, float]:
         if self._stats is None:
@@ -562,6 +611,41 @@ def _patch_stats(tex: BandlimitedTexture) -> tuple[float, float]:
         return (float(arr.mean()), float(arr.max())) if arr.size else (0.5, 1.0)
     except Exception:
         return 0.5, 1.0
+
+
+def calibrate_scene(scene: mi.Scene, samples: int = 16, points: int = 4096, seed: int = 0) -> dict:
+    """Calibrate every ``sampled``-rho node of the scene's bandlimited textures (eq. 14).
+
+    Traces ``points`` camera rays through random pixels of the first sensor (with
+    their ray differentials, as the ``footprint`` integrator does) and calibrates
+    each of the scene's textures whose program needs it on the valid hits. The
+    values stay in the texture's program (``texture.program.save(path)`` writes
+    them into a choice file as ``rho_value``). Limitation: a
+    texture is calibrated on the hits of every shape, so in a scene with several
+    textured shapes each sees the others' lookups too. Returns {texture: {node: rho}}.
+    """
+    import numpy as np
+
+    from .footprint import camera_hit
+    mine = scene_textures(scene)
+    todo = [t for t in list(_INSTANCES) if id(t) in mine
+            and t._smoothed is not None and t._smoothed.needs_calibration()]
+    if not todo:
+        return {}
+    sensor = scene.sensors()[0]
+    w, h = sensor.film().crop_size()
+    rng = np.random.default_rng(seed)
+    px = mi.Point2f(mi.Float(rng.random(points).astype(np.float32)),
+                    mi.Float(rng.random(points).astype(np.float32)))
+    ray, _ = sensor.sample_ray_differential(0.0, 0.5, px, mi.Point2f(0.5, 0.5))
+    ray.scale_differential(1.0)
+    si = camera_hit(scene, ray, mi.Bool(True))
+    valid = np.array(si.is_valid())
+    if not valid.any():
+        raise PluginError("calibrate_scene: no camera ray hits a surface")
+    idx = mi.UInt32(np.nonzero(valid)[0].astype(np.uint32))
+    si = dr.gather(type(si), si, idx)
+    return {t.to_string(): t.calibrate(si, samples) for t in todo}
 
 
 def register() -> None:

@@ -128,11 +128,31 @@ def check_scene(scene: mi.Scene) -> None:
 
 
 def _check_once(integrator, scene: mi.Scene) -> None:
-    """Run :func:`check_scene` once per scene and integrator (at the first sample() call)."""
+    """Run :func:`check_scene` once per scene and integrator (at the first sample() call), and
+    scope the texture calls of this render to the scene's own bandlimited textures
+    (:class:`~.bandlimited._RenderScope`)."""
+    from . import bandlimited
     key = (id(scene), len(scene.shapes()))
     if getattr(integrator, "_checked", None) != key:
         check_scene(scene)
         integrator._checked = key
+        integrator._textures = bandlimited.scene_textures(scene)
+    bandlimited.SCOPE.textures = integrator._textures
+
+
+class _scoped:
+    """``with _scoped(integrator, scene):`` checks the scene once and scopes texture calls to it."""
+
+    def __init__(self, integrator, scene) -> None:
+        self.integrator, self.scene = integrator, scene
+
+    def __enter__(self):
+        _check_once(self.integrator, self.scene)
+
+    def __exit__(self, *exc):
+        from . import bandlimited
+        bandlimited.SCOPE.textures = None
+        return False
 
 
 class FootprintIntegrator(mi.SamplingIntegrator):
@@ -150,7 +170,10 @@ class FootprintIntegrator(mi.SamplingIntegrator):
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
         """Diffuse reflectance at the camera hit (with uv partials), background for misses."""
-        _check_once(self, scene)
+        with _scoped(self, scene):
+            return self._sample(scene, ray, active)
+
+    def _sample(self, scene, ray, active):
         active = mi.Bool(active)
         si = camera_hit(scene, ray, active)
         valid = active & si.is_valid()
@@ -236,7 +259,10 @@ class FootprintPathIntegrator(mi.SamplingIntegrator):
 
     def sample(self, scene, sampler, ray_, medium=None, active=True):
         """Radiance along the camera ray; the first vertex sees the texture footprint."""
-        _check_once(self, scene)
+        with _scoped(self, scene):
+            return self._sample(scene, sampler, ray_, active)
+
+    def _sample(self, scene, sampler, ray_, active):
         active = mi.Bool(active)
         L = mi.Spectrum(0.0)
         beta = mi.Spectrum(1.0)
