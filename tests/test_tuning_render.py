@@ -177,3 +177,19 @@ def test_cli_transfer_to_sphere(tiny, tmp_path, capsys):
     assert cli.main(["transfer", "--from", str(tmp_path / "none"), "--geometry", "sphere",
                      "--out", str(dst)]) == 2
     assert "no frontier.json" in capsys.readouterr().err
+
+
+def test_sampled_rho_genes_are_calibrated_and_written(tiny):
+    """A program with 'sampled' rho genes is calibrated on the scene; its choice file carries the
+    constants (rho_value) and renders, without calibration, to the error the tuner recorded."""
+    root, out, _ = tiny
+    fit = fitness(root / "cache")
+    choices = {"default": {"rule": "gaussian", "rho": "sampled", "samples": 2}, "nodes": {}}
+    r = fit(choices)
+    assert r["rho_values"] and all(-1.0 <= v <= 1.0 for v in r["rho_values"].values())
+    path = root / "sampled.json"
+    path.write_text(json.dumps(run.with_rho_values(choices, r["rho_values"])))
+    scene = mi.load_file(str(SCENES / "plane.xml"), shader="checker", rule=str(path),
+                         width=str(SIZE["width"]), height=str(SIZE["height"]))
+    img = np.array(mi.render(scene, spp=1))
+    assert rms_error(img, fit.truth()) == pytest.approx(r["error"], rel=1e-5, abs=1e-7)

@@ -367,7 +367,13 @@ class RenderFitness:
         with st.lock:
             st.truth()
             scene = st.load(rule=self.choice_file(choices))
-            return self._measure(st, scene, st.frozen())
+            # 'sampled' rho genes: estimate their constants from this scene's footprints (eq. 14)
+            from mi_bandlimit.plugins.bandlimited import calibrate_scene
+            calibrated = calibrate_scene(scene)
+            out = self._measure(st, scene, st.frozen())
+            if calibrated:
+                out["rho_values"] = {k: v for r in calibrated.values() for k, v in r.items()}
+            return out
 
     def baseline(self, name: str, spp: int = 1) -> dict:
         """``plain`` (the shader without antialiasing) or ``supersample`` at ``spp``."""

@@ -90,6 +90,16 @@ def _point(r: Record, space: SearchSpace) -> dict:
             "choices": space.to_choices(r.genome)}
 
 
+def with_rho_values(choices: dict, rho_values: dict | None) -> dict:
+    """The choice dict with the calibrated constants of its 'sampled' nodes (``rho_value``)."""
+    if not rho_values:
+        return choices
+    nodes = {k: dict(v) for k, v in choices.get("nodes", {}).items()}
+    for nid, rho in rho_values.items():
+        nodes.setdefault(nid, dict(choices.get("default", {})))["rho_value"] = rho
+    return {**choices, "nodes": nodes}
+
+
 def write_outputs(out: Path, search: GeneticSearch, baselines: dict, config: dict,
                   program_name: str, charts_too: bool = True) -> list[dict]:
     """frontier.json, choices/*.json, failures.log (and chart*.png); returns the frontier."""
@@ -109,7 +119,7 @@ def write_outputs(out: Path, search: GeneticSearch, baselines: dict, config: dic
             "meta": {"time": r.time, "error": r.error, "geometry": config.get("geometry"),
                      "tuned": {k2: config.get(k2) for k2 in ("shader", "geometry", "parallax",
                                                                "width", "height")}},
-            **p["choices"]})
+            **with_rho_values(p["choices"], p.get("rho_values"))})
         p["choices_file"] = name
         points.append(p)
     failed = [r for r in search.records if r.status != "ok"]
@@ -175,11 +185,12 @@ def write_images(out: Path, fitness: Fitness, points: Sequence[dict], baselines:
 # ---------------------------------------------------------------------------------------
 def tune(fitness: Fitness, out: Path, search_config: SearchConfig, resume: bool = False,
          executor: Executor | None = None, progress: bool = True, images: bool = True,
-         exclude_rhos: Sequence[str] = ("sampled",), max_generations: int | None = None,
+         exclude_rhos: Sequence[str] = (), max_generations: int | None = None,
          samples: Sequence[int] | None = None, mc_budget: float | None = 2.0) -> dict:
     """Run (or resume) one tuning; write the output folder; return frontier.json's content.
 
-    ``exclude_rhos``: rho rules kept out of the genome (``sampled`` needs a calibration pass);
+    ``exclude_rhos``: rho rules kept out of the genome (``sampled`` genes are calibrated on the
+    scene before each render, :func:`mi_bandlimit.plugins.bandlimited.calibrate_scene`);
     ``samples``: the mc sample counts (default ``mb.MC_SAMPLES``); ``mc_budget``: the most mc
     samples per gene on average (see :class:`SearchSpace`; None: unlimited); ``max_generations``: stop
     after this many more generations (the checkpoint stays resumable).
@@ -278,7 +289,7 @@ def transfer(fitness: Fitness, source: Path, out: Path, against: Path | None = N
         checkpoint.write_json(out / p["choices_file"], {"shader": program.name, "parallax": fitness.config().get("parallax"),
                                                         "meta": {"time": p.get("time"), "error": p.get("error"),
                                                                  "transferred_from": str(source)},
-                                                        **p["choices"]})
+                                                        **with_rho_values(p["choices"], p.get("rho_values"))})
     config = {**fitness.config(), "transferred_from": src["config"]}
     result = {"config": config, "frontier": points, "baselines": baselines}
     fronts = {f"transferred from {src['config'].get('geometry')}": ok}
