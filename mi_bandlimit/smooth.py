@@ -192,7 +192,11 @@ class SmoothedProgram:
             json.dump(self.choice_dict(), f, indent=1)
 
     def __call__(self, *means, sigma=None, cov=None, uniforms=None):
-        """The smoothed shader's mean for inputs ``means`` with per-input ``sigma`` or ``cov``."""
+        """The smoothed shader's mean for inputs ``means`` with per-input ``sigma`` or ``cov``.
+
+        Checking that Dr.Jit sigma arrays are >= 0 evaluates them (a sync); inside a
+        texture or any symbolic computation use :meth:`evaluate`, which checks nothing.
+        """
         return self.stats(*means, sigma=sigma, cov=cov, uniforms=uniforms)[0]
 
     def stats(self, *means, sigma=None, cov=None, uniforms=None):
