@@ -500,16 +500,16 @@ def _power_var_coeffs(kname: str, n: int) -> tuple[float, ...]:
     return tuple(out)
 
 
-def _poly(coeffs, mu, s2, n, step):
-    """sum_j coeffs[j] mu^(n - step j) (s2)^j (positive powers built by repeated multiplication)."""
+def _poly(coeffs, mu, var, n):
+    """sum_j coeffs[j] mu^(n - 2j) var^j: the even-moment expansion of E[(mu + sW)^n]."""
     out = 0.0
     for j, c in enumerate(coeffs):
         if c == 0.0:
             continue
-        e = n - step * j
+        e = n - 2 * j
         term = c * (dr.power(mu, e) if e > 0 else 1.0)
         if j > 0:
-            term = term * dr.power(s2, j) if step == 2 else term * dr.power(s2, j)
+            term = term * dr.power(var, j)
         out = out + term
     return out
 
@@ -529,7 +529,7 @@ def _int_power(k, mu, var, n: int):
     if n == 0:
         return 1.0, 0.0
     if n <= EXPAND_MAX:
-        mean = _poly(_power_mean_coeffs(k.name, n), mu, var, n, 2)
+        mean = _poly(_power_mean_coeffs(k.name, n), mu, var, n)
         vc = _power_var_coeffs(k.name, n)
         # sum over odd d vanishes (odd moments are 0); d = 2j: mu^(2n-2j) var^j
         v = 0.0
