@@ -193,3 +193,12 @@ def test_sampled_rho_genes_are_calibrated_and_written(tiny):
                          width=str(SIZE["width"]), height=str(SIZE["height"]))
     img = np.array(mi.render(scene, spp=1))
     assert rms_error(img, fit.truth()) == pytest.approx(r["error"], rel=1e-5, abs=1e-7)
+
+
+def test_images_of_sampled_programs_render(tiny):
+    """images.png renders frontier programs from their genome alone: sampled genes must be
+    calibrated there too (a whole configuration failed on it once)."""
+    root, _, _ = tiny
+    fit = fitness(root / "cache")
+    img = fit.image({"choices": {"default": {"rule": "gaussian", "rho": "sampled", "samples": 2}, "nodes": {}}})
+    assert img.shape[:2] == (SIZE["height"], SIZE["width"]) and np.all(np.isfinite(img))

@@ -158,6 +158,7 @@ class _State:
         mi_bandlimit.plugins.register()
         self.mi, self.dr = mi, dr
         self.problem = problem
+        self.calibrated: dict = {}   # calibrate_scene() of the last scene load()ed
         self.cache = cache
         self.lock = threading.Lock()
         dr.set_flag(dr.JitFlag.KernelHistory, True)
@@ -191,7 +192,11 @@ class _State:
                 if str(SCENES) not in [str(x) for x in resolver]:
                     resolver.prepend(str(SCENES))
                 return self.mi.load_string(xml2, **{k: str(v) for k, v in args.items()})
-            return self.mi.load_file(str(path), **{k: str(v) for k, v in args.items()})
+            scene = self.mi.load_file(str(path), **{k: str(v) for k, v in args.items()})
+            # 'sampled' rho genes: estimate their constants from this scene's footprints (eq. 14)
+            from mi_bandlimit.plugins.bandlimited import calibrate_scene
+            self.calibrated = calibrate_scene(scene)
+            return scene
         except Exception as e:
             from mi_bandlimit.plugins import user_message
             msg = user_message(e)
@@ -367,9 +372,7 @@ class RenderFitness:
         with st.lock:
             st.truth()
             scene = st.load(rule=self.choice_file(choices))
-            # 'sampled' rho genes: estimate their constants from this scene's footprints (eq. 14)
-            from mi_bandlimit.plugins.bandlimited import calibrate_scene
-            calibrated = calibrate_scene(scene)
+            calibrated = st.calibrated
             out = self._measure(st, scene, st.frozen())
             if calibrated:
                 out["rho_values"] = {k: v for r in calibrated.values() for k, v in r.items()}
