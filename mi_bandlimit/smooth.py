@@ -435,6 +435,11 @@ class _Interpreter:
         self.rv: dict[int, RV] = {}
         self.grads: dict[int, list | None] = {}
         self._seed = None
+        self._input_index = {name: k for k, name in enumerate(self.prog.inputs)}
+
+    def row(self, name: str):
+        """The factor row (F^T e_input) of program input ``name``; None for an exact input."""
+        return self.factor[self._input_index[name]]
 
     # affine gradients g = F^T grad, propagated from the op partials (lazily) --------------------
     def grad(self, i: int):
@@ -442,7 +447,7 @@ class _Interpreter:
             return self.grads[i]
         node = self.prog.nodes[i]
         if node.op == "input":
-            g = self.factor[self.prog.inputs.index(node.name)]
+            g = self.row(node.name)
         elif node.is_leaf or not node.deps:
             g = None
         else:
@@ -464,8 +469,7 @@ class _Interpreter:
         na_, nb_ = (self.prog.nodes[j] for j in node.args[:2])
         if na_.op == "input" and nb_.op == "input":
             # two program inputs: their covariance is known exactly, (F F^T)_ab, whatever the rule
-            ra = self.factor[self.prog.inputs.index(na_.name)]
-            rb = self.factor[self.prog.inputs.index(nb_.name)]
+            ra, rb = self.row(na_.name), self.row(nb_.name)
             return sum(x * y for x, y in zip(ra, rb))
         if choice.rho == "zero":
             return 0.0
@@ -536,10 +540,9 @@ class _Interpreter:
     def node(self, i: int) -> RV:
         node = self.prog.nodes[i]
         if node.op == "input":
-            idx = self.prog.inputs.index(node.name)
-            row = self.factor[idx]
+            row = self.row(node.name)
             var = 0.0 if row is None else sum(x * x for x in row)
-            return RV(self.means[idx], var)
+            return RV(self.means[self._input_index[node.name]], var)
         if node.op == "uniform":
             return RV(self.uniforms[node.name], 0.0)
         if node.op == "const":
