@@ -9,7 +9,24 @@ with Application to Procedural Shader Bandlimiting", Eurographics 2018.
     mean = g(u, v, sigma=(su, sv))
 """
 
+import os as _os
+
 from . import _llvm
+
+
+def _source_checkout_layout() -> None:
+    """Run from a source checkout (``PYTHONPATH=.`` or the current folder), the top-level
+    folders ``plugins/``, ``tuning/`` and ``scenes/`` are the subpackages ``mi_bandlimit.plugins``,
+    ``.tuning`` and ``.scenes``, as pyproject.toml's package-dir maps them in an install."""
+    here = _os.path.dirname(_os.path.abspath(__file__))
+    root = _os.path.dirname(here)
+    if (not _os.path.isdir(_os.path.join(here, "plugins"))
+            and _os.path.isfile(_os.path.join(root, "plugins", "__init__.py"))
+            and _os.path.isfile(_os.path.join(root, "pyproject.toml"))):
+        __path__.append(root)
+
+
+_source_checkout_layout()
 
 _llvm.provision()          # must run before drjit is imported anywhere
 import drjit as _dr        # noqa: E402
@@ -29,10 +46,7 @@ __version__ = "0.1.0"
 
 def _register_plugins() -> None:
     """Register the Mitsuba plugins for the active variant (if Mitsuba has one set)."""
-    try:
-        from .plugins import register
-    except ImportError:
-        return
+    from .plugins import register
     register()
 
 
