@@ -21,12 +21,12 @@ varying input are *exact*: the smoother gives them no variance code.
 
 from __future__ import annotations
 
-import inspect
 import math
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 from . import primitives as P
+from .signature import parameters
 
 
 @dataclass(frozen=True)
@@ -371,13 +371,15 @@ def trace(fn: Callable, shapes: dict[str, int] | None = None, name: str | None =
     if not callable(fn):
         raise TypeError(f"trace() needs a shader function, got {type(fn).__name__}")
     shapes = dict(shapes or {})
-    sig = inspect.signature(fn)
+    try:
+        signature = parameters(fn)
+    except ValueError as e:
+        raise TraceError(str(e)) from None
     builder = Builder()
     args, inputs, params, uniforms = [], [], [], {}
-    for pname, p in sig.parameters.items():
-        if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
-            raise TraceError(f"shader {fn.__name__}: *args/**kwargs parameters cannot be traced")
-        if p.default is inspect.Parameter.empty:
+    for prm in signature:
+        pname = prm.name
+        if prm.kind == "input":
             width = shapes.pop(pname, 1)
             if width == 1:
                 inputs.append(pname)
@@ -389,20 +391,18 @@ def trace(fn: Callable, shapes: dict[str, int] | None = None, name: str | None =
             else:
                 raise TraceError(f"input {pname!r}: width must be 1 or 3, got {width}")
             params.append((pname, width))
+        elif prm.kind == "uniform" and isinstance(prm.default, float):
+            uniforms[pname] = prm.default
+            args.append(Tracer(builder, builder.leaf("uniform", pname)))
+        elif prm.kind == "uniform":
+            comps = []
+            for c, val in zip("xyz", prm.default):
+                uniforms[f"{pname}.{c}"] = val
+                comps.append(Tracer(builder, builder.leaf("uniform", f"{pname}.{c}")))
+            args.append(Vec3(*comps))
         else:
-            d = p.default
-            if isinstance(d, (int, float)) and not isinstance(d, bool):
-                uniforms[pname] = float(d)
-                args.append(Tracer(builder, builder.leaf("uniform", pname)))
-            elif isinstance(d, (tuple, list)) and len(d) == 3:
-                comps = []
-                for c, val in zip("xyz", d):
-                    uniforms[f"{pname}.{c}"] = float(val)
-                    comps.append(Tracer(builder, builder.leaf("uniform", f"{pname}.{c}")))
-                args.append(Vec3(*comps))
-            else:
-                # any other default (a string, a flag) is passed through as a Python value
-                args.append(d)
+            # any other default (a string, a flag) is passed through as a Python value
+            args.append(prm.default)
     if shapes:
         raise TraceError(f"shapes names unknown inputs {sorted(shapes)}; inputs are {inputs}")
     _ACTIVE.append(builder)

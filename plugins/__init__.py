@@ -3,8 +3,9 @@
 * texture ``bandlimited`` (:class:`~.bandlimited.BandlimitedTexture`): a procedural
   shader smoothed over each lookup's pixel footprint;
 * integrators ``footprint`` (primary hit, the paper's protocol) and
-  ``footprint_path`` (footprint at the camera hit, then path tracing), which
-  fill the uv partials the texture needs (:mod:`.footprint`).
+  ``footprint_path`` (footprint at the camera hit, then path tracing)
+  (:mod:`.integrators`), which store the footprint the texture needs;
+* :mod:`.footprint`: the footprint itself (features, values, screen-space Jacobians).
 
 Plugins are registered per Mitsuba variant. ``import mi_bandlimit`` calls
 :func:`register`, which registers them for the active variant (if one is set)
@@ -38,16 +39,19 @@ def _register_variant(variant: str) -> bool:
         return False
     import importlib
 
-    from . import bandlimited, footprint
+    from . import bandlimited, footprint, integrators
 
     # the plugin classes derive from the variant's mi.Texture / mi.SamplingIntegrator:
-    # re-create them for a new variant (as Mitsuba does for its own Python plugins)
-    if bandlimited.VARIANT != variant:
-        bandlimited = importlib.reload(bandlimited)
+    # re-create them for a new variant (as Mitsuba does for its own Python plugins), in
+    # import order (integrators -> bandlimited -> footprint)
     if footprint.VARIANT != variant:
         footprint = importlib.reload(footprint)
+    if bandlimited.VARIANT != variant:
+        bandlimited = importlib.reload(bandlimited)
+    if integrators.VARIANT != variant:
+        integrators = importlib.reload(integrators)
     bandlimited.register()
-    footprint.register()
+    integrators.register()
     _registered.add(variant)
     return True
 
@@ -84,8 +88,8 @@ def __getattr__(name: str):
         from . import bandlimited
         return getattr(bandlimited, name)
     if name in ("FootprintIntegrator", "FootprintPathIntegrator"):
-        from . import footprint
-        return getattr(footprint, name)
+        from . import integrators
+        return getattr(integrators, name)
     if name in ("PluginError", "user_message"):
         from . import properties
         return getattr(properties, name)

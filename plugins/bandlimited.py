@@ -32,8 +32,8 @@ to_uv          transform   identity                applied to the surface uv (2D
 
 Shader inputs
 -------------
-A shader's positional parameters name its inputs, taken from this fixed set
-(only those it asks for are computed):
+A shader's positional parameters name its inputs, taken from the fixed set
+``mi_bandlimit.signature.FEATURES`` (only those it asks for are computed):
 
 =========== ====== =================================================================
 feature     width  value (world space)
@@ -49,24 +49,18 @@ dpdu, dpdv  3      surface tangents dp/du, dp/dv after ``to_uv`` (exact)
 
 Footprint
 ---------
-With screen-space uv partials (the ``footprint`` integrators fill them) the
-texture computes, for every varying feature f, its screen-space Jacobian by the
-chain rule::
-
-    dp/dx    = dp/du du/dx + dp/dv dv/dx          (and d/dy alike)
-    dn/dx    = dn/du du/dx + dn/dv dv/dx          (Mitsuba's shading-normal partials)
-    dview/dx = -(I - view view^T) dp/dx / |o - p| (pinhole camera: do/dx = 0)
-    d(u', v')/dx = A duv/dx                       (to_uv = A uv + b)
-
+The texture reads the screen-space footprint that the ``footprint`` integrators
+store in the interaction (:mod:`.footprint`): ``si.duv_dx, si.duv_dy`` (d uv/dx,
+d uv/dy, Mitsuba's meaning) and **``si.dn_du, si.dn_dv`` as dn/dx, dn/dy** (the
+screen-space derivatives of the shading normal, *not* Mitsuba's dn/du, dn/dv). It
+builds every varying feature's Jacobian J from them (:func:`.footprint.features`)
 and evaluates the smoothed program with inputs X ~ N(mean, F F^T), F =
-sigma_pixel J (rows: flattened features; columns: screen x and y), the
-pixel's Gaussian footprint pushed through the local linearisation: full and
-correlated, not diagonal. (Inside the program the correlation of two operands
-survives only under the ``affine`` rho rule; ``zero`` treats them as
-independent.) ``si.dn_du, si.dn_dv`` must be uv derivatives: the footprint
-integrators provide them (Mitsuba's meshes report barycentric ones). Without differentials (the built-in integrators, or
-deeper bounces of ``footprint_path``), with ``sigma_pixel = 0`` or with
-``rule = none``, the plain shader runs.
+sigma_pixel J (rows: flattened features; columns: screen x and y), the pixel's
+Gaussian footprint pushed through the local linearisation: full and correlated,
+not diagonal. (Inside the program the correlation of two operands survives only
+under the ``affine`` rho rule; ``zero`` treats them as independent.) Without
+differentials (the built-in integrators, or deeper bounces of ``footprint_path``),
+with ``sigma_pixel = 0`` or with ``rule = none``, the plain shader runs.
 
 Render smoothed images at 1 spp with ``<rfilter type="box"/>`` and a
 stratified sampler without jitter (the pixel centre): the smoothing already is
@@ -92,8 +86,6 @@ Example::
 
 from __future__ import annotations
 
-import importlib
-import inspect
 import math
 import os
 import threading
@@ -103,21 +95,19 @@ from typing import Any, Callable
 import drjit as dr
 import mitsuba as mi
 
+import mi_bandlimit as mb
+from mi_bandlimit import shaders as library
+from mi_bandlimit.signature import features_of, uniforms_of
+
+from .footprint import EXACT_FEATURES, FEATURES, VECTOR_FEATURES, camera_hit, features, has_footprint
 from .properties import PluginError, Reader
 
 VARIANT = mi.variant()   # the variant these classes were built for
 
-FEATURES = ("u", "v", "p", "n", "view", "light", "t", "dpdu", "dpdv")
-VECTOR_FEATURES = frozenset({"p", "n", "view", "light", "dpdu", "dpdv"})
-EXACT_FEATURES = frozenset({"light", "t", "dpdu", "dpdv"})   # no footprint: no variance
-IDENTITY = ((1.0, 0.0), (0.0, 1.0))
 PROPERTIES = ("shader", "rule", "rho", "samples", "choices", "parallax", "time", "light",
               "sigma_pixel", "to_uv")
 _n = math.sqrt(0.3 ** 2 + 0.8 ** 2 + 1.0)
 DEFAULT_LIGHT = (0.3 / _n, 0.8 / _n, 1.0 / _n)
-RULES_FALLBACK = ("none", "dorn", "gaussian", "box", "tent", "mc")
-RHOS_FALLBACK = ("zero", "affine", "sampled")
-PARALLAX_FALLBACK = ("none", "ripples", "spheres")
 # Mitsuba instantiates plugins on several threads; tracing a shader is Python code: one at a time
 _TRACE_LOCK = threading.RLock()
 _INSTANCES: "weakref.WeakSet" = weakref.WeakSet()   # live textures, for calibrate_scene()
@@ -140,11 +130,16 @@ class _RenderScope(threading.local):
 SCOPE = _RenderScope()
 
 
-def scene_textures(scene: mi.Scene) -> frozenset:
-    """ids of the live bandlimited textures that belong to ``scene`` (found through mi.traverse)."""
+def scene_textures(scene: mi.Scene) -> list:
+    """The live bandlimited textures that belong to ``scene`` (found through mi.traverse)."""
     values = [v for _, v in mi.traverse(scene).items()]   # kept alive while ids are compared
     in_scene = {id(v) for v in values}
-    return frozenset(id(t) for t in list(_INSTANCES) if id(t.sigma_pixel) in in_scene)
+    return [t for t in list(_INSTANCES) if id(t.sigma_pixel) in in_scene]
+
+
+def footprint_features(textures) -> frozenset:
+    """The features whose footprint (Jacobian) any of ``textures`` reads at this render."""
+    return frozenset().union(*[t.footprint_features for t in textures])
 
 
 class Shader(mi.Object):
@@ -164,115 +159,31 @@ class Shader(mi.Object):
         return f"Shader[{getattr(self.fn, '__name__', 'shader')}]"
 
 
-# ---- shader resolution -------------------------------------------------------------------------
-def _shaders_module():
-    try:
-        from mi_bandlimit import shaders
-    except ImportError:
-        return None
-    return shaders
-
-
-def builtin_names() -> tuple[str, ...]:
-    """Names of the built-in shaders (empty while mi_bandlimit.shaders is unavailable)."""
-    shaders = _shaders_module()
-    return tuple(getattr(shaders, "NAMES", ())) if shaders is not None else ()
-
-
-def parallax_names() -> tuple[str, ...]:
-    shaders = _shaders_module()
-    return tuple(getattr(shaders, "PARALLAX", PARALLAX_FALLBACK)) if shaders is not None else PARALLAX_FALLBACK
-
-
-def resolve_shader(spec: Any, where: str = "bandlimited") -> Callable:
-    """A shader function from a callable, a :class:`Shader`, a built-in name or "module:function"."""
-    if isinstance(spec, Shader) or (hasattr(spec, "fn") and callable(getattr(spec, "fn"))):
-        return spec.fn
-    if callable(spec):
-        return spec
-    if not isinstance(spec, str) or not spec.strip():
-        raise PluginError(f"{where}: property 'shader' must be a built-in shader name or "
-                          f"'package.module:function', got {spec!r}")
-    spec = spec.strip()
-    if ":" in spec:
-        mod_name, _, fn_name = spec.partition(":")
-        if not mod_name or not fn_name:
-            raise PluginError(f"{where}: property 'shader' = {spec!r}: write 'package.module:function'")
-        try:
-            module = importlib.import_module(mod_name)
-        except Exception as e:  # ImportError, SyntaxError, anything the module raises
-            raise PluginError(f"{where}: property 'shader' = {spec!r}: module {mod_name!r} could not "
-                              f"be imported ({type(e).__name__}: {e})") from None
-        fn = getattr(module, fn_name, None)
-        if fn is None:
-            public = [k for k, v in vars(module).items() if callable(v) and not k.startswith("_")]
-            raise PluginError(f"{where}: property 'shader' = {spec!r}: module {mod_name!r} has no "
-                              f"function {fn_name!r}" + (f"; it has: {', '.join(sorted(public)[:20])}"
-                                                         if public else ""))
-        if not callable(fn):
-            raise PluginError(f"{where}: property 'shader' = {spec!r}: {fn_name!r} is not a function")
-        return fn
-    shaders = _shaders_module()
-    if shaders is None:
-        raise PluginError(f"{where}: property 'shader' = {spec!r}: the built-in shaders "
-                          "(mi_bandlimit.shaders) are not available; give 'package.module:function'")
-    names = tuple(getattr(shaders, "NAMES", ()))
-    if names and spec not in names:
-        raise PluginError(f"{where}: property 'shader' = {spec!r}: unknown shader; built-in shaders: "
-                          f"{', '.join(names)} (or 'package.module:function')")
-    try:
-        return shaders.get(spec)
-    except (KeyError, ValueError) as e:
-        raise PluginError(f"{where}: property 'shader' = {spec!r}: {e}") from None
-
-
-def shader_signature(fn: Callable, where: str = "bandlimited") -> tuple[list[str], dict[str, Any]]:
-    """(features, uniform defaults) of a shader function; checks every feature name."""
-    try:
-        sig = inspect.signature(fn)
-    except (TypeError, ValueError) as e:
-        raise PluginError(f"{where}: cannot read the shader's parameters: {e}") from None
-    features: list[str] = []
-    uniforms: dict[str, Any] = {}
-    for name, p in sig.parameters.items():
-        if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
-            raise PluginError(f"{where}: shader {_fn_name(fn)!r} has *args/**kwargs; "
-                              "name its inputs explicitly")
-        if p.default is inspect.Parameter.empty:
-            if name not in FEATURES:
-                raise PluginError(f"{where}: shader {_fn_name(fn)!r} asks for input {name!r}; the "
-                                  f"bandlimited texture supplies: {', '.join(FEATURES)} "
-                                  "(give constants a default value to make them uniforms)")
-            features.append(name)
-        else:
-            d = p.default
-            if isinstance(d, (int, float)) and not isinstance(d, bool):
-                uniforms[name] = float(d)
-            elif isinstance(d, (tuple, list)) and len(d) == 3 and all(
-                    isinstance(x, (int, float)) and not isinstance(x, bool) for x in d):
-                uniforms[name] = tuple(float(x) for x in d)
-    clash = [u for u in uniforms if u in PROPERTIES]
-    if clash:
-        raise PluginError(f"{where}: shader {_fn_name(fn)!r} has a constant named {clash[0]!r}, "
-                          f"which is a property of the texture ({', '.join(PROPERTIES)}); rename it")
-    return features, uniforms
-
-
 def _fn_name(fn: Callable) -> str:
     return getattr(fn, "__name__", type(fn).__name__)
 
 
-def _core():
-    import mi_bandlimit as mb
-    return mb
-
-
-def _is_literal_zero(x) -> bool:
-    """True when ``x`` is a Dr.Jit literal 0 (the uv partials nobody computed)."""
+def _shader_from(spec: Any, where: str) -> Callable:
+    """A shader function from a :class:`Shader`, a callable, a built-in name or "module:function"."""
+    if isinstance(spec, Shader):
+        return spec.fn
     try:
-        return x.state == dr.VarState.Literal and float(x[0]) == 0.0
-    except Exception:
-        return False
+        return library.resolve(spec)
+    except ValueError as e:
+        raise PluginError(f"{where}: property 'shader' = {spec!r}: {e}") from None
+
+
+def _signature(fn: Callable, where: str) -> tuple[list[str], dict[str, Any]]:
+    """(features, uniform defaults) of a shader; its uniforms must not shadow a texture property."""
+    try:
+        feats, uniforms = features_of(fn), uniforms_of(fn)
+    except ValueError as e:
+        raise PluginError(f"{where}: {e}") from None
+    clash = [u for u in uniforms if u in PROPERTIES]
+    if clash:
+        raise PluginError(f"{where}: shader {_fn_name(fn)!r} has a constant named {clash[0]!r}, "
+                          f"which is a property of the texture ({', '.join(PROPERTIES)}); rename it")
+    return feats, uniforms
 
 
 class BandlimitedTexture(mi.Texture):
@@ -286,32 +197,21 @@ class BandlimitedTexture(mi.Texture):
         if not mi.is_rgb and not mi.is_monochromatic:
             raise PluginError(f"{r.where}: variant {mi.variant()!r} is spectral; the bandlimited "
                               "texture supports the *_rgb and *_mono variants")
-        mb = _core()
-        rules = tuple(getattr(mb, "RULES", RULES_FALLBACK))
-        rhos = tuple(getattr(mb, "RHOS", RHOS_FALLBACK))
 
         # --- the shader --------------------------------------------------------------------
         if not r.has("shader"):
-            names = builtin_names()
-            raise PluginError(f"{r.where}: property 'shader' is required: a built-in name"
-                              + (f" ({', '.join(names)})" if names else "")
-                              + " or 'package.module:function'")
+            raise PluginError(f"{r.where}: property 'shader' is required: a built-in name "
+                              f"({', '.join(library.NAMES)}) or 'package.module:function'")
         kind = r.kind("shader")
         if kind not in ("String", "Object", "Any"):
             raise r._wrong_type("shader", "a string (shader name or 'package.module:function')")
         spec = props.get("shader")
-        base_fn = resolve_shader(spec, r.where)
+        base_fn = _shader_from(spec, r.where)
         self.shader_name = spec if isinstance(spec, str) else _fn_name(base_fn)
-        self.parallax = r.string("parallax", "none", parallax_names())
-        fn = base_fn
-        if self.parallax != "none":
-            shaders = _shaders_module()
-            if shaders is None or not hasattr(shaders, "compose"):
-                raise PluginError(f"{r.where}: property 'parallax' = {self.parallax!r} needs "
-                                  "mi_bandlimit.shaders.compose, which is not available")
-            fn = shaders.compose(base_fn, self.parallax)
+        self.parallax = r.string("parallax", "none", library.PARALLAX)
+        fn = library.compose(base_fn, self.parallax)
         self._fn = fn
-        self.features, uniform_defaults = shader_signature(fn, r.where)
+        self.features, uniform_defaults = _signature(fn, r.where)
 
         # --- rules ------------------------------------------------------------------------------
         rule = r.string("rule", "gaussian")
@@ -320,11 +220,11 @@ class BandlimitedTexture(mi.Texture):
             choices = None
         if rule.endswith(".json"):
             choices, rule, choices_prop = rule, "gaussian", "rule"
-        elif rule not in rules:
-            raise r.error("rule", rule, f"allowed: {', '.join(rules)}, or a choice file (.json)")
+        elif rule not in mb.RULES:
+            raise r.error("rule", rule, f"allowed: {', '.join(mb.RULES)}, or a choice file (.json)")
         self.rule = rule
-        self.rho = r.string("rho", "zero", rhos)
-        self.samples = r.integer("samples", 8, tuple(getattr(mb, "MC_SAMPLES", (2, 4, 8, 16, 32))))
+        self.rho = r.string("rho", "zero", mb.RHOS)
+        self.samples = r.integer("samples", 8, tuple(mb.MC_SAMPLES))
         self.choices_path = _resolve_path(choices, r, choices_prop) if choices is not None else None
 
         # --- exact inputs and parameters ----------------------------------------------------------
@@ -338,9 +238,6 @@ class BandlimitedTexture(mi.Texture):
         self.sigma_pixel = dr.opaque(mi.Float, sigma)
         self._sigma_zero = sigma == 0.0
         (self._A, self._b) = r.transform_uv("to_uv")
-        (a, b), (c, d) = self._A
-        det = a * d - b * c
-        self._Ainv = ((d / det, -b / det), (-c / det, a / det))
 
         # --- shader uniforms -------------------------------------------------------------------------
         self.uniforms: dict[str, Any] = {}
@@ -423,6 +320,13 @@ class BandlimitedTexture(mi.Texture):
         return self._smoothed
 
     @property
+    def footprint_features(self) -> frozenset:
+        """The varying features whose footprint this texture reads now (none for the plain shader)."""
+        if self._smoothed is None or self._sigma_zero:
+            return frozenset()
+        return frozenset(name.partition(".")[0] for name in self._smoothed.program.inputs) - EXACT_FEATURES
+
+    @property
     def shader(self) -> Callable:
         """The shader function (with the parallax mapping in front, if any)."""
         return self._fn
@@ -430,11 +334,9 @@ class BandlimitedTexture(mi.Texture):
     def _channels(self, si: mi.SurfaceInteraction3f, active) -> list:
         if SCOPE.textures is not None and id(self) not in SCOPE.textures:
             return [dr.zeros(mi.Float, dr.width(si.uv.x))] * 3   # another scene's texture: not traced
-        has_footprint = not (_is_literal_zero(si.duv_dx.x) and _is_literal_zero(si.duv_dx.y)
-                             and _is_literal_zero(si.duv_dy.x) and _is_literal_zero(si.duv_dy.y))
-        smooth = self._smoothed is not None and has_footprint and not self._sigma_zero
-        values, jac = features(si, self.features, self._A, self._b, self._Ainv, self.time,
-                               self.light, with_jacobian=smooth)
+        smooth = self._smoothed is not None and not self._sigma_zero and has_footprint(si)
+        values, jac = features(si, self.features, self._A, self._b, self.time, self.light,
+                               with_jacobian=smooth)
         if not smooth:
             kwargs = {}
             for f in self.features:
@@ -476,8 +378,8 @@ class BandlimitedTexture(mi.Texture):
         """
         if self._smoothed is None:
             return {}
-        values, jac = features(si, self.features, self._A, self._b, self._Ainv, self.time,
-                               self.light, with_jacobian=True)
+        values, jac = features(si, self.features, self._A, self._b, self.time, self.light,
+                               with_jacobian=True)
         means, factor, uniforms = self._program_inputs(values, jac)
         return self._smoothed.calibrate_flat(means, factor, uniforms, samples)
 
@@ -485,77 +387,6 @@ class BandlimitedTexture(mi.Texture):
         if self._stats is None:
             self._stats = _patch_stats(self)
         return self._stats
-
-
-def features(si: mi.SurfaceInteraction3f, names, A, b, Ainv, time, light, with_jacobian: bool = True):
-    """The shader inputs at ``si`` and (optionally) their screen-space Jacobians.
-
-    Returns ``(values, jacobian)``: ``values[name]`` is a list of 1 or 3 Floats;
-    ``jacobian[name]`` a list (per component) of ``(d/dx, d/dy)`` pairs, or None
-    for an exact input. Chain rule as in the module docstring; ``A, b`` is the
-    to_uv transform and ``Ainv`` the inverse of ``A``.
-    """
-    names = set(names)
-    values: dict[str, list] = {}
-    jac: dict[str, list | None] = {}
-    dudx, dvdx = si.duv_dx.x, si.duv_dx.y
-    dudy, dvdy = si.duv_dy.x, si.duv_dy.y
-
-    def along(d_du, d_dv):   # d/dx, d/dy of a quantity with partials d_du, d_dv
-        return d_du * dudx + d_dv * dvdx, d_du * dudy + d_dv * dvdy
-
-    if names & {"u", "v"}:
-        if A == IDENTITY and tuple(b) == (0.0, 0.0):
-            values["u"], values["v"] = [si.uv.x], [si.uv.y]
-            if with_jacobian:
-                jac["u"], jac["v"] = [(dudx, dudy)], [(dvdx, dvdy)]
-        else:
-            (a00, a01), (a10, a11) = A
-            values["u"] = [a00 * si.uv.x + a01 * si.uv.y + b[0]]
-            values["v"] = [a10 * si.uv.x + a11 * si.uv.y + b[1]]
-            if with_jacobian:
-                jac["u"] = [(a00 * dudx + a01 * dvdx, a00 * dudy + a01 * dvdy)]
-                jac["v"] = [(a10 * dudx + a11 * dvdx, a10 * dudy + a11 * dvdy)]
-    need_view = bool(names & {"view", "n"})
-    need_dp = with_jacobian and bool(names & {"p", "view"})
-    if need_dp:
-        dp_dx, dp_dy = along(si.dp_du, si.dp_dv)
-    if "p" in names:
-        values["p"] = [si.p.x, si.p.y, si.p.z]
-        if with_jacobian:
-            jac["p"] = [(dp_dx[i], dp_dy[i]) for i in range(3)]
-    if need_view:
-        view = si.to_world(si.wi)
-    if "view" in names:
-        values["view"] = [view.x, view.y, view.z]
-        if with_jacobian:
-            inv_t = dr.select(si.t > 0, dr.rcp(si.t), 0.0)
-            inv_t = dr.select(dr.isfinite(inv_t), inv_t, 0.0)
-            gx = -(dp_dx - view * dr.dot(view, dp_dx)) * inv_t
-            gy = -(dp_dy - view * dr.dot(view, dp_dy)) * inv_t
-            jac["view"] = [(gx[i], gy[i]) for i in range(3)]
-    if "n" in names:
-        n = si.sh_frame.n
-        s = dr.select(dr.dot(n, view) < 0, -1.0, 1.0)
-        n = n * s
-        values["n"] = [n.x, n.y, n.z]
-        if with_jacobian:
-            dn_dx, dn_dy = along(si.dn_du, si.dn_dv)
-            jac["n"] = [(s * dn_dx[i], s * dn_dy[i]) for i in range(3)]
-    if names & {"dpdu", "dpdv"}:
-        (i00, i01), (i10, i11) = Ainv
-        tu = si.dp_du * i00 + si.dp_dv * i10
-        tv = si.dp_du * i01 + si.dp_dv * i11
-        values["dpdu"] = [tu.x, tu.y, tu.z]
-        values["dpdv"] = [tv.x, tv.y, tv.z]
-        jac["dpdu"] = jac["dpdv"] = None
-    if "light" in names:
-        values["light"] = [light.x, light.y, light.z]
-        jac["light"] = None
-    if "t" in names:
-        values["t"] = [time]
-        jac["t"] = None
-    return values, jac
 
 
 def _as_channels(out, where: str) -> list:
@@ -596,21 +427,24 @@ def _resolve_path(path: str, r: Reader, prop: str) -> str:
 
 
 def _patch_stats(tex: BandlimitedTexture) -> tuple[float, float]:
+    """(mean, max) of the plain shader's luminance over a 64 x 64 grid of uv in [0, 64)^2,
+    on a flat patch (n = view = z, tangents x and y). Raises PluginError when the shader
+    gives no finite value there."""
     import numpy as np
-    try:
-        n = 64
-        g = dr.meshgrid(dr.arange(mi.Float, n) + 0.5, dr.arange(mi.Float, n) + 0.5)
-        z, one = dr.zeros(mi.Float, n * n), dr.full(mi.Float, 1.0, n * n)
-        vals = {"u": g[0], "v": g[1], "p": mi.Vector3f(g[0], g[1], z), "n": mi.Vector3f(z, z, one),
-                "view": mi.Vector3f(z, z, one), "light": tex.light, "t": tex.time,
-                "dpdu": mi.Vector3f(one, z, z), "dpdv": mi.Vector3f(z, one, z)}
-        out = tex._fn(**{f: vals[f] for f in tex.features}, **tex.uniforms)
-        lum = _luminance(_as_channels(out, tex._where))
-        arr = np.asarray(lum, dtype=np.float64).ravel()
-        arr = arr[np.isfinite(arr)]
-        return (float(arr.mean()), float(arr.max())) if arr.size else (0.5, 1.0)
-    except Exception:
-        return 0.5, 1.0
+    n = 64
+    g = dr.meshgrid(dr.arange(mi.Float, n) + 0.5, dr.arange(mi.Float, n) + 0.5)
+    z, one = dr.zeros(mi.Float, n * n), dr.full(mi.Float, 1.0, n * n)
+    vals = {"u": g[0], "v": g[1], "p": mi.Vector3f(g[0], g[1], z), "n": mi.Vector3f(z, z, one),
+            "view": mi.Vector3f(z, z, one), "light": tex.light, "t": tex.time,
+            "dpdu": mi.Vector3f(one, z, z), "dpdv": mi.Vector3f(z, one, z)}
+    out = tex._fn(**{f: vals[f] for f in tex.features}, **tex.uniforms)
+    lum = _luminance(_as_channels(out, tex._where))
+    arr = np.asarray(lum, dtype=np.float64).ravel()
+    arr = arr[np.isfinite(arr)]
+    if not arr.size:
+        raise PluginError(f"{tex._where}: mean()/max(): shader {tex.shader_name!r} gives no finite "
+                          "value on the uv patch [0, 64)^2")
+    return float(arr.mean()), float(arr.max())
 
 
 def calibrate_scene(scene: mi.Scene, samples: int = 16, points: int = 4096, seed: int = 0) -> dict:
@@ -626,10 +460,8 @@ def calibrate_scene(scene: mi.Scene, samples: int = 16, points: int = 4096, seed
     """
     import numpy as np
 
-    from .footprint import camera_hit
-    mine = scene_textures(scene)
-    todo = [t for t in list(_INSTANCES) if id(t) in mine
-            and t._smoothed is not None and t._smoothed.needs_calibration()]
+    todo = [t for t in scene_textures(scene)
+            if t._smoothed is not None and t._smoothed.needs_calibration()]
     if not todo:
         return {}
     sensor = scene.sensors()[0]
@@ -639,7 +471,7 @@ def calibrate_scene(scene: mi.Scene, samples: int = 16, points: int = 4096, seed
                     mi.Float(rng.random(points).astype(np.float32)))
     ray, _ = sensor.sample_ray_differential(0.0, 0.5, px, mi.Point2f(0.5, 0.5))
     ray.scale_differential(1.0)
-    si = camera_hit(scene, ray, mi.Bool(True))
+    si = camera_hit(scene, ray, mi.Bool(True), footprint_features(todo) or FEATURES)
     valid = np.array(si.is_valid())
     if not valid.any():
         raise PluginError("calibrate_scene: no camera ray hits a surface")

@@ -1,315 +1,248 @@
-"""Integrators that give textures their pixel footprint: ``footprint`` and ``footprint_path``.
+"""The texture footprint at a camera hit: the features, their values and screen-space Jacobians.
 
-Mitsuba's built-in integrators never fill ``si.duv_dx`` / ``si.duv_dy`` (the
-path tracer turns the camera's ray differential into a plain ray), so a
-band-limited texture would see no footprint. These two intersect the camera's
-``RayDifferential3f`` themselves and fill the uv partials by forward-mode AD
-through the intersection, seeded with the ray differentials (which ``mi.render``
-scales to 1/sqrt(spp) of a pixel); see :func:`camera_hit`.
+This module holds only the footprint; the integrators (:mod:`.integrators`) call
+:func:`camera_hit`, the texture (:mod:`.bandlimited`) calls :func:`features`. It imports
+neither of them.
 
-``footprint``
-    A primary-hit integrator: the BSDF's diffuse reflectance (for ``diffuse``,
-    its ``reflectance`` texture) at the camera hit, ``background`` for misses.
-    No lights are needed: the paper's shaders light themselves. This is how
-    the paper's images are rendered and measured.
+Where the footprint lives in a ``SurfaceInteraction3f``
+--------------------------------------------------------
+:func:`camera_hit` stores *screen-space* derivatives, x and y being film pixels:
 
-    ============ ========= ======= ==================================================
-    name         type      default meaning
-    ============ ========= ======= ==================================================
-    background   rgb/float 0       value of pixels whose ray misses every shape
-    ============ ========= ======= ==================================================
+=============== ================================================================
+field           meaning after :func:`camera_hit`
+=============== ================================================================
+``si.duv_dx``   d uv / dx (Mitsuba's own meaning)
+``si.duv_dy``   d uv / dy
+``si.dn_du``    **d n / dx** of the shading normal (not Mitsuba's dn/du)
+``si.dn_dv``    **d n / dy** (not Mitsuba's dn/dv)
+=============== ================================================================
 
-``footprint_path``
-    The same footprint at the camera hit, then an ordinary unidirectional path
-    tracer (emitter sampling + BSDF sampling, multiple importance sampling
-    with the power heuristic, Russian roulette), so a band-limited texture
-    works in a normally lit scene. Deeper bounces carry no differentials: the
-    texture runs its plain shader there.
+Only :func:`screen_partials` reads them back: swapping the source of the footprint
+(e.g. Mitsuba's ray cones, ``si.footprint``, once a release ships them) is that one
+function.
 
-    ============= ======= ======= =================================================
-    name          type    default meaning
-    ============= ======= ======= =================================================
-    max_depth     integer -1      longest path (-1: unbounded; 1: emitters only)
-    rr_depth      integer 5       depth from which Russian roulette starts
-    hide_emitters boolean false   hide directly visible emitters
-    ============= ======= ======= =================================================
+How it is computed (only what the shaders read)
+-----------------------------------------------
+*uv* -- closed-form ray differentials on the tangent plane (Igehy 1999, "Tracing Ray
+Differentials", eq. 10-12), a true first derivative: with hit distance t, geometric
+normal n and ray offsets (do, dd) = (o_x - o, d_x - d)::
 
-Example::
+    dp = do + t dd - d (n . (do + t dd)) / (n . d)
+    dp = dp_du du + dp_dv dv               (the 2x2 solve of Mitsuba's compute_uv_partials)
 
-    <integrator type="footprint"/>
-    <integrator type="footprint_path"><integer name="max_depth" value="6"/></integrator>
+solved in one step by Cramer's rule (:func:`_tangent_plane_uv_partials`).
 
-Render smoothed textures at 1 spp with ``<rfilter type="box"/>`` (see
-``BandlimitedTexture``).
+*n* -- only when a shader reads ``n``: the chain rule through the shape's own normal
+partials (RayFlags.dNSdUV), dn/dx = dn/dq dq/dx. Mitsuba's analytic shapes give them
+w.r.t. uv (q = uv); a mesh w.r.t. its barycentrics (q = b), with dq/dx = M^-1 duv/dx and
+M = d uv / d b from forward-mode AD seeded on the barycentrics (two 2-vectors).
+
+The other features follow in :func:`features` by the chain rule::
+
+    dp/dx    = dp/du du/dx + dp/dv dv/dx          (the tangent plane; d/dy alike)
+    dview/dx = -(I - view view^T) dp/dx / t       (a pinhole camera: do/dx = 0)
+    d(u', v')/dx = A duv/dx                       (to_uv = A uv + b)
 """
 
 from __future__ import annotations
 
+from typing import Iterable
+
 import drjit as dr
 import mitsuba as mi
 
-from .properties import PluginError, Reader
+from mi_bandlimit.signature import EXACT_FEATURES, FEATURES
 
-VARIANT = mi.variant()   # the variant these classes were built for
+VARIANT = mi.variant()   # the variant this module was built for
 
-# dNSdUV: the shading-normal partials the texture's normal footprint needs (not in RayFlags.All)
+VECTOR_FEATURES = frozenset(f for f, width in FEATURES.items() if width == 3)
+IDENTITY = ((1.0, 0.0), (0.0, 1.0))
+# dNSdUV: the shape's shading-normal partials (not in RayFlags.All), for the normal's footprint
 RAY_FLAGS = mi.RayFlags.All | mi.RayFlags.dNSdUV
+# which screen-space partials each varying feature's Jacobian is built from
+PARTIALS_OF = {"u": "uv", "v": "uv", "p": "uv", "view": "uv", "n": "n"}
 
 
-def _forward(pi, ray, do, dd, active):
-    """Forward-mode derivative of (uv, shading normal) at the hit when the ray moves by (do, dd)."""
-    with dr.resume_grad():
-        o, d = mi.Point3f(dr.detach(ray.o)), mi.Vector3f(dr.detach(ray.d))
-        dr.enable_grad(o, d)
-        dr.set_grad(o, do)
-        dr.set_grad(d, dd)
-        r = mi.Ray3f(o, d, ray.maxt, ray.time, ray.wavelengths)
-        si = pi.compute_surface_interaction(r, RAY_FLAGS, active)
-        uv, n = si.uv, si.sh_frame.n
-        dr.forward_to(uv, n)
-        return dr.detach(dr.grad(uv)), dr.detach(dr.grad(n))
+def partials_for(features: Iterable[str]) -> frozenset:
+    """The partials (``"uv"``, ``"n"``) that the Jacobians of ``features`` need."""
+    return frozenset(PARTIALS_OF[f] for f in features if f in PARTIALS_OF)
 
 
-def camera_hit(scene: mi.Scene, ray: mi.RayDifferential3f, active: mi.Bool) -> mi.SurfaceInteraction3f:
-    """Intersect the camera ray; fill the uv partials and uv-derivatives of the shading normal.
+def _same(a, b) -> bool:
+    """True when ``a`` and ``b`` are the same Dr.Jit variables (e.g. a pinhole's o_x and o)."""
+    return all(x.index == y.index for x, y in zip(a, b))
 
-    The screen-space derivatives come from forward-mode AD through the
-    intersection, seeded with the ray differentials (``o_x - o``, ``d_x - d``):
-    ``duv_dx = d uv / dx`` exactly at the pixel (``si.compute_uv_partials`` would
-    give the secant to the next pixel, off by ~1-2%). Mitsuba's meshes report
-    ``dn_du, dn_dv`` with respect to *barycentrics*; here they are replaced by
-    true uv derivatives, ``[dn_du dn_dv] = [dn/dx dn/dy] [duv/dx duv/dy]^-1``, so
-    that a texture's chain rule ``dn/dx = dn_du du/dx + dn_dv dv/dx`` holds.
-    Without AD (non-``_ad`` variants) it falls back to ``compute_uv_partials``.
+
+def _tangent_plane_uv_partials(si: mi.SurfaceInteraction3f, ray: mi.RayDifferential3f, pinhole: bool):
+    """(duv/dx, duv/dy): the ray differentials transferred to the tangent plane (Igehy 1999).
+
+    The linearised hit ``o + do + (t + dt)(d + dd) = p + dp_du du + dp_dv dv`` gives, to
+    first order, ``dp_du du + dp_dv dv - d dt = do + t dd =: q``; dotting with
+    ``c_u = dp_dv x d`` and ``c_v = d x dp_du`` (Cramer's rule) leaves
+    ``du = q.c_u / D, dv = q.c_v / D`` with ``D = dp_du . (dp_dv x d)``: the same as the
+    transfer ``dp = q - d (n.q)/(n.d)`` followed by the 2x2 solve of
+    ``dp = dp_du du + dp_dv dv`` (n ~ dp_du x dp_dv), in fewer operations.
+    """
+    d = ray.d
+    c_u, c_v = dr.cross(si.dp_dv, d), dr.cross(d, si.dp_du)
+    den = dr.dot(si.dp_du, c_u)
+    k = dr.select(den != 0.0, dr.rcp(den), 0.0)
+    if pinhole:      # do = 0: fold t into the weights
+        k = k * si.t
+    w_u, w_v = c_u * k, c_v * k
+
+    def duv(do, dd):
+        q = dd if pinhole else do + si.t * dd
+        return mi.Vector2f(dr.dot(w_u, q), dr.dot(w_v, q))
+
+    return duv(ray.o_x - ray.o, ray.d_x - ray.d), duv(ray.o_y - ray.o, ray.d_y - ray.d)
+
+
+def _shape_normal_partials(pi, ray, si: mi.SurfaceInteraction3f, duv_dx, duv_dy, active):
+    """(dn/dx, dn/dy) of the shading normal from the shape's own normal partials.
+
+    ``si.dn_du, si.dn_dv`` (RayFlags.dNSdUV) are derivatives w.r.t. the shape's primitive
+    parameters: uv for Mitsuba's analytic shapes, the barycentrics (b1, b2) for meshes.
+    For a mesh, M = d uv / d(b1, b2) comes from forward-mode AD through the surface
+    interaction seeded on the barycentrics (no ray-triangle derivative), and
+    d(b1, b2)/dx = M^-1 duv/dx.
+    """
+    mesh = pi.shape.is_mesh() & active
+    if not dr.is_diff_v(mi.Float):      # no AD: a mesh's normal gets no footprint
+        dn_du, dn_dv = dr.select(mesh, 0.0, si.dn_du), dr.select(mesh, 0.0, si.dn_dv)
+        return (dn_du * duv_dx.x + dn_dv * duv_dx.y, dn_du * duv_dy.x + dn_dv * duv_dy.y)
+    # uv is affine in the barycentrics on a triangle: M's columns are exact differences
+    uv = si.uv
+    cols = []
+    for step in ((1.0, 0.0), (0.0, 1.0)):
+        q = mi.PreliminaryIntersection3f(pi)
+        q.prim_uv = pi.prim_uv + mi.Point2f(*step)
+        cols.append(q.compute_surface_interaction(mi.Ray3f(ray), mi.RayFlags.UV, mesh).uv - uv)
+    (m00, m10), (m01, m11) = (cols[0].x, cols[0].y), (cols[1].x, cols[1].y)
+    det = m00 * m11 - m01 * m10
+    inv = dr.select(mesh & (det != 0.0), dr.rcp(det), 0.0)
+
+    def bary(d):   # M^-1 d on mesh lanes, d elsewhere
+        return dr.select(mesh, mi.Vector2f(m11 * d.x - m01 * d.y, m00 * d.y - m10 * d.x) * inv, d)
+
+    db_dx, db_dy = bary(duv_dx), bary(duv_dy)
+    return (si.dn_du * db_dx.x + si.dn_dv * db_dx.y, si.dn_du * db_dy.x + si.dn_dv * db_dy.y)
+
+
+def camera_hit(scene: mi.Scene, ray: mi.RayDifferential3f, active: mi.Bool,
+               features: Iterable[str] = tuple(FEATURES)) -> mi.SurfaceInteraction3f:
+    """Intersect a camera ray and store the footprint that ``features`` need (module docstring).
+
+    Without ray differentials the interaction has no footprint (literal-zero uv
+    partials: the texture then runs its plain shader). Non-``_ad`` variants give the
+    normal no footprint.
     """
     active = mi.Bool(active)
+    need = partials_for(features)
     pi = scene.ray_intersect_preliminary(ray, True, active)
-    si = pi.compute_surface_interaction(ray, RAY_FLAGS, active)
-    if not getattr(ray, "has_differentials", False):
+    si = pi.compute_surface_interaction(ray, RAY_FLAGS if "n" in need else mi.RayFlags.All, active)
+    if not getattr(ray, "has_differentials", False) or not need:
         return si
-    if not dr.is_diff_v(mi.Float):
-        si.compute_uv_partials(ray)
-        return si
+    pinhole = _same(ray.o_x, ray.o) and _same(ray.o_y, ray.o)
     valid = active & si.is_valid()
-    duv_dx, dn_dx = _forward(pi, ray, ray.o_x - ray.o, ray.d_x - ray.d, valid)
-    duv_dy, dn_dy = _forward(pi, ray, ray.o_y - ray.o, ray.d_y - ray.d, valid)
-    finite = dr.all(dr.isfinite(duv_dx) & dr.isfinite(duv_dy))
-    ok = valid & finite
+    duv_dx, duv_dy = _tangent_plane_uv_partials(si, ray, pinhole)
+    ok = valid & dr.all(dr.isfinite(duv_dx) & dr.isfinite(duv_dy))
     si.duv_dx = dr.select(ok, duv_dx, 0.0)
     si.duv_dy = dr.select(ok, duv_dy, 0.0)
-    det = duv_dx.x * duv_dy.y - duv_dy.x * duv_dx.y
-    scale = dr.maximum(dr.abs(duv_dx.x * duv_dy.y), dr.abs(duv_dy.x * duv_dx.y))
-    inv = dr.select(ok & (dr.abs(det) > 1e-6 * scale) & (det != 0.0), dr.rcp(det), 0.0)
-    dn_ok = ok & dr.all(dr.isfinite(dn_dx) & dr.isfinite(dn_dy))
-    si.dn_du = dr.select(dn_ok, (dn_dx * duv_dy.y - dn_dy * duv_dx.y) * inv, 0.0)
-    si.dn_dv = dr.select(dn_ok, (dn_dy * duv_dx.x - dn_dx * duv_dy.x) * inv, 0.0)
+    if "n" in need:
+        dn_dx, dn_dy = _shape_normal_partials(pi, ray, si, si.duv_dx, si.duv_dy, ok)
+        ok &= dr.all(dr.isfinite(dn_dx) & dr.isfinite(dn_dy))
+        si.dn_du = dr.select(ok, dn_dx, 0.0)     # d n / dx (see the module docstring)
+        si.dn_dv = dr.select(ok, dn_dy, 0.0)     # d n / dy
+    else:
+        si.dn_du = si.dn_dv = mi.Vector3f(0.0)
     return si
 
 
-def _uses_bandlimited(shape) -> bool:
-    keys = list(mi.traverse(shape).keys())
-    prefixes = {k[: -len("sigma_pixel")] for k in keys if k.endswith("sigma_pixel")}
-    return any(p + "time" in keys and p + "light" in keys for p in prefixes)
-
-
-def check_scene(scene: mi.Scene) -> None:
-    """Raise PluginError for a mesh without uv that carries a bandlimited texture.
-
-    A mesh without texture coordinates gets per-triangle uv from Mitsuba:
-    useless for texturing, and its footprint is meaningless.
-    """
-    for shape in scene.shapes():
-        if shape.is_mesh() and not shape.has_vertex_texcoords() and _uses_bandlimited(shape):
-            name = shape.id() or type(shape).__name__
-            raise PluginError(f"shape {name!r} is a mesh without uv (vertex texture coordinates), but "
-                              "its BSDF has a bandlimited texture, which needs uv: export the mesh with "
-                              "texture coordinates (PLY 's, t' / 'u, v', OBJ 'vt'), e.g. as "
-                              "scenes/make_meshes.py does")
-
-
-def _check_once(integrator, scene: mi.Scene) -> None:
-    """Run :func:`check_scene` once per scene and integrator (at the first sample() call), and
-    scope the texture calls of this render to the scene's own bandlimited textures
-    (:class:`~.bandlimited._RenderScope`)."""
-    from . import bandlimited
-    key = (id(scene), len(scene.shapes()))
-    if getattr(integrator, "_checked", None) != key:
-        check_scene(scene)
-        integrator._checked = key
-        integrator._textures = bandlimited.scene_textures(scene)
-    bandlimited.SCOPE.textures = integrator._textures
-
-
-class _scoped:
-    """``with _scoped(integrator, scene):`` checks the scene once and scopes texture calls to it."""
-
-    def __init__(self, integrator, scene) -> None:
-        self.integrator, self.scene = integrator, scene
-
-    def __enter__(self):
-        _check_once(self.integrator, self.scene)
-
-    def __exit__(self, *exc):
-        from . import bandlimited
-        bandlimited.SCOPE.textures = None
+def _is_literal_zero(x) -> bool:
+    """True when ``x`` is a Dr.Jit literal 0 (the uv partials nobody computed)."""
+    try:
+        return x.state == dr.VarState.Literal and float(x[0]) == 0.0
+    except Exception:
         return False
 
 
-class FootprintIntegrator(mi.SamplingIntegrator):
-    __doc__ = __doc__
-
-    def __init__(self, props: mi.Properties) -> None:
-        mi.SamplingIntegrator.__init__(self, props)
-        r = Reader(props, "footprint integrator")
-        bg = r.vector3("background", (0.0, 0.0, 0.0))
-        if mi.is_rgb:
-            self.background = mi.Spectrum(*bg)
-        else:   # mono: its luminance; spectral: a flat spectrum of that luminance
-            self.background = mi.Spectrum(0.212671 * bg[0] + 0.715160 * bg[1] + 0.072169 * bg[2])
-        r.reject_unknown(["background", "samples_per_pass", "timeout", "hide_emitters"])
-
-    def sample(self, scene, sampler, ray, medium=None, active=True):
-        """Diffuse reflectance at the camera hit (with uv partials), background for misses."""
-        with _scoped(self, scene):
-            return self._sample(scene, ray, active)
-
-    def _sample(self, scene, ray, active):
-        active = mi.Bool(active)
-        si = camera_hit(scene, ray, active)
-        valid = active & si.is_valid()
-        bsdf = si.bsdf(ray)
-        value = bsdf.eval_diffuse_reflectance(si, valid)
-        result = dr.select(valid, mi.Spectrum(value), mi.Spectrum(self.background))
-        return result, valid, []
-
-    def aov_names(self):
-        return []
-
-    def to_string(self) -> str:
-        return "FootprintIntegrator[]"
+def has_footprint(si: mi.SurfaceInteraction3f) -> bool:
+    """False when nobody filled the uv partials (a built-in integrator, a deeper bounce)."""
+    return not all(_is_literal_zero(c) for c in (si.duv_dx.x, si.duv_dx.y, si.duv_dy.x, si.duv_dy.y))
 
 
-def _mis_weight(pdf_a, pdf_b):
-    """Power heuristic pdf_a^2 / (pdf_a^2 + pdf_b^2), 0 where undefined."""
-    a2 = dr.square(pdf_a)
-    w = a2 / (a2 + dr.square(pdf_b))
-    return dr.select(dr.isfinite(w), w, 0.0)
+def screen_partials(si: mi.SurfaceInteraction3f):
+    """(duv/dx, duv/dy, dn/dx, dn/dy) at ``si``: the one place that reads the footprint's source."""
+    return si.duv_dx, si.duv_dy, si.dn_du, si.dn_dv
 
 
-class FootprintPathIntegrator(mi.SamplingIntegrator):
-    """Path tracer whose camera vertex has a texture footprint (see the module docstring)."""
+def features(si: mi.SurfaceInteraction3f, names: Iterable[str], A=IDENTITY, b=(0.0, 0.0),
+             time=None, light=None, with_jacobian: bool = True):
+    """The shader inputs ``names`` at ``si`` and (optionally) their screen-space Jacobians.
 
-    def __init__(self, props: mi.Properties) -> None:
-        mi.SamplingIntegrator.__init__(self, props)
-        r = Reader(props, "footprint_path integrator")
-        max_depth = r.integer("max_depth", -1)
-        if max_depth < -1:
-            raise r.error("max_depth", max_depth, "must be -1 (unbounded) or >= 0")
-        self.max_depth = 0xFFFFFFFF if max_depth == -1 else max_depth
-        self.rr_depth = r.integer("rr_depth", 5)
-        if self.rr_depth <= 0:
-            raise r.error("rr_depth", self.rr_depth, "must be > 0")
-        self.hide_emitters_ = False
-        if r.has("hide_emitters"):
-            if r.kind("hide_emitters") != "Bool":
-                raise r._wrong_type("hide_emitters", "a boolean")
-            self.hide_emitters_ = bool(props.get("hide_emitters"))
-        r.reject_unknown(["max_depth", "rr_depth", "hide_emitters", "samples_per_pass", "timeout"])
-
-    def _vertex(self, scene, sampler, ray, si, L, beta, eta, depth, si_prev, pdf_prev, delta_prev, active):
-        """One path vertex: emission (MIS), emitter sampling, BSDF sampling, roulette."""
-        ctx = mi.BSDFContext()
-        bsdf = si.bsdf(ray)
-        # emission at si, weighted against the emitter sampling of the previous vertex
-        ds = mi.DirectionSample3f(scene, si=si, ref=si_prev)
-        em_pdf = scene.pdf_emitter_direction(si_prev, ds, ~delta_prev)
-        mis = _mis_weight(pdf_prev, em_pdf)
-        emit_active = active
-        if self.hide_emitters_:
-            emit_active = active & (depth > 0)
-        L = L + dr.select(emit_active, beta * mis * ds.emitter.eval(si, emit_active), 0.0)
-
-        active_next = active & (depth + 1 < self.max_depth) & si.is_valid()
-        # emitter sampling
-        active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-        ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True, active_em)
-        active_em &= ds.pdf != 0.0
-        wo = si.to_local(ds.d)
-        bsdf_val, bsdf_pdf = bsdf.eval_pdf(ctx, si, wo, active_em)
-        mis_em = dr.select(ds.delta, 1.0, _mis_weight(ds.pdf, bsdf_pdf))
-        L = L + dr.select(active_em, beta * mis_em * bsdf_val * em_weight, 0.0)
-        # BSDF sampling
-        bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), active_next)
-        ray = si.spawn_ray(si.to_world(bs.wo))
-        beta = beta * bsdf_weight
-        eta = eta * bs.eta
-        si_prev = mi.Interaction3f(si)
-        pdf_prev = bs.pdf
-        delta_prev = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
-        depth = dr.select(active, depth + 1, depth)
-        # Russian roulette
-        beta_max = dr.max(mi.unpolarized_spectrum(beta))
-        active_next &= beta_max != 0.0
-        rr_prob = dr.minimum(beta_max * dr.square(eta), 0.95)
-        rr_active = depth >= self.rr_depth
-        beta = dr.select(rr_active, beta * dr.rcp(rr_prob), beta)
-        rr_continue = sampler.next_1d() < rr_prob
-        active_next &= ~rr_active | rr_continue
-        return ray, L, beta, eta, depth, si_prev, pdf_prev, delta_prev, active_next
-
-    def sample(self, scene, sampler, ray_, medium=None, active=True):
-        """Radiance along the camera ray; the first vertex sees the texture footprint."""
-        with _scoped(self, scene):
-            return self._sample(scene, sampler, ray_, active)
-
-    def _sample(self, scene, sampler, ray_, active):
-        active = mi.Bool(active)
-        L = mi.Spectrum(0.0)
-        beta = mi.Spectrum(1.0)
-        eta = mi.Float(1.0)
-        depth = mi.UInt32(0)
-        si_prev = dr.zeros(mi.Interaction3f)
-        pdf_prev = mi.Float(1.0)
-        delta_prev = mi.Bool(True)
-        si = camera_hit(scene, ray_, active)
-        valid = active & si.is_valid()
-        ray = mi.Ray3f(ray_)
-        if self.max_depth == 0:
-            return L, valid, []
-        ray, L, beta, eta, depth, si_prev, pdf_prev, delta_prev, active = self._vertex(
-            scene, sampler, ray, si, L, beta, eta, depth, si_prev, pdf_prev, delta_prev, active)
-
-        def body(sampler, ray, L, beta, eta, depth, si_prev, pdf_prev, delta_prev, active):
-            si = scene.ray_intersect(ray, mi.RayFlags.All, False, active)
-            out = self._vertex(scene, sampler, ray, si, L, beta, eta, depth, si_prev, pdf_prev,
-                               delta_prev, active)
-            return (sampler,) + out
-
-        state = dr.while_loop(
-            state=(sampler, ray, L, beta, eta, depth, si_prev, pdf_prev, delta_prev, active),
-            cond=lambda sampler, ray, L, beta, eta, depth, si_prev, pdf_prev, delta_prev, active: active,
-            body=body,
-            labels=("sampler", "ray", "L", "beta", "eta", "depth", "si_prev", "pdf_prev",
-                    "delta_prev", "active"),
-            label="footprint_path")
-        L = state[2]
-        return L, valid, []
-
-    def aov_names(self):
-        return []
-
-    def to_string(self) -> str:
-        return (f"FootprintPathIntegrator[max_depth={self.max_depth}, rr_depth={self.rr_depth}, "
-                f"hide_emitters={self.hide_emitters_}]")
+    Returns ``(values, jacobian)``: ``values[name]`` is a list of 1 or 3 Floats;
+    ``jacobian[name]`` a list (per component) of ``(d/dx, d/dy)`` pairs, or None for an
+    exact input. ``A, b`` is the to_uv transform (``uv' = A uv + b``); ``time`` and
+    ``light`` are the exact inputs ``t`` and ``light``. Chain rule: module docstring.
+    """
+    names = set(names)
+    values: dict[str, list] = {}
+    jac: dict[str, list | None] = {}
+    (a00, a01), (a10, a11) = A
+    if with_jacobian:
+        duv_dx, duv_dy, dn_dx, dn_dy = screen_partials(si)
+        dudx, dvdx, dudy, dvdy = duv_dx.x, duv_dx.y, duv_dy.x, duv_dy.y
+    if names & {"u", "v"}:
+        if A == IDENTITY and tuple(b) == (0.0, 0.0):
+            values["u"], values["v"] = [si.uv.x], [si.uv.y]
+            if with_jacobian:
+                jac["u"], jac["v"] = [(dudx, dudy)], [(dvdx, dvdy)]
+        else:
+            values["u"] = [a00 * si.uv.x + a01 * si.uv.y + b[0]]
+            values["v"] = [a10 * si.uv.x + a11 * si.uv.y + b[1]]
+            if with_jacobian:
+                jac["u"] = [(a00 * dudx + a01 * dvdx, a00 * dudy + a01 * dvdy)]
+                jac["v"] = [(a10 * dudx + a11 * dvdx, a10 * dudy + a11 * dvdy)]
+    if with_jacobian and names & {"p", "view"}:
+        dp_dx = si.dp_du * dudx + si.dp_dv * dvdx
+        dp_dy = si.dp_du * dudy + si.dp_dv * dvdy
+    if "p" in names:
+        values["p"] = [si.p.x, si.p.y, si.p.z]
+        if with_jacobian:
+            jac["p"] = [(dp_dx[i], dp_dy[i]) for i in range(3)]
+    if names & {"view", "n"}:
+        view = si.to_world(si.wi)
+    if "view" in names:
+        values["view"] = [view.x, view.y, view.z]
+        if with_jacobian:
+            inv_t = dr.select(si.t > 0, dr.rcp(si.t), 0.0)
+            inv_t = dr.select(dr.isfinite(inv_t), inv_t, 0.0)
+            gx = -(dp_dx - view * dr.dot(view, dp_dx)) * inv_t
+            gy = -(dp_dy - view * dr.dot(view, dp_dy)) * inv_t
+            jac["view"] = [(gx[i], gy[i]) for i in range(3)]
+    if "n" in names:
+        n = si.sh_frame.n
+        s = dr.select(dr.dot(n, view) < 0, -1.0, 1.0)    # face the viewer
+        values["n"] = [s * n.x, s * n.y, s * n.z]
+        if with_jacobian:
+            jac["n"] = [(s * dn_dx[i], s * dn_dy[i]) for i in range(3)]
+    if names & {"dpdu", "dpdv"}:
+        det = a00 * a11 - a01 * a10                      # tangents of uv' = A uv + b
+        i00, i01, i10, i11 = a11 / det, -a01 / det, -a10 / det, a00 / det
+        tu = si.dp_du * i00 + si.dp_dv * i10
+        tv = si.dp_du * i01 + si.dp_dv * i11
+        values["dpdu"] = [tu.x, tu.y, tu.z]
+        values["dpdv"] = [tv.x, tv.y, tv.z]
+        jac["dpdu"] = jac["dpdv"] = None
+    if "light" in names:
+        values["light"] = [light.x, light.y, light.z]
+        jac["light"] = None
+    if "t" in names:
+        values["t"] = [time]
+        jac["t"] = None
+    return values, jac
 
 
-def register() -> None:
-    """Register ``footprint`` and ``footprint_path`` for the active variant."""
-    # bind the classes now: a later reload (another variant) rebinds the module's names
-    fp, fpp = FootprintIntegrator, FootprintPathIntegrator
-    mi.register_integrator("footprint", lambda props: fp(props))
-    mi.register_integrator("footprint_path", lambda props: fpp(props))
-
-
-__all__ = ["FootprintIntegrator", "FootprintPathIntegrator", "camera_hit", "check_scene", "register",
-           "PluginError"]
+__all__ = ["FEATURES", "EXACT_FEATURES", "VECTOR_FEATURES", "IDENTITY", "partials_for", "camera_hit",
+           "has_footprint", "screen_partials", "features"]

@@ -100,8 +100,8 @@ def _features_at(scene, px, py, jacobian):
     pos = mi.Point2f(mi.Float(px / W), mi.Float(py / H))
     ray, _ = sensor.sample_ray_differential(mi.Float(0.0), mi.Float(0.5), pos, mi.Point2f(0.5, 0.5))
     si = FP.camera_hit(scene, ray, mi.Bool(True))
-    vals, jac = B.features(si, ["u", "v", "p", "n", "view"], IDENTITY, (0.0, 0.0), IDENTITY,
-                           mi.Float(0.0), mi.Vector3f(0, 0, 1), with_jacobian=jacobian)
+    vals, jac = FP.features(si, ["u", "v", "p", "n", "view"], IDENTITY, (0.0, 0.0),
+                            mi.Float(0.0), mi.Vector3f(0, 0, 1), with_jacobian=jacobian)
     return vals, jac, np.array(si.is_valid())
 
 
@@ -293,8 +293,90 @@ def test_texture_interface():
     np.testing.assert_allclose(c, c3)
     assert abs(c1 - (0.212671 * c3[0] + 0.715160 * c3[1] + 0.072169 * c3[2])) < 1e-5
     assert tex.is_spatially_varying()
-    assert 0.0 < tex.mean() < tex.max() <= 1.0
+    # mean / max of the plain shader's luminance over the uv patch [0, 64)^2 (pixel centres)
+    u = np.arange(64) + 0.5
+    stripe = (np.mod(u * 0.05, 1.0) >= 0.5).astype(np.float64)
+    lum = stripe * (0.212671 * 1.0 + 0.715160 * 0.5 + 0.072169 * 0.25)
+    assert tex.mean() == pytest.approx(lum.mean(), rel=1e-5)
+    assert tex.max() == pytest.approx(lum.max(), rel=1e-5)
     assert "tinted" in str(tex) and "gaussian" in str(tex)
+
+
+def test_texture_mean_of_a_shader_without_finite_values_is_an_error():
+    tex = mi.load_dict(texture(lambda u, v: (u + 1.0) / (u - u)))     # 1/0 everywhere
+    with pytest.raises(B.PluginError, match="no finite value"):
+        tex.mean()
+
+
+def _ad_partials(scene, ray):
+    """d uv/dx, d uv/dy and dn/dx, dn/dy by forward-mode AD through the intersection (a reference)."""
+    pi = scene.ray_intersect_preliminary(ray, True, True)
+    out = []
+    for do, dd in ((ray.o_x - ray.o, ray.d_x - ray.d), (ray.o_y - ray.o, ray.d_y - ray.d)):
+        with dr.resume_grad():
+            o, d = mi.Point3f(dr.detach(ray.o)), mi.Vector3f(dr.detach(ray.d))
+            dr.enable_grad(o, d)
+            dr.set_grad(o, do)
+            dr.set_grad(d, dd)
+            si = pi.compute_surface_interaction(mi.Ray3f(o, d, ray.maxt, ray.time, ray.wavelengths),
+                                                mi.RayFlags.All, True)
+            dr.forward_to(si.uv, si.sh_frame.n)
+            out.append((np.array(dr.grad(si.uv)), np.array(dr.grad(si.sh_frame.n))))
+    return out
+
+
+@pytest.mark.parametrize("geometry", ["plane", "sphere-analytic", "sphere", "saddle"])
+def test_closed_form_footprint_is_the_derivative(geometry):
+    """The tangent-plane uv partials and the normal's partials equal the forward-mode AD
+    derivative of the intersection, seeded with the same ray differentials."""
+    scene = _scene_for(geometry)
+    sensor = scene.sensors()[0]
+    gx, gy = np.meshgrid(np.arange(1, W, 3) + 0.5, np.arange(1, H, 3) + 0.5)
+    pos = mi.Point2f(mi.Float(gx.ravel() / W), mi.Float(gy.ravel() / H))
+    ray, _ = sensor.sample_ray_differential(mi.Float(0.0), mi.Float(0.5), pos, mi.Point2f(0.5, 0.5))
+    si = FP.camera_hit(scene, ray, mi.Bool(True))
+    ok = np.array(si.is_valid())
+    assert ok.sum() >= 20
+    (duv_x, dn_x), (duv_y, dn_y) = _ad_partials(scene, ray)
+    got = {"duv_dx": si.duv_dx, "duv_dy": si.duv_dy, "dn_dx": si.dn_du, "dn_dy": si.dn_dv}
+    want = {"duv_dx": duv_x, "duv_dy": duv_y, "dn_dx": dn_x, "dn_dy": dn_y}
+    for key in got:
+        g, w = np.array(got[key])[:, ok], want[key][:, ok]
+        scale = np.abs(want["duv_dx" if key.startswith("duv") else "dn_dx"][:, ok]).max() + 1e-12
+        assert np.abs(g - w).max() <= 1e-3 * scale + 1e-9, f"{geometry} {key}: {np.abs(g - w).max()}"
+
+
+def _render_ops(scene) -> int:
+    flag = dr.flag(dr.JitFlag.KernelHistory)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()
+        dr.eval(mi.render(scene))
+        return sum(k.get("operation_count", 0) for k in dr.kernel_history()
+                   if k.get("type") == dr.KernelType.JIT)
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, flag)
+
+
+def test_footprint_models_only_the_features_the_programs_read():
+    """The integrator asks the scene's textures which features' footprint they read, and
+    computes only those partials: no normal partials for a shader of u, v; none at all for
+    a texture that runs its plain shader."""
+    uv_only = plane_scene(S.stripes, rule="gaussian")
+    reads_n = plane_scene(S.lit, rule="gaussian")
+    plain = plane_scene(S.stripes, rule="none")
+    render(uv_only)
+    render(reads_n)
+    render(plain)
+    assert uv_only.integrator()._features == {"u", "v"}
+    assert reads_n.integrator()._features == {"u", "v", "n", "view"}
+    assert plain.integrator()._features == frozenset()
+    sensor = uv_only.sensors()[0]
+    ray, _ = sensor.sample_ray_differential(0.0, 0.5, mi.Point2f(0.3, 0.7), mi.Point2f(0.5, 0.5))
+    si = FP.camera_hit(uv_only, ray, True, ("u", "v"))
+    assert FP.has_footprint(si)
+    assert FP._is_literal_zero(si.dn_du.x) and FP._is_literal_zero(si.dn_dv.z)
+    assert not FP.has_footprint(FP.camera_hit(uv_only, ray, True, ()))
 
 
 def test_every_feature_is_supplied():

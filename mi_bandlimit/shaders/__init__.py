@@ -32,17 +32,13 @@ own smoothing rules, added through :func:`mi_bandlimit.register_op` only:
 from __future__ import annotations
 
 import importlib
-import inspect
 from typing import Callable
 
+from ..signature import FEATURES, features_of, shapes_for
 from . import highpow, noise  # noqa: F401  (registers the library ops)
 from .paper import PAPER_SHADERS
 from .parallax import PARALLAX, apply_mapping, compose
 from .textures import TEXTURES
-
-FEATURES: dict[str, int] = {
-    "u": 1, "v": 1, "p": 3, "n": 3, "view": 3, "light": 3, "t": 1, "dpdu": 3, "dpdv": 3,
-}
 
 _BUILTIN: dict[str, Callable] = {**PAPER_SHADERS, **TEXTURES}
 NAMES: tuple[str, ...] = tuple(_BUILTIN)
@@ -62,14 +58,19 @@ def get(name: str) -> Callable:
 def resolve(spec: str | Callable) -> Callable:
     """A shader from a built-in name or ``"package.module:function"`` (a callable passes through).
 
+    The one shader resolution of the package (the ``bandlimited`` texture's ``shader``
+    property uses it too).
+
     Raises:
         ValueError: unknown name, a module that does not import, or a missing / non-callable
             attribute; the message lists what is allowed.
     """
     if callable(spec):
         return spec
-    if not isinstance(spec, str) or not spec:
-        raise ValueError(f"shader must be a name or 'package.module:function', got {spec!r}")
+    if not isinstance(spec, str) or not spec.strip():
+        raise ValueError(f"shader must be a built-in shader name or 'package.module:function', "
+                         f"got {spec!r}")
+    spec = spec.strip()
     if ":" not in spec:
         return get(spec)
     mod_name, _, attr = spec.partition(":")
@@ -78,38 +79,20 @@ def resolve(spec: str | Callable) -> Callable:
     try:
         mod = importlib.import_module(mod_name)
     except Exception as e:      # ImportError, or an error raised while importing it
-        raise ValueError(f"shader {spec!r}: module {mod_name!r} does not import ({e}); give a "
-                         f"built-in shader ({', '.join(NAMES)}) or an importable "
-                         "'package.module:function'") from None
+        raise ValueError(f"shader {spec!r}: module {mod_name!r} does not import: it could not be "
+                         f"imported ({type(e).__name__}: {e}); give a built-in shader "
+                         f"({', '.join(NAMES)}) or an importable 'package.module:function'") from None
     fn = mod
     for part in attr.split("."):
         fn = getattr(fn, part, None)
         if fn is None:
-            raise ValueError(f"shader {spec!r}: module {mod_name!r} has no attribute {attr!r}")
+            public = sorted(k for k, v in vars(mod).items() if callable(v) and not k.startswith("_"))
+            raise ValueError(f"shader {spec!r}: module {mod_name!r} has no attribute {attr!r} "
+                             f"(it has no function {attr!r})"
+                             + (f"; it has: {', '.join(public[:20])}" if public else ""))
     if not callable(fn):
         raise ValueError(f"shader {spec!r}: {attr!r} is a {type(fn).__name__}, not a function")
     return fn
-
-
-def features_of(fn: Callable) -> list[str]:
-    """The feature parameters of shader ``fn`` in signature order; ValueError for unknown ones."""
-    feats = []
-    for p in inspect.signature(fn).parameters.values():
-        if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
-            raise ValueError(f"shader {getattr(fn, '__name__', fn)!r}: *args / **kwargs are not "
-                             "allowed; name each feature")
-        if p.default is inspect.Parameter.empty:
-            if p.name not in FEATURES:
-                raise ValueError(f"shader {getattr(fn, '__name__', fn)!r}: unknown feature "
-                                 f"{p.name!r}; features are {', '.join(FEATURES)} (parameters "
-                                 "with a default are uniforms)")
-            feats.append(p.name)
-    return feats
-
-
-def shapes_for(fn: Callable) -> dict[str, int]:
-    """``shapes=`` for :func:`mi_bandlimit.trace` / :func:`mi_bandlimit.smooth`: the 3-vector features."""
-    return {f: 3 for f in features_of(fn) if FEATURES[f] == 3}
 
 
 __all__ = ["NAMES", "PAPER_NAMES", "TEXTURE_NAMES", "FEATURES", "PARALLAX", "get", "resolve",
