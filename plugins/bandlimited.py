@@ -71,6 +71,13 @@ and the shader's uniforms) are opaque Dr.Jit values: editing them re-runs the
 same kernel, no recompilation (except switching ``sigma_pixel`` to or from 0,
 which switches between the plain and the smoothed program).
 
+The shader's uniforms are *differentiable* parameters (``time``, ``light`` and
+``sigma_pixel`` are not): enable gradients on one (``dr.enable_grad(params[key])``)
+and ``mi.render(scene, params)`` with the ``footprint`` integrator, then
+``dr.backward(loss)``, gives d loss / d uniform. Through a smoothed program that is
+the derivative of the convolved shader, nonzero where the plain shader's (of steps,
+fracts, selects) is zero almost everywhere.
+
 Example::
 
     <texture type="bandlimited" name="reflectance">
@@ -165,7 +172,7 @@ def _fn_name(fn: Callable) -> str:
 
 def _shader_from(spec: Any, where: str) -> Callable:
     """A shader function from a :class:`Shader`, a callable, a built-in name or "module:function"."""
-    if isinstance(spec, Shader):
+    if isinstance(spec, Shader) or callable(getattr(spec, "fn", None)):   # a Shader of any variant
         return spec.fn
     try:
         return library.resolve(spec)
@@ -297,7 +304,7 @@ class BandlimitedTexture(mi.Texture):
         callback.put("light", self.light, mi.ParamFlags.NonDifferentiable)
         callback.put("sigma_pixel", self.sigma_pixel, mi.ParamFlags.NonDifferentiable)
         for name, value in self.uniforms.items():
-            callback.put(name, value, mi.ParamFlags.NonDifferentiable)
+            callback.put(name, value, mi.ParamFlags.Differentiable)
 
     def parameters_changed(self, keys: list[str] | None = None) -> None:
         dr.make_opaque(self.time, self.light, self.sigma_pixel, *self.uniforms.values())

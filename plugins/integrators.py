@@ -39,6 +39,15 @@ textures that run their plain shader, no normal derivatives unless a shader read
     hide_emitters boolean false   hide directly visible emitters
     ============= ======= ======= =================================================
 
+Differentiable rendering
+    ``footprint`` is differentiable: ``mi.render(scene, params)`` followed by
+    ``dr.backward(loss)`` (or ``dr.forward``) gives the gradient w.r.t. the
+    parameters exposed by ``mi.traverse`` as differentiable (a ``bandlimited``
+    texture's shader uniforms). Its image depends on them only through the texture
+    lookup at the camera hit, so it differentiates its own render under AD (exact:
+    no sampled path). ``footprint_path`` is not differentiable: its render_forward /
+    render_backward raise NotImplementedError with that message.
+
 Example::
 
     <integrator type="footprint"/>
@@ -112,6 +121,29 @@ class _scoped:
 class FootprintIntegrator(mi.SamplingIntegrator):
     __doc__ = __doc__
 
+    # ---- differentiable rendering: mi.render(scene, params) + dr.backward / dr.forward -------------
+    # The image depends on the scene parameters only through the camera hit's texture lookup
+    # (no sampled path): differentiating the whole 1-spp render under AD is exact, and cheap.
+    # mi.render's custom op calls these two (the convention of mi.ad.common.ADIntegrator).
+    def _render_with_ad(self, scene, sensor, seed, spp):
+        with dr.resume_grad():
+            return mi.SamplingIntegrator.render(self, scene, sensor, seed, spp, True, False)
+
+    def render_forward(self, scene, params, sensor=0, seed=0, spp=0):
+        """Forward-mode derivative of the image w.r.t. the parameters whose gradients are set."""
+        with dr.resume_grad():
+            image = self._render_with_ad(scene, sensor, seed, spp)
+            dr.forward_to(image)
+            return dr.grad(image)
+
+    def render_backward(self, scene, params, grad_in, sensor=0, seed=0, spp=0) -> None:
+        """Reverse mode: accumulate ``grad_in`` (d loss / d image) into the parameters' gradients."""
+        with dr.resume_grad():
+            image = self._render_with_ad(scene, sensor, seed, spp)
+            dr.set_grad(image, grad_in)
+            dr.enqueue(dr.ADMode.Backward, image)
+            dr.traverse(dr.ADMode.Backward)
+
     def __init__(self, props: mi.Properties) -> None:
         mi.SamplingIntegrator.__init__(self, props)
         r = Reader(props, "footprint integrator")
@@ -143,6 +175,11 @@ class FootprintIntegrator(mi.SamplingIntegrator):
         return "FootprintIntegrator[]"
 
 
+_NOT_DIFFERENTIABLE = ("the footprint_path integrator has no differentiable render path (its "
+                       "light transport would need Mitsuba's path-replay integrators); render "
+                       "gradients of a bandlimited texture with the 'footprint' integrator")
+
+
 def _mis_weight(pdf_a, pdf_b):
     """Power heuristic pdf_a^2 / (pdf_a^2 + pdf_b^2), 0 where undefined."""
     a2 = dr.square(pdf_a)
@@ -152,6 +189,12 @@ def _mis_weight(pdf_a, pdf_b):
 
 class FootprintPathIntegrator(mi.SamplingIntegrator):
     """Path tracer whose camera vertex has a texture footprint (see the module docstring)."""
+
+    def render_forward(self, scene, params, sensor=0, seed=0, spp=0):
+        raise NotImplementedError(_NOT_DIFFERENTIABLE)
+
+    def render_backward(self, scene, params, grad_in, sensor=0, seed=0, spp=0):
+        raise NotImplementedError(_NOT_DIFFERENTIABLE)
 
     def __init__(self, props: mi.Properties) -> None:
         mi.SamplingIntegrator.__init__(self, props)

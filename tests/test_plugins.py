@@ -493,3 +493,73 @@ def test_mesh_without_uv(tmp_path):
         mi.render(scene)
     msg = user_message(info.value)
     assert msg and "'box'" in msg and "without uv" in msg
+
+
+# ---- differentiable rendering ---------------------------------------------------------------------
+def _offset_loss_setup(rule):
+    scene = mi.load_file(os.path.join(SCENES, "plane.xml"), shader="_plugin_shaders:bands", rule=rule,
+                         width=str(W), height=str(H))
+    params = mi.traverse(scene)
+    key = "surface.bsdf.reflectance.offset"
+    assert params.flags(key) & int(mi.ParamFlags.NonDifferentiable) == 0
+    assert params.flags("surface.bsdf.reflectance.sigma_pixel") & int(mi.ParamFlags.NonDifferentiable)
+    target = mi.TensorXf(np.array(mi.render(scene)))        # offset 0
+    params[key] = 0.1
+    params.update()
+    return scene, params, key, target
+
+
+def _loss(img, target):
+    return dr.mean(dr.square(img - target), axis=None)
+
+
+def _loss_value(scene, params, key, target, x):
+    params[key] = x
+    params.update()
+    with dr.suspend_grad():
+        return float(np.array(_loss(mi.render(scene), target)).ravel()[0])
+
+
+def test_image_loss_gradient_wrt_a_shader_uniform_matches_finite_differences():
+    """mi.render(scene, params) + dr.backward (and dr.forward) through the footprint integrator
+    and the smoothed program: d loss / d offset equals central differences of the loss."""
+    scene, params, key, target = _offset_loss_setup("gaussian")
+    h = 1e-3
+    fd = (_loss_value(scene, params, key, target, 0.1 + h)
+          - _loss_value(scene, params, key, target, 0.1 - h)) / (2 * h)
+    params[key] = 0.1
+    params.update()
+    dr.enable_grad(params[key])
+    params.update()
+    dr.backward(_loss(mi.render(scene, params), target))
+    backward = float(np.array(dr.grad(params[key])).ravel()[0])
+    params[key] = 0.1
+    params.update()
+    dr.enable_grad(params[key])
+    params.update()
+    dr.set_grad(params[key], 1.0)
+    loss = _loss(mi.render(scene, params), target)
+    dr.forward_to(loss)
+    forward = float(np.array(dr.grad(loss)).ravel()[0])
+    assert abs(fd) > 1e-2, fd
+    assert backward == pytest.approx(fd, rel=0.03), (backward, fd)
+    assert forward == pytest.approx(fd, rel=0.03), (forward, fd)
+
+
+def test_plain_shader_gradient_is_zero_where_the_smoothed_one_is_not():
+    scene, params, key, target = _offset_loss_setup("none")
+    dr.enable_grad(params[key])
+    params.update()
+    dr.backward(_loss(mi.render(scene, params), target))
+    assert float(np.array(dr.grad(params[key])).ravel()[0]) == 0.0
+
+
+def test_footprint_path_is_not_differentiable_and_says_so():
+    scene = mi.load_file(os.path.join(SCENES, "plane.xml"), shader="_plugin_shaders:bands",
+                         integrator="footprint_path", width="8", height="8")
+    params = mi.traverse(scene)
+    key = "surface.bsdf.reflectance.offset"
+    dr.enable_grad(params[key])
+    params.update()
+    with pytest.raises(Exception, match="footprint_path integrator has no differentiable render path"):
+        dr.backward(dr.mean(mi.render(scene, params), axis=None))
