@@ -35,7 +35,8 @@ solved in one step by Cramer's rule (:func:`_tangent_plane_uv_partials`).
 *n* -- only when a shader reads ``n``: the chain rule through the shape's own normal
 partials (RayFlags.dNSdUV), dn/dx = dn/dq dq/dx. Mitsuba's analytic shapes give them
 w.r.t. uv (q = uv); a mesh w.r.t. its barycentrics (q = b), with dq/dx = M^-1 duv/dx and
-M = d uv / d b from forward-mode AD seeded on the barycentrics (two 2-vectors).
+M = d uv / d b, whose columns are uv(b + e_k) - uv(b) (exact: uv is affine in b on a
+triangle).
 
 The other features follow in :func:`features` by the chain rule::
 
@@ -103,14 +104,11 @@ def _shape_normal_partials(pi, ray, si: mi.SurfaceInteraction3f, duv_dx, duv_dy,
 
     ``si.dn_du, si.dn_dv`` (RayFlags.dNSdUV) are derivatives w.r.t. the shape's primitive
     parameters: uv for Mitsuba's analytic shapes, the barycentrics (b1, b2) for meshes.
-    For a mesh, M = d uv / d(b1, b2) comes from forward-mode AD through the surface
-    interaction seeded on the barycentrics (no ray-triangle derivative), and
+    For a mesh, M = d uv / d(b1, b2) has the columns uv(b + e_k) - uv(b) (two more uv
+    lookups on the same triangle, exact since uv is affine in b there), and
     d(b1, b2)/dx = M^-1 duv/dx.
     """
     mesh = pi.shape.is_mesh() & active
-    if not dr.is_diff_v(mi.Float):      # no AD: a mesh's normal gets no footprint
-        dn_du, dn_dv = dr.select(mesh, 0.0, si.dn_du), dr.select(mesh, 0.0, si.dn_dv)
-        return (dn_du * duv_dx.x + dn_dv * duv_dx.y, dn_du * duv_dy.x + dn_dv * duv_dy.y)
     # uv is affine in the barycentrics on a triangle: M's columns are exact differences
     uv = si.uv
     cols = []
@@ -134,8 +132,7 @@ def camera_hit(scene: mi.Scene, ray: mi.RayDifferential3f, active: mi.Bool,
     """Intersect a camera ray and store the footprint that ``features`` need (module docstring).
 
     Without ray differentials the interaction has no footprint (literal-zero uv
-    partials: the texture then runs its plain shader). Non-``_ad`` variants give the
-    normal no footprint.
+    partials: the texture then runs its plain shader).
     """
     active = mi.Bool(active)
     need = partials_for(features)
