@@ -34,7 +34,8 @@ class Parameter:
     default: Any = None     # uniform: a float or a 3-tuple of floats; python: the default itself
 
 
-def _fn_name(fn: Callable) -> str:
+def name_of(fn: Callable) -> str:
+    """A shader's name for messages (its __name__, else its type's)."""
     return getattr(fn, "__name__", type(fn).__name__)
 
 
@@ -51,11 +52,11 @@ def parameters(fn: Callable) -> list[Parameter]:
     try:
         sig = inspect.signature(fn)
     except (TypeError, ValueError) as e:
-        raise ValueError(f"shader {_fn_name(fn)!r}: cannot read its parameters ({e})") from None
+        raise ValueError(f"shader {name_of(fn)!r}: cannot read its parameters ({e})") from None
     out = []
     for name, p in sig.parameters.items():
         if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
-            raise ValueError(f"shader {_fn_name(fn)!r}: *args / **kwargs are not allowed; "
+            raise ValueError(f"shader {name_of(fn)!r}: *args / **kwargs are not allowed; "
                              "name each input")
         d = p.default
         if d is inspect.Parameter.empty:
@@ -80,7 +81,7 @@ def features_of(fn: Callable) -> list[str]:
         if p.kind != "input":
             continue
         if p.name not in FEATURES:
-            raise ValueError(f"shader {_fn_name(fn)!r} asks for input {p.name!r}: unknown feature "
+            raise ValueError(f"shader {name_of(fn)!r} asks for input {p.name!r}: unknown feature "
                              f"{p.name!r}; features are {', '.join(FEATURES)} (give constants a "
                              "default value to make them uniforms)")
         feats.append(p.name)
@@ -98,4 +99,4 @@ def shapes_for(fn: Callable) -> dict[str, int]:
 
 
 __all__ = ["FEATURES", "EXACT_FEATURES", "Parameter", "parameters", "features_of", "uniforms_of",
-           "shapes_for"]
+           "shapes_for", "name_of"]

@@ -104,7 +104,7 @@ import mitsuba as mi
 
 import mi_bandlimit as mb
 from mi_bandlimit import shaders as library
-from mi_bandlimit.signature import features_of, uniforms_of
+from mi_bandlimit.signature import features_of, name_of, uniforms_of
 
 from .footprint import EXACT_FEATURES, FEATURES, VECTOR_FEATURES, camera_hit, features, has_footprint
 from .properties import PluginError, Reader
@@ -166,10 +166,6 @@ class Shader(mi.Object):
         return f"Shader[{getattr(self.fn, '__name__', 'shader')}]"
 
 
-def _fn_name(fn: Callable) -> str:
-    return getattr(fn, "__name__", type(fn).__name__)
-
-
 def _shader_from(spec: Any, where: str) -> Callable:
     """A shader function from a :class:`Shader`, a callable, a built-in name or "module:function"."""
     if isinstance(spec, Shader) or callable(getattr(spec, "fn", None)):   # a Shader of any variant
@@ -188,7 +184,7 @@ def _signature(fn: Callable, where: str) -> tuple[list[str], dict[str, Any]]:
         raise PluginError(f"{where}: {e}") from None
     clash = [u for u in uniforms if u in PROPERTIES]
     if clash:
-        raise PluginError(f"{where}: shader {_fn_name(fn)!r} has a constant named {clash[0]!r}, "
+        raise PluginError(f"{where}: shader {name_of(fn)!r} has a constant named {clash[0]!r}, "
                           f"which is a property of the texture ({', '.join(PROPERTIES)}); rename it")
     return feats, uniforms
 
@@ -214,7 +210,7 @@ class BandlimitedTexture(mi.Texture):
             raise r._wrong_type("shader", "a string (shader name or 'package.module:function')")
         spec = props.get("shader")
         base_fn = _shader_from(spec, r.where)
-        self.shader_name = spec if isinstance(spec, str) else _fn_name(base_fn)
+        self.shader_name = spec if isinstance(spec, str) else name_of(base_fn)
         self.parallax = r.string("parallax", "none", library.PARALLAX)
         fn = library.compose(base_fn, self.parallax)
         self._fn = fn

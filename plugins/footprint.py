@@ -23,8 +23,8 @@ function.
 
 How it is computed (only what the shaders read)
 -----------------------------------------------
-*uv* -- closed-form ray differentials on the tangent plane (Igehy 1999, "Tracing Ray
-Differentials", eq. 10-12), a true first derivative: with hit distance t, geometric
+*uv* -- closed-form ray differentials transferred to the tangent plane (Igehy 1999,
+"Tracing Ray Differentials"), a true first derivative: with hit distance t, geometric
 normal n and ray offsets (do, dd) = (o_x - o, d_x - d)::
 
     dp = do + t dd - d (n . (do + t dd)) / (n . d)
