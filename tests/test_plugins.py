@@ -346,16 +346,33 @@ def test_closed_form_footprint_is_the_derivative(geometry):
         assert np.abs(g - w).max() <= 1e-3 * scale + 1e-9, f"{geometry} {key}: {np.abs(g - w).max()}"
 
 
-def _render_ops(scene) -> int:
+def _kernel_ops(fn) -> int:
     flag = dr.flag(dr.JitFlag.KernelHistory)
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     try:
         dr.kernel_history()
-        dr.eval(mi.render(scene))
+        dr.eval(fn())
         return sum(k.get("operation_count", 0) for k in dr.kernel_history()
                    if k.get("type") == dr.KernelType.JIT)
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, flag)
+
+
+def test_an_unread_footprint_costs_no_kernel_operation():
+    """camera_hit has no side effect: partials nobody reads vanish from the kernel (what an
+    all-`none` program that reads no variance relies on); read, they do cost operations."""
+    scene = _scene_for("sphere")
+    sensor = scene.sensors()[0]
+
+    def hit(features, read):
+        pos = mi.Point2f(dr.linspace(mi.Float, 0.1, 0.9, 64), mi.Float(0.5))
+        ray, _ = sensor.sample_ray_differential(mi.Float(0.0), mi.Float(0.5), pos, mi.Point2f(0.5, 0.5))
+        si = FP.camera_hit(scene, ray, mi.Bool(True), features)
+        return si.uv.x + (si.duv_dx.x + si.dn_du.x if read else 0.0)
+
+    bare = _kernel_ops(lambda: hit((), False))
+    assert _kernel_ops(lambda: hit(("u", "v", "n"), False)) == bare
+    assert _kernel_ops(lambda: hit(("u", "v", "n"), True)) > bare
 
 
 def test_footprint_models_only_the_features_the_programs_read():
