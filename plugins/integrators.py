@@ -46,7 +46,7 @@ Differentiable rendering
     texture's shader uniforms). Its image depends on them only through the texture
     lookup at the camera hit, so it differentiates its own render under AD (exact:
     no sampled path). ``footprint_path`` is not differentiable: its render_forward /
-    render_backward raise NotImplementedError with that message.
+    render_backward raise NotImplementedError saying so.
 
 Example::
 
