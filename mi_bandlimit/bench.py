@@ -7,7 +7,7 @@ varies across it is evaluated as one Dr.Jit kernel; we report the warm median
 wall time (trace + launch + execution, synchronised), the kernel's own
 execution time from Dr.Jit's kernel history, and both as ratios to the plain
 shader measured in the same run, interleaved, so the ratios are stable on a
-shared machine. Target (issue 2): all-gaussian <= 4x plain.
+shared machine. Target: all-gaussian <= 4x plain.
 """
 
 from __future__ import annotations
@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import os
-import platform
 import statistics
 import time
 
@@ -23,6 +22,8 @@ import drjit as dr
 
 from . import ops as o
 from . import smooth
+from .measure import machine
+from .rules import RULES
 
 
 def stripes(u, v):
@@ -49,7 +50,6 @@ def rings(u, v):
 
 
 SHADERS = {f.__name__: f for f in (stripes, checker, sin_quadratic, rings)}
-RULES = ("none", "dorn", "gaussian", "box", "tent", "mc")
 
 
 def _grid(size: int):
@@ -111,19 +111,6 @@ def table(rows: list[dict]) -> str:
         lines.append(f"| {r['shader']} | {r['nodes']} | {r['rule']} | {r['plain_ms']:.2f} | {r['ms']:.2f} "
                      f"| {r['ratio']:.2f}x | {r['kernel_ratio']:.2f}x |")
     return "\n".join(lines)
-
-
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}"
 
 
 def write(path: str, section: str, body: str) -> None:

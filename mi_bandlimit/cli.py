@@ -169,15 +169,9 @@ def write_image(path: str, img, srgb: bool = False) -> None:
 
         mi.Bitmap(img).write(path)
     elif ext == ".png":
-        import matplotlib
+        from .figures import write_png
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        a = np.clip(np.nan_to_num(img), 0.0, 1.0)
-        if a.ndim == 3 and a.shape[2] == 1:
-            a = a[..., 0]
-        plt.imsave(path, a, cmap="gray" if a.ndim == 2 else None, vmin=0.0, vmax=1.0)
+        write_png(path, img)
     else:
         raise UsageError(f"--out {path!r}: unsupported format {ext or '(none)'}; use .png, .exr or .npy")
 
@@ -329,7 +323,8 @@ def record_table(path: str, title: str, results: list[dict], base: dict, args, a
     """Write the comparison as a markdown section of ``path`` (one section per scene title)."""
     import datetime as _dt
 
-    from .bench import machine, write
+    from .bench import write
+    from .measure import machine
     lines = ["| method | spp | RMS error | error / no AA | warm time ms | time / no AA | compile ms |",
              "|---|---|---|---|---|---|---|"]
     for r in results:
@@ -356,48 +351,10 @@ def print_table(results: list[dict], base: dict) -> None:
 
 def write_grid(path: str, gt, results: list[dict], title: str = "") -> None:
     """One PNG: ground truth and each method (top), per-pixel error heat maps (bottom)."""
-    import matplotlib
+    from .figures import image_grid
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from .measure import error_map
-
-    n = len(results) + 1
-    h, w = gt.shape[:2]
-    fig_w = min(3.2 * n, 26.0)
-    fig, axes = plt.subplots(2, n, figsize=(fig_w, fig_w / n * 2 * h / w + 0.9), squeeze=False)
-    maps = [error_map(r["image"], gt) for r in results]
-    vmax = max(float(np.percentile(maps[0], 99)), 1e-3)
-
-    def show(ax, img):
-        a = np.clip(np.nan_to_num(np.asarray(img, dtype=np.float32)), 0, 1)
-        ax.imshow(a[..., 0] if a.shape[2] == 1 else a, cmap="gray", vmin=0, vmax=1,
-                  interpolation="nearest")
-        ax.set_xticks([])
-        ax.set_yticks([])
-
-    show(axes[0, 0], gt)
-    axes[0, 0].set_title("ground truth", fontsize=9)
-    axes[1, 0].axis("off")
-    im = None
-    for j, (r, m) in enumerate(zip(results, maps), start=1):
-        show(axes[0, j], r["image"])
-        axes[0, j].set_title(f"{r['method']}: {r['error']:.4f}\n{r['time_ms']:.1f} ms", fontsize=9)
-        im = axes[1, j].imshow(m, cmap="inferno", vmin=0, vmax=vmax, interpolation="nearest")
-        axes[1, j].set_xticks([])
-        axes[1, j].set_yticks([])
-    if im is not None:
-        cax = axes[1, 0].inset_axes([0.45, 0.05, 0.1, 0.9])
-        fig.colorbar(im, cax=cax, label="|error| (RMS over channels)")
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    image_grid(path, gt, [(f"{r['method']}: {r['error']:.4f}\n{r['time_ms']:.1f} ms", r["image"])
+                          for r in results], title=title)
 
 
 if __name__ == "__main__":

@@ -30,14 +30,9 @@ import sys
 import time
 from typing import Sequence
 
-import numpy as np
 
 DEFAULT_OUT = os.path.join("docs", "gallery.png")
 TEXTURE_UV_SCALE = 0.05
-
-
-def _repo_root() -> str:
-    return os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def scaled_scene(scene_path: str, scale: float, out_dir: str) -> str:
@@ -127,19 +122,9 @@ def render_one(scene: str, name: str, params: dict, spp: int, cache) -> dict:
 
 def write_sheet(path: str, results: list[dict], spp: int, parallax: str, columns: int = 2) -> None:
     """The contact sheet: per shader [plain | smoothed | ground truth], RMS under the 1-spp tiles."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .figures import pyplot, save, show_image
 
-    def show(ax, img):
-        a = np.clip(np.nan_to_num(np.asarray(img, dtype=np.float64)), 0.0, 1.0)
-        if a.ndim == 3 and a.shape[2] == 1:
-            a = a[..., 0]
-        ax.imshow(a, cmap="gray" if a.ndim == 2 else None, vmin=0.0, vmax=1.0,
-                  interpolation="nearest")
-        ax.set_xticks([])
-        ax.set_yticks([])
-
+    plt = pyplot()
     h, w = results[0]["gt"].shape[:2]
     columns = max(1, min(columns, len(results)))
     rows = (len(results) + columns - 1) // columns
@@ -157,7 +142,7 @@ def write_sheet(path: str, results: list[dict], spp: int, parallax: str, columns
         for j, (img, label) in enumerate(tiles):
             ax = axes[row, 3 * col + j]
             ax.axis("on")
-            show(ax, img)
+            show_image(ax, img)
             ax.set_xlabel(label, fontsize=7)
             if j == 0:
                 ax.set_title(r["name"], fontsize=9, loc="left", fontweight="bold")
@@ -165,10 +150,7 @@ def write_sheet(path: str, results: list[dict], spp: int, parallax: str, columns
     fig.suptitle(title + " (all-gaussian smoothing vs no antialiasing, RMS against ground truth)",
                  fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path, dpi=110)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -180,7 +162,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"gallery: {e}", file=sys.stderr)
         return 2
-    scene = args.scene or os.path.join(_repo_root(), "scenes", "plane.xml")
+    from .scenes import path as scene_path
+    scene = args.scene or scene_path("plane")
     if not os.path.isfile(scene):
         print(f"gallery: scene file {scene!r} does not exist (give --scene)", file=sys.stderr)
         return 2

@@ -1,4 +1,4 @@
-"""Error and timing measurements of renders (PAPER.md, "Published evaluation protocol").
+"""Error and timing measurements of renders (Yang & Barnes 2018, section 7; docs/protocol.md).
 
 * :func:`rms_error` -- RMS over pixels and channels of clamp01(img) - clamp01(ref);
 * :func:`error_map` -- its per-pixel version (for heat maps);
@@ -29,6 +29,7 @@ import hashlib
 import json
 import math
 import os
+import platform
 import re
 import statistics
 import time
@@ -126,6 +127,36 @@ def render(scene, spp: int | None = None, seed: int = 0, pass_spp: int = DEFAULT
         a = np.array(img, dtype=np.float64)
         acc = a if acc is None else acc + a
     return (acc / n).astype(np.float32)
+
+
+# ---- machine ------------------------------------------------------------------------------------
+def machine_info() -> dict:
+    """What a measurement ran on: CPU model, core count, OS, Python, Mitsuba and Dr.Jit."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    info = {"platform": platform.platform(), "system": f"{platform.system()} {platform.release()}",
+            "machine": platform.machine(), "cpu": cpu, "cores": os.cpu_count(),
+            "python": platform.python_version()}
+    try:
+        import drjit
+        import mitsuba
+        info.update(drjit=drjit.__version__, mitsuba=mitsuba.__version__)
+    except ImportError:  # informational only
+        pass
+    return info
+
+
+def machine() -> str:
+    """:func:`machine_info` as one line: ``CPU, N cores, OS release``."""
+    m = machine_info()
+    return f"{m['cpu']}, {m['cores']} cores, {m['system']}"
 
 
 # ---- timing ------------------------------------------------------------------------------------
@@ -313,6 +344,6 @@ def ground_truth(scene_path: str | os.PathLike, params: Mapping | None = None,
     return img
 
 
-__all__ = ["rms_error", "error_map", "time_render", "time_render_detailed", "RenderTiming",
+__all__ = ["machine_info", "machine", "rms_error", "error_map", "time_render", "time_render_detailed", "RenderTiming",
            "ground_truth", "ground_truth_key", "default_cache_dir", "load_scene", "render",
            "GROUND_TRUTH", "SUPERSAMPLING", "NO_AA", "DEFAULT_GT_SPP"]

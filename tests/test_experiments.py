@@ -13,10 +13,12 @@ import numpy as np
 import pytest
 
 import mi_bandlimit  # noqa: F401  (sets up LLVM before drjit)
-from tuning import experiments as E
-from tuning import flicker as F
-from tuning import report as R
-from tuning.run import UsageError
+from mi_bandlimit.tuning.experiments import flicker as F
+from mi_bandlimit.tuning.experiments import grid as E
+from mi_bandlimit.tuning.experiments import report as R
+from mi_bandlimit.tuning.experiments import summary as ES
+from mi_bandlimit.tuning.experiments.report_tables import PAPER_PROTOCOL, protocol_label
+from mi_bandlimit.tuning.run import UsageError
 
 
 # ---------------------------------------------------------------------------------------
@@ -64,25 +66,25 @@ def _curve(c=0.3, slope=-0.5, spps=(1, 2, 4, 8, 16, 32, 64)):
 
 def test_spp_for_error_interpolates_and_extrapolates_in_log_log():
     curve = _curve()
-    r = E.spp_for_error(curve, 0.3 / 4)                  # error 0.3 n^-1/2: n = 16 exactly
+    r = ES.spp_for_error(curve, 0.3 / 4)                  # error 0.3 n^-1/2: n = 16 exactly
     assert r["spp"] == pytest.approx(16.0) and r["time"] == pytest.approx(16.0) and not r["extrapolated"]
-    r = E.spp_for_error(curve, 0.3 / math.sqrt(5.0))     # between measured points
+    r = ES.spp_for_error(curve, 0.3 / math.sqrt(5.0))     # between measured points
     assert r["spp"] == pytest.approx(5.0) and r["time"] == pytest.approx(5.0)
-    r = E.spp_for_error(curve, 0.3 / 16)                 # past 64 spp: n = 256
+    r = ES.spp_for_error(curve, 0.3 / 16)                 # past 64 spp: n = 256
     assert r["spp"] == pytest.approx(256.0) and r["extrapolated"] and r["time"] == pytest.approx(256.0)
-    assert E.spp_for_error(curve, 1.0)["spp"] == 1.0     # already reached without supersampling
+    assert ES.spp_for_error(curve, 1.0)["spp"] == 1.0     # already reached without supersampling
     flat = [{"spp": n, "error": 0.1, "time": float(n)} for n in (1, 2, 4)]
-    assert E.spp_for_error(flat, 0.05) is None           # a curve that does not fall: no estimate
+    assert ES.spp_for_error(flat, 0.05) is None           # a curve that does not fall: no estimate
     noisy = _curve()
     noisy[3]["error"] = 0.5                              # a noisy point above the envelope is ignored
-    assert E.spp_for_error(noisy, 0.3 / 4)["spp"] == pytest.approx(16.0)
+    assert ES.spp_for_error(noisy, 0.3 / 4)["spp"] == pytest.approx(16.0)
 
 
 def test_ss_error_at_time():
     curve = _curve()
-    assert E.ss_error_at_time(curve, 4.0) == pytest.approx(0.15)
-    assert E.ss_error_at_time(curve, 3.0) == pytest.approx(0.3 / math.sqrt(3.0))
-    assert E.ss_error_at_time(curve, 100.0) is None
+    assert ES.ss_error_at_time(curve, 4.0) == pytest.approx(0.15)
+    assert ES.ss_error_at_time(curve, 3.0) == pytest.approx(0.3 / math.sqrt(3.0))
+    assert ES.ss_error_at_time(curve, 100.0) is None
 
 
 def test_summarize_a_synthetic_run():
@@ -101,7 +103,7 @@ def test_summarize_a_synthetic_run():
     records = [{"status": "ok", "time": 1.0, "genome": [["none", "zero", 8]] * 3},
                {"status": "ok", "time": 3.0, "genome": [["dorn", "zero", 8]] * 3},
                {"status": "ok", "time": 2.0, "genome": [["dorn", "zero", 8]] * 3}]
-    row = E.summarize(res, E.Config("bricks", "plane"), E.Settings(), records)
+    row = ES.summarize(res, E.Config("bricks", "plane"), E.Settings(), records)
     assert row["timing_check"] == {"dorn": {"baseline": 2.5, "search": 3.0, "ratio": 1.2}}  # the first match
     assert row["no_aa_error"] == 0.3 and row["dorn"] == {"error": 0.1, "time": 2.5}
     assert row["best_1x"]["error"] == 0.2 and row["best_2x"]["error"] == 0.05 and row["best_4x"]["error"] == 0.02
@@ -114,10 +116,10 @@ def test_summarize_a_synthetic_run():
 
 
 def test_protocol_label():
-    label, mini = R.protocol_label({"width": 24, "height": 16, "population": 4, "generations": 1, "gt_spp": 16,
+    label, mini = protocol_label({"width": 24, "height": 16, "population": 4, "generations": 1, "gt_spp": 16,
                                     "time_measure": "ops"})
     assert mini and "width 24 (paper: 480)" in label and "ground truth 16 spp" in label
-    label, mini = R.protocol_label(dict(R.PAPER_PROTOCOL))
+    label, mini = protocol_label(dict(PAPER_PROTOCOL))
     assert not mini and label == "the paper's protocol"
 
 
@@ -188,7 +190,7 @@ def test_miniature_grid_resumes_and_reports(tmp_path):
     before = {p: p.stat().st_mtime_ns for p in out.rglob("summary.json")}
 
     # resumable: everything is skipped, nothing rewritten
-    from tuning.experiments import Settings, grid, run_grid
+    from mi_bandlimit.tuning.experiments.grid import Settings, grid, run_grid
     settings = Settings(width=24, height=16, population=4, generations=1, gt_spp=16, time_measure="ops")
     res = run_grid(grid(["checkerboard"], ["plane", "sphere"], ["none"]), settings, out, cache=cache,
                    progress=False, images=False)
@@ -212,7 +214,7 @@ def test_miniature_grid_resumes_and_reports(tmp_path):
     assert "**quoted**: paper, arXiv version, Fig. 1 | 0.117 | 0.095 | 0.021" in md
     assert "| `bricks-plane-none` | measured here | not run" in md
     assert md.count("| checkerboard | plane -> sphere |") == 1 and "sphere -> plane" in md
-    assert "python -m tuning.stability" in md and "python -m tuning.flicker" in md    # parts not run
+    assert "python -m mi_bandlimit.tuning stability" in md and "python -m mi_bandlimit.tuning flicker" in md    # parts not run
     for img in ("results_errors.png", "results_ratios.png", "results_transfer.png", "results_charts.png"):
         assert (docs / img).exists() and f"]({img})" in md
     # every table row has as many cells as its header

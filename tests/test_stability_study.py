@@ -12,17 +12,18 @@ import pytest
 from scipy.special import dawsn, ndtr
 
 import mi_bandlimit  # noqa: F401  (sets up LLVM before drjit)
-from tuning import stability as S
+from mi_bandlimit.tuning.experiments import stability as S
+from mi_bandlimit.tuning.experiments import stability_reference as SR
 
-P = S.programs()
+P = SR.programs()
 SIGMAS = (1e-4, 1e-3, 0.01, 0.1, 0.3, 1.0, 3.0, 10.0, 100.0, 1000.0)
 
 
 def test_step_reference_is_the_normal_cdf():
     for s in SIGMAS:
         for mu in (-0.3, -0.005, 0.002, 0.02, 1.0):
-            assert S.convolve(P["step"], mu, s) == pytest.approx(ndtr(mu / s), abs=1e-12)
-    assert S.convolve(P["step"], 0.3, 0.0) == 1.0 and S.convolve(P["step"], -0.3, 0.0) == 0.0
+            assert SR.convolve(P["step"], mu, s) == pytest.approx(ndtr(mu / s), abs=1e-12)
+    assert SR.convolve(P["step"], 0.3, 0.0) == 1.0 and SR.convolve(P["step"], -0.3, 0.0) == 0.0
 
 
 def test_fract_reference_matches_its_fourier_series():
@@ -32,7 +33,7 @@ def test_fract_reference_matches_its_fourier_series():
     for s in SIGMAS[1:]:
         for mu in (0.03, 0.5, 0.97, 3.3):
             exact = 0.5 - np.sum(np.sin(2 * np.pi * n * mu) / (np.pi * n) * np.exp(-2 * np.pi ** 2 * n ** 2 * s ** 2))
-            assert S.convolve(P["fract"], mu, s) == pytest.approx(exact, abs=1e-10), (mu, s)
+            assert SR.convolve(P["fract"], mu, s) == pytest.approx(exact, abs=1e-10), (mu, s)
 
 
 def test_inverse_reference_is_the_principal_value():
@@ -40,7 +41,7 @@ def test_inverse_reference_is_the_principal_value():
     for s in SIGMAS:
         for mu in (0.01, 0.2, -0.1):
             exact = math.sqrt(2) / s * dawsn(mu / (math.sqrt(2) * s))
-            got = S.convolve(P["inv"], mu, s)
+            got = SR.convolve(P["inv"], mu, s)
             assert abs(got - exact) <= 1e-7 * max(abs(exact), 1.0), (mu, s, got, exact)
 
 
@@ -50,7 +51,7 @@ def test_tan_reference_is_the_principal_value():
         k = np.arange(1, int(8 / s) + 10)
         for mu in (math.pi / 2 - 0.01, 0.3, math.pi / 2 + 0.02):
             exact = 2 * np.sum((-1.0) ** (k - 1) * np.sin(2 * k * mu) * np.exp(-2 * k * k * s * s))
-            got = S.convolve(P["tan"], mu, s)
+            got = SR.convolve(P["tan"], mu, s)
             assert abs(got - exact) <= 1e-7 * max(abs(exact), 1.0), (mu, s, got, exact)
 
 
@@ -59,14 +60,14 @@ def test_pow50_reference_matches_the_gaussian_moments():
         for mu in (0.9, 1.0):
             exact = sum(math.comb(50, 2 * k) * mu ** (50 - 2 * k) * s ** (2 * k) * math.prod(range(1, 2 * k, 2))
                         for k in range(26))
-            assert S.convolve(P["pow50"], mu, s) == pytest.approx(exact, rel=1e-10)
+            assert SR.convolve(P["pow50"], mu, s) == pytest.approx(exact, rel=1e-10)
 
 
 def test_sin_x2_closed_form_matches_quadrature():
     for mu in (0.5, 2.0):
         for s in (0.01, 0.1, 0.5, 2.0):
             quad = dataclasses.replace(P["sin_x2"], closed_form=None, wiggle=0.5 / (1 + 4 * mu + 8 * s))
-            assert S.convolve(quad, mu, s) == pytest.approx(S._sin_x2_closed(mu, s), abs=1e-10)
+            assert SR.convolve(quad, mu, s) == pytest.approx(SR._sin_x2_closed(mu, s), abs=1e-10)
 
 
 @pytest.mark.parametrize("kernel", ["box", "tent"])
@@ -74,22 +75,22 @@ def test_compact_kernels_give_their_own_cdf(kernel):
     """step convolved with box / tent: the kernel's CDF at mu / sigma (unit variance)."""
     def cdf(w):
         if kernel == "box":
-            return float(np.clip((w + S.SQRT3) / (2 * S.SQRT3), 0, 1))
-        h = S.SQRT6
+            return float(np.clip((w + SR.SQRT3) / (2 * SR.SQRT3), 0, 1))
+        h = SR.SQRT6
         w = float(np.clip(w, -h, h))
         return 0.5 + w / h - math.copysign(w * w, w) / (2 * h * h)
     for s in (0.001, 0.1, 1.0, 100.0):
         for mu in (-0.05, 0.002, 0.02, 0.3):
-            assert S.convolve(P["step"], mu, s, kernel) == pytest.approx(cdf(mu / s), abs=1e-12)
+            assert SR.convolve(P["step"], mu, s, kernel) == pytest.approx(cdf(mu / s), abs=1e-12)
     # periodic path: far wider than a period, box and tent average fract to 1/2
-    assert S.convolve(P["fract"], 0.3, 500.0, kernel) == pytest.approx(0.5, abs=1e-3)
+    assert SR.convolve(P["fract"], 0.3, 500.0, kernel) == pytest.approx(0.5, abs=1e-3)
 
 
 @pytest.mark.parametrize("kernel,sigma", [("gaussian", 0.3), ("gaussian", 2.5), ("box", 0.7), ("tent", 3.0)])
 def test_wrapped_kernel_is_a_density_on_one_period(kernel, sigma):
     T = 1.7
     y = np.linspace(-T / 2, T / 2, 20001)
-    w = S.wrapped_pdf(kernel, y, sigma, T)
+    w = SR.wrapped_pdf(kernel, y, sigma, T)
     assert np.all(w >= 0)
     assert np.trapezoid(w, y) == pytest.approx(1.0, abs=1e-4)
 
@@ -98,15 +99,15 @@ def test_wrapped_gaussian_series_equals_its_images():
     """Just above sigma = T the Fourier branch takes over from the image sum: both must agree."""
     T, s = 1.0, 1.0001
     y = np.linspace(-0.5, 0.5, 101)
-    images = sum(S.kernel_pdf("gaussian", y + k * T, s) for k in range(-40, 41))
-    np.testing.assert_allclose(S.wrapped_pdf("gaussian", y, s, T), images, rtol=1e-12)
+    images = sum(SR.kernel_pdf("gaussian", y + k * T, s) for k in range(-40, 41))
+    np.testing.assert_allclose(SR.wrapped_pdf("gaussian", y, s, T), images, rtol=1e-12)
 
 
 def test_bad_inputs_are_refused_with_what_is_allowed():
     with pytest.raises(ValueError, match="sigma must be finite and >= 0"):
-        S.convolve(P["step"], 0.0, -1.0)
+        SR.convolve(P["step"], 0.0, -1.0)
     with pytest.raises(ValueError, match="allowed: gaussian, box, tent"):
-        S.kernel_pdf("cauchy", np.zeros(1), 1.0)
+        SR.kernel_pdf("cauchy", np.zeros(1), 1.0)
     with pytest.raises(ValueError, match="allowed: step, fract"):
         S.run(["nope"])
 
@@ -163,7 +164,7 @@ def test_rules_on_step_gaussian_exact_none_breaks_mc_is_noisy():
     prog = P["step"]
     sig = (0.0, 1e-3, 0.01, 0.1, 1.0, 10.0)
     mus = np.asarray(prog.mus, dtype=np.float32).astype(np.float64)
-    ref = S.reference_table(prog, mus, sig)
+    ref = SR.reference_table(prog, mus, sig)
     out = {}
     for rule in ("gaussian", "none", "mc"):
         res = S.evaluate_rule(prog, rule, mus, sig, reps=6)

@@ -11,9 +11,9 @@ import pytest
 
 mi = pytest.importorskip("mitsuba")
 
-from tuning import checkpoint, cli, run  # noqa: E402
-from tuning.fitness import SCENES, Problem, ProblemError, RenderFitness, rms_error  # noqa: E402
-from tuning.search import SearchConfig, is_dominated  # noqa: E402
+from mi_bandlimit.tuning import checkpoint, cli, run  # noqa: E402
+from mi_bandlimit.tuning.fitness import SCENES, Problem, ProblemError, RenderFitness, rms_error  # noqa: E402
+from mi_bandlimit.tuning.search import SearchConfig, is_dominated  # noqa: E402
 
 SIZE = dict(width=32, height=24, gt_spp=64)
 CFG = dict(population=6, generations=2, seed=0)

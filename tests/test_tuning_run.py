@@ -17,8 +17,8 @@ from drjit.llvm.ad import Float
 
 import mi_bandlimit as mb
 from mi_bandlimit import ops as o
-from tuning import checkpoint, run
-from tuning.search import SearchConfig, is_dominated
+from mi_bandlimit.tuning import checkpoint, run
+from mi_bandlimit.tuning.search import SearchConfig, is_dominated
 
 W, H = 16, 12
 

@@ -10,8 +10,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from tuning import checkpoint
-from tuning.search import (GeneticSearch, SearchConfig, SearchSpace, is_dominated,
+from mi_bandlimit.tuning import checkpoint
+from mi_bandlimit.tuning.search import (GeneticSearch, SearchConfig, SearchSpace, is_dominated,
                            mutate, pareto_ranks, two_point_crossover)
 
 ALL_RULES = ("none", "dorn", "gaussian", "box", "tent", "mc")

@@ -1,4 +1,4 @@
-"""``python -m tuning``: see :mod:`tuning.cli`."""
+"""``python -m mi_bandlimit.tuning`` (or ``python -m tuning`` from a checkout): see :mod:`.cli`."""
 
 import sys
 

@@ -1,14 +1,14 @@
 """Benchmark of the tuner: wall time of short and full tuning of one configuration.
 
-    python -m tuning.bench --shader bricks --geometry plane --parallax none \\
-        [--skip-full] [--write benchmarks/tuning.md]
+    python -m mi_bandlimit.tuning bench --shader bricks --geometry plane --parallax none \\
+        [--skip-full] [--write BENCHMARKS.md]
 
-Each step runs ``python -m tuning tune`` in a fresh process with an empty Dr.Jit kernel cache
+Each step runs ``python -m mi_bandlimit.tuning tune`` in a fresh process with an empty Dr.Jit kernel cache
 (``DRJIT_CACHE_DIR`` in a temporary folder), so compile times are cold, as on a first run. The
 ground truth is rendered first and timed apart (it is cached per configuration and shared by
 both runs). Reported per run: wall time of the command, search time, baseline time, and the
 summed compile time (Dr.Jit codegen + LLVM backend, from the kernel history) of every
-evaluated program and baseline. Targets (issue 4): full <= 15 min, short <= 2 min.
+evaluated program and baseline. Targets: full <= 15 min, short <= 2 min.
 """
 
 from __future__ import annotations
@@ -17,25 +17,30 @@ import argparse
 import datetime as _dt
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from mi_bandlimit.measure import machine
+
+from .paths import COMMAND, ROOT
+
+#: this package's parent folder: what ``import mi_bandlimit`` needs on the path (the checkout
+#: or site-packages)
+_IMPORT_ROOT = Path(__import__("mi_bandlimit").__file__).resolve().parent.parent
 
 
 def _env(cache: str) -> dict:
     env = dict(os.environ)
     env["DRJIT_CACHE_DIR"] = cache
-    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env["PYTHONPATH"] = str(_IMPORT_ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     return env
 
 
 def ground_truth(args, gt_cache: Path) -> float:
-    code = ("from tuning.fitness import Problem, RenderFitness; "
+    code = ("from mi_bandlimit.tuning.fitness import Problem, RenderFitness; "
             f"RenderFitness(Problem({args.shader!r}, {args.geometry!r}, {args.parallax!r}), "
             f"cache={str(gt_cache)!r}).truth()")
     with tempfile.TemporaryDirectory() as jc:
@@ -46,7 +51,7 @@ def ground_truth(args, gt_cache: Path) -> float:
 
 
 def tune(args, gt_cache: Path, out: Path, short: bool) -> dict:
-    cmd = [sys.executable, "-m", "tuning", "tune", "--shader", args.shader, "--geometry", args.geometry,
+    cmd = [sys.executable, "-m", "mi_bandlimit.tuning", "tune", "--shader", args.shader, "--geometry", args.geometry,
            "--parallax", args.parallax, "--out", str(out), "--cache", str(gt_cache), "--quiet", "--no-images"]
     if short:
         cmd.append("--short")
@@ -82,7 +87,7 @@ def table(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tuning.bench", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=f"{COMMAND} bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("--shader", default="bricks")
     ap.add_argument("--geometry", default="plane")
     ap.add_argument("--parallax", default="none")
@@ -100,10 +105,10 @@ def main(argv: list[str] | None = None) -> int:
     t = table(rows)
     print(t)
     r0 = rows[0]
-    body = (f"Measured {_dt.datetime.now():%Y-%m-%d %H:%M} on {platform.machine()}, {os.cpu_count()} cores "
+    body = (f"Measured {_dt.datetime.now():%Y-%m-%d %H:%M} on {machine()} "
             f"(shared), cold Dr.Jit kernel cache per run. Configuration: {args.shader} / {args.geometry} / "
             f"parallax {args.parallax}, 240x160, ground truth 1024 spp (rendered once: {gt:.0f} s, cached).\n"
-            f"Command: `python -m tuning.bench --shader {args.shader} --geometry {args.geometry} "
+            f"Command: `{COMMAND} bench --shader {args.shader} --geometry {args.geometry} "
             f"--parallax {args.parallax}`\n\n{t}\n\n"
             f"Baselines of the short run: no AA {r0['plain_error']:.4f}; Dorn everywhere {r0['dorn'][0]:.4f} "
             f"at {r0['dorn'][1]:.2f}x; Gaussian everywhere {r0['gaussian'][0]:.4f} at {r0['gaussian'][1]:.2f}x. "

@@ -1,16 +1,23 @@
-"""Command line: ``python -m tuning tune | transfer | compare | report``.
+"""Command line: ``python -m mi_bandlimit.tuning <command>`` (console script ``mi-bandlimit-tune``).
 
 ::
 
-    python -m tuning tune --shader bricks --geometry plane --parallax none --out results/bricks-plane-none
-    python -m tuning tune ... --short            # population 10 x 5 generations (or --minutes M)
-    python -m tuning tune ... --resume           # continue after an interruption
-    python -m tuning transfer --from results/bricks-plane-none --geometry sphere \\
+    python -m mi_bandlimit.tuning tune --shader bricks --geometry plane --parallax none \\
+        --out results/bricks-plane-none
+    python -m mi_bandlimit.tuning tune ... --short     # population 10 x 5 generations (or --minutes M)
+    python -m mi_bandlimit.tuning tune ... --resume    # continue after an interruption
+    python -m mi_bandlimit.tuning transfer --from results/bricks-plane-none --geometry sphere \\
         --out results/bricks-plane-to-sphere [--against results/bricks-sphere-none]
-    python -m tuning compare results/a-short results/a-full --labels short full --out short-vs-full.png
-    python -m tuning report results/bricks-plane-none   # redraw charts and images from a checkpoint
-    python -m tuning experiments --short                # the experiment grid (tuning.experiments)
-    python -m tuning report                             # docs/RESULTS.md from results/ (tuning.report)
+    python -m mi_bandlimit.tuning compare results/a-short results/a-full --labels short full --out s.png
+    python -m mi_bandlimit.tuning report results/bricks-plane-none   # redraw one run's charts and images
+
+The experiments (:mod:`mi_bandlimit.tuning.experiments`), each with its own ``--help``::
+
+    python -m mi_bandlimit.tuning experiments --short  # the experiment grid
+    python -m mi_bandlimit.tuning report               # docs/RESULTS.md from results/
+    python -m mi_bandlimit.tuning stability            # where each rule breaks
+    python -m mi_bandlimit.tuning flicker              # temporal flicker of animated shaders
+    python -m mi_bandlimit.tuning bench                # wall time of a short and a full tuning
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from pathlib import Path
 from typing import Iterator, Sequence
 
 from . import checkpoint
+from .paths import COMMAND
 from .run import UsageError
 from .search import SearchConfig
 
@@ -48,7 +56,7 @@ def _problem_args(p: argparse.ArgumentParser, geometry_required: bool = True) ->
 
 
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m tuning", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=COMMAND, description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("tune", help="genetic search for per-node rules on a time/error Pareto frontier")
@@ -78,11 +86,19 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--out", required=True, help="chart file (.png)")
 
     r = sub.add_parser("report", help="redraw frontier.json, charts and images from a checkpoint; without a "
-                                      "folder: rebuild docs/RESULTS.md from results/ (tuning.report)")
+                                      "folder: rebuild docs/RESULTS.md from results/")
     r.add_argument("folder")
     r.add_argument("--no-images", action="store_true")
-    sub.add_parser("experiments", add_help=False, help="the experiment grid: python -m tuning experiments --help")
+    for name, (_, what) in OWN_OPTIONS.items():
+        sub.add_parser(name, add_help=False, help=f"{what}: {COMMAND} {name} --help")
     return ap
+
+
+#: commands with their own options: module (under this package) and what it does
+OWN_OPTIONS = {"experiments": (".experiments.grid", "the experiment grid"),
+               "stability": (".experiments.stability", "where each smoothing rule breaks"),
+               "flicker": (".experiments.flicker", "temporal flicker of animated shaders"),
+               "bench": (".bench", "wall time of a short and a full tuning")}
 
 
 @contextmanager
@@ -118,11 +134,12 @@ def _fitness(args: argparse.Namespace, shader: str, parallax: str, geometry: str
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["experiments"]:               # its own options: see tuning.experiments
-        from .experiments import main as experiments_main
-        return experiments_main(argv[1:])
+    if argv[:1] and argv[0] in OWN_OPTIONS:
+        import importlib
+        module = importlib.import_module(OWN_OPTIONS[argv[0]][0], __package__)
+        return module.main(argv[1:])
     if argv[:1] == ["report"] and (len(argv) == 1 or argv[1].startswith("--") and argv[1] != "--no-images"):
-        from .report import main as report_main   # no folder: docs/RESULTS.md (tuning.report)
+        from .experiments.report import main as report_main   # no folder: docs/RESULTS.md
         return report_main(argv[1:])
     args = parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")

@@ -14,7 +14,7 @@ centre, box film filter, the ``footprint`` integrator), and scored as the paper 
   machine and comparable across machines. Each timing sample lasts at least 30 ms (small
   images are timed as batches of back-to-back renders: a 1 ms render on a loaded 2-core
   machine measures the OS scheduler's wake-up latency, not the kernel). Renders are replayed through ``@dr.freeze``
-  (MITSUBA.md: the Python side of a render re-traces every op of the texture; a frozen
+  (the Python side of a Mitsuba render re-traces every op of the texture; a frozen
   render replays the recorded kernels, which is what a tuned program costs in use).
   ``time_measure="ops"`` instead uses the kernel's operation count / the plain shader's
   (deterministic; for tests and reproducible runs);
@@ -43,17 +43,19 @@ from typing import Any
 
 import numpy as np
 
+from mi_bandlimit import scenes
+
+from .paths import RESULTS
 from .run import UsageError
 
-ROOT = Path(__file__).resolve().parent.parent
-SCENES = ROOT / "scenes"
+SCENES = Path(scenes.FOLDER)
 VARIANT = "llvm_ad_rgb"
 GT_VERSION = 1            # bump when the ground-truth protocol changes (invalidates the cache)
 GT_PASS_SPP = 64          # ground truth is rendered in passes of this many samples
 MIN_SAMPLE_S = 0.03       # each timing sample lasts at least this long (batches of renders)
 
 
-#: The paper's geometries (PAPER.md); each is a scene ``scenes/<name>.xml`` rendered with the
+#: The paper's geometries (docs/protocol.md); each is a bundled scene (:mod:`mi_bandlimit.scenes`) rendered with the
 #: ``footprint`` integrator. Other scenes there (``lit``: path traced) are not tuning targets.
 GEOMETRIES = ("plane", "sphere", "saddle", "hyperboloid")
 
@@ -104,8 +106,8 @@ class Problem:
             raise ProblemError(f"unknown shader {self.shader!r}; allowed: {', '.join(names)}")
         geos = geometries()
         if not geos:
-            raise ProblemError(f"no scene files in {SCENES}: the tuner renders the project's scenes/ "
-                               "folder; run it from a source checkout (pip install -e .)")
+            raise ProblemError(f"no tuning scene in the bundled scenes ({SCENES}): the installed "
+                               "package is incomplete; reinstall mi_bandlimit")
         if self.geometry not in geos:
             raise ProblemError(f"unknown geometry {self.geometry!r}; allowed: {', '.join(geos)}")
         if self.parallax not in parallax:
@@ -177,7 +179,7 @@ class _State:
         p = self.problem
         args = {"shader": p.shader, "parallax": p.parallax, "width": p.width, "height": p.height,
                 "time": p.time, **params}
-        path = SCENES / f"{p.geometry}.xml"
+        path = Path(scenes.path(p.geometry))
         try:
             if independent:
                 xml = path.read_text()
@@ -297,7 +299,7 @@ class RenderFitness:
         problem: the tuning configuration (checked here: unknown shader, geometry or
             parallax raise :class:`ProblemError` naming what is allowed).
         cache: folder for the ground truth and the candidates' choice files
-            (default ``results/.cache`` under the repository).
+            (default ``results/.cache``, :mod:`tuning.paths`).
     """
 
     _states: dict[tuple, _State] = {}
@@ -305,7 +307,7 @@ class RenderFitness:
 
     def __init__(self, problem: Problem, cache: str | os.PathLike | None = None) -> None:
         self.problem = problem.check()
-        self.cache = Path(cache) if cache else ROOT / "results" / ".cache"
+        self.cache = Path(cache) if cache else RESULTS / ".cache"
 
     def __getstate__(self) -> dict:
         return {"problem": self.problem, "cache": str(self.cache)}

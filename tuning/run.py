@@ -26,7 +26,9 @@ from typing import Any, Protocol, Sequence
 
 import numpy as np
 
-from . import charts, checkpoint
+from mi_bandlimit import figures
+
+from . import checkpoint
 from .search import GeneticSearch, InlineExecutor, Record, SearchConfig, SearchSpace, is_dominated
 
 log = logging.getLogger("tuning")
@@ -135,9 +137,9 @@ def write_outputs(out: Path, search: GeneticSearch, baselines: dict, config: dic
     if charts_too:
         others = [{"time": r.time, "error": r.error, **r.info} for r in search.records if r.status == "ok"]
         title = _title(config)
-        charts.time_error_chart(out / "chart.png", {"tuned frontier": points}, baselines, title=title,
+        figures.time_error_chart(out / "chart.png", {"tuned frontier": points}, baselines, title=title,
                                 others=others)
-        charts.cost_chart(out / "chart_cost.png", points, others, baselines, title=title)
+        figures.cost_chart(out / "chart_cost.png", points, others, baselines, title=title)
     return points
 
 
@@ -166,7 +168,7 @@ def write_images(out: Path, fitness: Fitness, points: Sequence[dict], baselines:
 
     def add(label, spec, res):
         if res and res.get("status", "ok") == "ok" and res.get("time") is not None:
-            panels.append((label, fitness.image(spec), res["error"], res["time"]))
+            panels.append((f"{label}\nerror {res['error']:.4f}, time {res['time']:.2f}x", fitness.image(spec)))
 
     add("no antialiasing", {"plain": 1}, baselines.get("plain"))
     add("tuned frontier", {"choices": pick["choices"]}, pick)
@@ -177,7 +179,7 @@ def write_images(out: Path, fitness: Fitness, points: Sequence[dict], baselines:
     if ss:
         s = min(ss, key=lambda p: abs(math.log(p["time"] / pick["time"])))
         add(f"supersampling {s['spp']} spp", {"spp": s["spp"]}, s)
-    return charts.images_figure(Path(out) / "images.png", truth, panels, title=_title(config))
+    return figures.image_grid(Path(out) / "images.png", truth, panels, title=_title(config))
 
 
 # ---------------------------------------------------------------------------------------
@@ -249,7 +251,7 @@ def load_run(folder: Path) -> dict:
     """frontier.json of a finished (or partial) run, with a clear error if missing."""
     path = Path(folder) / "frontier.json"
     if not path.exists():
-        raise UsageError(f"{folder} holds no tuning result (no frontier.json); run `python -m tuning tune` first")
+        raise UsageError(f"{folder} holds no tuning result (no frontier.json); run `mi-bandlimit-tune tune` (python -m mi_bandlimit.tuning tune) first")
     return json.loads(path.read_text())
 
 
@@ -298,7 +300,7 @@ def transfer(fitness: Fitness, source: Path, out: Path, against: Path | None = N
         fronts[f"tuned on {own['config'].get('geometry')}"] = own["frontier"]
         result["against"] = {"folder": str(against), "frontier": own["frontier"]}
     checkpoint.write_json(out / "frontier.json", result)
-    charts.time_error_chart(out / "chart.png", fronts, baselines, title="geometry transfer: " + _title(fitness.config()))
+    figures.time_error_chart(out / "chart.png", fronts, baselines, title="geometry transfer: " + _title(fitness.config()))
     if images and ok:
         write_images(out, fitness, ok, baselines, fitness.config())
     return result
@@ -319,4 +321,4 @@ def compare(runs: Sequence[Path], labels: Sequence[str] | None, out: Path) -> Pa
             log.warning("%s tunes %s, not %s: the chart mixes configurations", r, c, c0)
     fronts = {f"{lab} ({d['generations']} gen, {d['evaluations']} evals, {d['elapsed_s'] / 60:.1f} min)": d["frontier"]
               for lab, d in zip(labels, data)}
-    return charts.time_error_chart(Path(out), fronts, data[0]["baselines"], title=_title(data[0]["config"]))
+    return figures.time_error_chart(Path(out), fronts, data[0]["baselines"], title=_title(data[0]["config"]))

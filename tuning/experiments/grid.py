@@ -2,12 +2,12 @@
 
 ::
 
-    python -m tuning experiments --short            # the whole grid, short tuning (10 x 5)
-    python -m tuning experiments --only bricks,checkerboard --geometries plane
-    python -m tuning experiments --short --width 48 --height 32 --population 4 --generations 1
-    python -m tuning report                          # docs/RESULTS.md from results/experiments
+    python -m mi_bandlimit.tuning experiments --short     # the whole grid, short tuning (10 x 5)
+    python -m mi_bandlimit.tuning experiments --only bricks,checkerboard --geometries plane
+    python -m mi_bandlimit.tuning experiments --short --width 48 --height 32 --population 4 --generations 1
+    python -m mi_bandlimit.tuning report                  # docs/RESULTS.md from results/experiments
 
-The grid (issue 5; PAPER.md "Published evaluation protocol"): the paper's 7 shaders x the 3
+The grid (the paper's evaluation protocol, docs/protocol.md): the paper's 7 shaders x the 3
 parallax mappings (none, ripples, spheres) on the plane -- the supplement's 21 planar
 configurations -- and the 7 shaders without parallax on sphere, saddle and hyperboloid.
 ``--parallax`` replaces the mappings (then on every geometry).
@@ -17,22 +17,15 @@ Layout under ``--out`` (default ``results/experiments``)::
     run.json                       settings, the command, machine, start / end
     runs/<shader>-<geometry>-<parallax>/
         frontier.json, chart.png, images.png, choices/, checkpoint.json   (the tuner's outputs)
-        summary.json               the configuration's row of the summary table
+        summary.json               the configuration's row of the summary table (:mod:`.summary`)
     transfer/<shader>-<from>-to-<to>/
-        frontier.json, chart.png, choices/   (``tuning.run.transfer``)
+        frontier.json, chart.png, choices/   (``mi_bandlimit.tuning.run.transfer``)
         summary.json               the row of the geometry-transfer table
 
 Resumable: a configuration whose ``summary.json`` was written with the same settings is
 skipped; an interrupted tuning continues from its checkpoint; a run with more generations
 extends a finished one. One configuration failing (e.g. a shader that cannot load) is
 recorded in its ``summary.json`` and the grid goes on.
-
-Per configuration (:func:`summarize`): no-AA error; Dorn everywhere, error and time; the best
-frontier error at <= 1x, 2x and 4x the plain shader's time; the equal-error speed-up (the
-supersampling spp whose error equals the frontier's best at <= 2x time, by log-log
-interpolation of the measured 1..64 spp curve, and that spp's time / ours); the equal-time
-error ratio (our best error at <= Dorn's time / Dorn's error); compile time and kernel op count
-of the chosen program (the frontier's best at <= 2x).
 """
 
 from __future__ import annotations
@@ -41,29 +34,28 @@ import argparse
 import datetime as _dt
 import json
 import logging
-import math
-import os
-import platform
 import shlex
 import sys
 import time as _time
 import traceback
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Sequence
 
-from . import checkpoint
-from .run import UsageError
+from mi_bandlimit.measure import machine_info
+
+from .. import checkpoint
+from ..paths import RESULTS
+from ..run import UsageError
+from .summary import SUMMARY_VERSION, _ok, best_under, summarize
 
 log = logging.getLogger("tuning.experiments")
 
-ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_OUT = ROOT / "results" / "experiments"
+DEFAULT_OUT = RESULTS / "experiments"
 PAPER_SHADERS = ("checkerboard", "circles", "color_circles", "bricks", "fire", "sin_quadratic", "zigzag")
 PARALLAX = ("none", "ripples", "spheres")
 GEOMETRIES = ("plane", "sphere", "saddle", "hyperboloid")
 TRANSFER_SOURCES = ("plane", "sphere", "saddle")
-SUMMARY_VERSION = 2       # of runs/*/summary.json (2: timing_check); an older summary is recomputed
 TRANSFER_VERSION = 1      # of transfer/*/summary.json
 #: settings a results folder keeps (what its checkpoints and ground truths depend on)
 IDENTIFYING = ("width", "height", "gt_spp", "time_measure", "seed", "mc_budget")
@@ -159,166 +151,6 @@ def grid(only: Sequence[str] | None = None, geometries: Sequence[str] | None = N
 
 
 # ---------------------------------------------------------------------------------------
-# one configuration's row
-# ---------------------------------------------------------------------------------------
-def _ok(p: dict | None) -> bool:
-    return bool(p) and p.get("status", "ok") == "ok" and _finite(p.get("time")) and _finite(p.get("error"))
-
-
-def _finite(x) -> bool:
-    return isinstance(x, (int, float)) and math.isfinite(x)
-
-
-def best_under(points: Iterable[dict], max_time: float) -> dict | None:
-    """The lowest-error point with time <= max_time (None if none)."""
-    ok = [p for p in points if _ok(p) and p["time"] <= max_time * (1 + 1e-9)]
-    return min(ok, key=lambda p: (p["error"], p["time"])) if ok else None
-
-
-def ss_curve(baselines: dict) -> list[dict]:
-    """Supersampling as (spp, error, time) points, the plain 1-spp render first."""
-    pts = []
-    plain = baselines.get("plain")
-    if _ok(plain):
-        pts.append({"spp": 1, "error": plain["error"], "time": plain["time"]})
-    pts += [{"spp": p["spp"], "error": p["error"], "time": p["time"]}
-            for p in baselines.get("supersample", []) if _ok(p)]
-    return sorted(pts, key=lambda p: p["spp"])
-
-
-def _interp_log(x: float, x0: float, x1: float, y0: float, y1: float) -> float:
-    """log-log linear interpolation (or extrapolation) of y at x."""
-    if x0 == x1:
-        return y0
-    a = (math.log(x) - math.log(x0)) / (math.log(x1) - math.log(x0))
-    return math.exp(math.log(y0) + a * (math.log(y1) - math.log(y0)))
-
-
-def spp_for_error(curve: Sequence[dict], target: float) -> dict | None:
-    """The supersampling sample count (real-valued) and time at which the error reaches
-    ``target``: log-log interpolation between the measured points of the monotone envelope
-    (running minimum of the error over increasing spp); past the last point, extrapolated along
-    the last segment's slope with time proportional to spp (``extrapolated: True``). None when
-    the curve does not fall (no estimate)."""
-    if not curve or not _finite(target) or target <= 0:
-        return None
-    env, best = [], math.inf
-    for p in curve:
-        if p["error"] < best and p["error"] > 0 and p["time"] > 0:
-            best = p["error"]
-            env.append(p)
-    if target >= env[0]["error"]:
-        return {"spp": float(env[0]["spp"]), "time": env[0]["time"], "extrapolated": False}
-    for a, b in zip(env[:-1], env[1:]):
-        if b["error"] <= target:
-            n = _interp_log(target, a["error"], b["error"], a["spp"], b["spp"])
-            t = _interp_log(n, a["spp"], b["spp"], a["time"], b["time"])
-            return {"spp": n, "time": t, "extrapolated": False}
-    if len(env) < 2:
-        return None
-    a, b = env[-2], env[-1]
-    slope = (math.log(b["error"]) - math.log(a["error"])) / (math.log(b["spp"]) - math.log(a["spp"]))
-    if slope >= -1e-3:
-        return None
-    n = b["spp"] * (target / b["error"]) ** (1.0 / slope)
-    return {"spp": n, "time": b["time"] * n / b["spp"], "extrapolated": True}
-
-
-def ss_error_at_time(curve: Sequence[dict], t: float) -> float | None:
-    """Supersampling's error at relative time ``t`` (log-log interpolation; None outside)."""
-    pts = sorted((p for p in curve if p["time"] > 0 and p["error"] > 0), key=lambda p: p["time"])
-    if not pts or not _finite(t):
-        return None
-    if t < pts[0]["time"] or t > pts[-1]["time"]:
-        return None
-    for a, b in zip(pts[:-1], pts[1:]):
-        if a["time"] <= t <= b["time"]:
-            return _interp_log(t, a["time"], b["time"], a["error"], b["error"])
-    return pts[-1]["error"]
-
-
-def timing_check(baselines: dict, records: Sequence[dict]) -> dict:
-    """The same programs timed twice: Dorn / Gaussian everywhere as baselines and as the
-    all-same individuals of the search's first generation (``records``: the checkpoint's).
-    Their ratio shows the timing noise of the run."""
-    out = {}
-    for rule in ("dorn", "gaussian"):
-        b = baselines.get(rule)
-        rec = next((r for r in records if r.get("status") == "ok" and r.get("genome")
-                    and all(g[0] == rule for g in r["genome"])), None)
-        if _ok(b) and rec is not None and _finite(rec.get("time")):
-            out[rule] = {"baseline": b["time"], "search": rec["time"], "ratio": rec["time"] / b["time"]}
-    return out
-
-
-def summarize(result: dict, config: Config, settings: Settings, records: Sequence[dict] = ()) -> dict:
-    """The summary row of one tuned configuration (``result``: the tuner's frontier.json;
-    ``records``: the checkpoint's evaluated programs, for :func:`timing_check`)."""
-    b = result.get("baselines", {})
-    front = [p for p in result.get("frontier", []) if _ok(p)]
-    plain = b.get("plain", {})
-    dorn = b.get("dorn", {})
-    row: dict[str, Any] = {"config": asdict(config), "name": config.name, "status": "ok",
-                           "no_aa_error": plain.get("error") if _ok(plain) else None}
-    row["dorn"] = {"error": dorn.get("error"), "time": dorn.get("time")} if _ok(dorn) else None
-    for name in ("gaussian", "box"):
-        p = b.get(name)
-        row[name] = {"error": p.get("error"), "time": p.get("time")} if _ok(p) else None
-    for k in (1, 2, 4):
-        p = best_under(front, float(k))
-        row[f"best_{k}x"] = {"error": p["error"], "time": p["time"]} if p else None
-    curve = ss_curve(b)
-    row["supersampling"] = curve
-    best2 = best_under(front, 2.0)
-    if best2 is not None:
-        need = spp_for_error(curve, best2["error"])
-        row["equal_error"] = None if need is None else {
-            "target_error": best2["error"], "our_time": best2["time"], "ss_spp": need["spp"],
-            "ss_time": need["time"], "speedup": need["time"] / best2["time"],
-            "extrapolated": need["extrapolated"]}
-        row["ss_error_at_our_2x_time"] = ss_error_at_time(curve, best2["time"])
-    else:
-        row["equal_error"] = None
-        row["ss_error_at_our_2x_time"] = None
-    row["ss_error_at_2x"] = ss_error_at_time(curve, 2.0)
-    if row["dorn"] is not None:
-        ours = best_under(front, row["dorn"]["time"])
-        row["equal_time"] = None if ours is None else {
-            "our_error": ours["error"], "dorn_error": row["dorn"]["error"], "dorn_time": row["dorn"]["time"],
-            "ratio": ours["error"] / row["dorn"]["error"] if row["dorn"]["error"] else None}
-    else:
-        row["equal_time"] = None
-    from .run import pick_at
-    pick = pick_at(front, 2.0)
-    row["chosen"] = None if pick is None else {
-        "time": pick["time"], "error": pick["error"], "compile_s": pick.get("compile_s"),
-        "ops": pick.get("ops"), "choices_file": pick.get("choices_file"),
-        "rules": _rule_counts(pick.get("choices", {}), result.get("config", {}).get("genome"))}
-    row["plain_ops"] = plain.get("ops")
-    row["timing_check"] = timing_check(b, records)
-    row["tuning"] = {k: result.get(k) for k in ("generations", "evaluations", "failed", "elapsed_s", "stopped")}
-    row["tuning"]["baselines_s"] = b.get("elapsed_s")
-    row["frontier_size"] = len(front)
-    row["settings"] = settings.key()
-    row["version"] = SUMMARY_VERSION
-    return row
-
-
-def _rule_counts(choices: dict, genome: list | None) -> dict:
-    """How many approximable nodes take each rule in a choice dict."""
-    n = len(genome or [])
-    nodes = choices.get("nodes", {})
-    default = choices.get("default", {}).get("rule", "gaussian")
-    counts: dict[str, int] = {}
-    for c in nodes.values():
-        counts[c.get("rule", default)] = counts.get(c.get("rule", default), 0) + 1
-    rest = max(0, n - len(nodes)) if n else None
-    if rest:
-        counts[default] = counts.get(default, 0) + rest
-    return counts
-
-
-# ---------------------------------------------------------------------------------------
 # running
 # ---------------------------------------------------------------------------------------
 def _summary_fresh(path: Path, settings: Settings, version: int = SUMMARY_VERSION) -> dict | None:
@@ -334,7 +166,7 @@ def _summary_fresh(path: Path, settings: Settings, version: int = SUMMARY_VERSIO
 
 
 def _fitness(cfg: Config, settings: Settings, cache: Path | None):
-    from .fitness import Problem, RenderFitness
+    from ..fitness import Problem, RenderFitness
     problem = Problem(shader=cfg.shader, geometry=cfg.geometry, parallax=cfg.parallax,
                       width=settings.width, height=settings.height, gt_spp=settings.gt_spp,
                       repeats=settings.repeats, time_measure=settings.time_measure)
@@ -354,8 +186,8 @@ def _release(fitness) -> None:
 def run_config(cfg: Config, settings: Settings, out: Path, cache: Path | None = None,
                progress: bool = True, images: bool = True) -> dict:
     """Tune one configuration (resuming its checkpoint) and write its ``summary.json``."""
-    from . import run as tuning_run
-    from .search import SearchConfig
+    from .. import run as tuning_run
+    from ..search import SearchConfig
     folder = out / "runs" / cfg.name
     fitness = _fitness(cfg, settings, cache)
     sc = SearchConfig(population=settings.population, generations=settings.generations, seed=settings.seed,
@@ -383,7 +215,7 @@ def run_config(cfg: Config, settings: Settings, out: Path, cache: Path | None = 
 def run_transfer(shader: str, src: str, dst: str, settings: Settings, out: Path, cache: Path | None = None,
                  images: bool = False) -> dict:
     """Re-render the frontier tuned on ``src`` on ``dst`` and table it next to ``dst``'s own."""
-    from . import run as tuning_run
+    from .. import run as tuning_run
     src_dir = out / "runs" / Config(shader, src).name
     dst_dir = out / "runs" / Config(shader, dst).name
     folder = out / "transfer" / f"{shader}-{src}-to-{dst}"
@@ -429,26 +261,6 @@ def transfer_pairs(configs: Sequence[Config]) -> list[tuple[str, str, str]]:
     return out
 
 
-def _machine() -> dict:
-    cpu = platform.processor() or ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    info = {"platform": platform.platform(), "machine": platform.machine(), "cpu": cpu,
-            "cores": os.cpu_count(), "python": platform.python_version()}
-    try:
-        import drjit
-        import mitsuba
-        info.update(drjit=drjit.__version__, mitsuba=mitsuba.__version__)
-    except Exception:  # noqa: BLE001 -- informational only
-        pass
-    return info
-
-
 def run_grid(configs: Sequence[Config], settings: Settings, out: Path = DEFAULT_OUT,
              cache: Path | None = None, transfer: bool = True, progress: bool = True,
              images: bool = True, command: str | None = None) -> dict:
@@ -467,10 +279,10 @@ def run_grid(configs: Sequence[Config], settings: Settings, out: Path = DEFAULT_
                            "change: a finished run is extended)")
     started = _dt.datetime.now().isoformat(timespec="seconds")
     meta.update({"format": "mi_bandlimit-experiments", "version": SUMMARY_VERSION, "settings": asdict(settings),
-                 "machine": _machine(), "started": started, "finished": None,
+                 "machine": machine_info(), "started": started, "finished": None,
                  "first_started": meta.get("first_started") or meta.get("started") or started,
-                 "command": command or "python -m tuning experiments",
-                 "commands": list(dict.fromkeys(meta.get("commands", []) + [command or "python -m tuning experiments"])),
+                 "command": command or "python -m mi_bandlimit.tuning experiments",
+                 "commands": list(dict.fromkeys(meta.get("commands", []) + [command or "python -m mi_bandlimit.tuning experiments"])),
                  "configs": sorted(set(meta.get("configs", [])) | {c.name for c in configs})})
     checkpoint.write_json(meta_path, meta)
     rows, skipped, failed = [], 0, 0
@@ -565,9 +377,9 @@ def _row_line(row: dict) -> str:
 # command line
 # ---------------------------------------------------------------------------------------
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m tuning experiments",
+    ap = argparse.ArgumentParser(prog="python -m mi_bandlimit.tuning experiments",
                                  description="Tune the experiment grid and summarise it (docs/RESULTS.md via "
-                                             "`python -m tuning report`).")
+                                             "`python -m mi_bandlimit.tuning report`).")
     ap.add_argument("--short", action="store_true", help=f"short tuning: population {SHORT[0]} x {SHORT[1]} "
                                                          f"generations (default: full, {FULL[0]} x {FULL[1]})")
     ap.add_argument("--only", default=None, help="comma-separated shaders (default: the paper's 7)")
@@ -602,7 +414,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         from mi_bandlimit import shaders as _sh
         only = _split(args.only, tuple(_sh.NAMES), "shader")
-        from .fitness import geometries as _geos
+        from ..fitness import geometries as _geos
         avail = _geos()
         geos = _split(args.geometries, avail, "geometries")
         par = _split(args.parallax, tuple(_sh.PARALLAX), "parallax")
@@ -618,7 +430,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for s, a, b in ([] if args.no_transfer else transfer_pairs(configs)):
                 print(f"transfer {s}: {a} -> {b}")
             return 0
-        command = "python -m tuning experiments " + " ".join(shlex.quote(a) for a in argv)
+        command = "python -m mi_bandlimit.tuning experiments " + " ".join(shlex.quote(a) for a in argv)
         res = run_grid(configs, settings, Path(args.out), cache=Path(args.cache) if args.cache else None,
                        transfer=not args.no_transfer, progress=not args.quiet, images=not args.no_images,
                        command=command.strip())
@@ -628,7 +440,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     n_ok = sum(r.get("status") == "ok" for r in res["rows"])
     print(f"{n_ok}/{len(res['rows'])} configurations, {len(res['transfer'])} transfers "
           f"({res['skipped']} already done, {res['failed']} failed); results in {args.out}. "
-          "Next: python -m tuning report" + ("" if Path(args.out) == DEFAULT_OUT else f" --results {args.out}"))
+          "Next: python -m mi_bandlimit.tuning report" + ("" if Path(args.out) == DEFAULT_OUT else f" --results {args.out}"))
     return 1 if res["failed"] else 0
 
 

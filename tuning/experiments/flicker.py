@@ -24,8 +24,8 @@ Measures (images clamped to [0, 1], as the error protocol does)::
 The truth's own flicker is the true motion (its fixed sample pattern keeps its noise from
 flickering). ``excess`` is the temporal aliasing a viewer sees as crawling or popping.
 
-    python -m tuning.flicker                       # docs/flicker.png + results/flicker/flicker.json
-    python -m tuning.flicker --frames 8 --width 32 --height 24 --out /tmp/fl --docs /tmp/fl
+    python -m mi_bandlimit.tuning flicker                       # docs/flicker.png + results/flicker/flicker.json
+    python -m mi_bandlimit.tuning flicker --frames 8 --width 32 --height 24 --out /tmp/fl --docs /tmp/fl
 """
 
 from __future__ import annotations
@@ -34,7 +34,6 @@ import argparse
 import datetime as _dt
 import json
 import math
-import platform
 import sys
 import time as _time
 from dataclasses import asdict, dataclass
@@ -43,8 +42,10 @@ from typing import Sequence
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-SCENES = ROOT / "scenes"
+from mi_bandlimit import measure, scenes
+
+from ..paths import COMMAND, DOCS, RESULTS
+
 #: (shader, parallax) on the plane
 ANIMATED = (("fire", "none"), ("sin_quadratic", "none"), ("checkerboard", "ripples"))
 METHODS = ("no AA", "Dorn", "supersampling", "supersampling, reseeded", "tuned")
@@ -129,7 +130,7 @@ def tuned_choices(results: Path, shader: str, parallax: str, geometry: str = "pl
     path = Path(results) / "runs" / f"{shader}-{geometry}-{parallax}" / "frontier.json"
     if not path.exists():
         return None, "all-gaussian (no tuning result)"
-    from .run import pick_at
+    from ..run import pick_at
     data = json.loads(path.read_text())
     pick = pick_at(data.get("frontier", []), 2.0)
     if pick is None:
@@ -147,11 +148,10 @@ class _Renderer:
         import mitsuba as mi
         if mi.variant() is None:
             mi.set_variant("llvm_ad_rgb")
-        from mi_bandlimit import measure
         self.mi, self.measure = mi, measure
         params = {"shader": shader, "parallax": parallax, "width": settings.width, "height": settings.height,
                   "time": settings.t0, **{k: str(v) for k, v in extra.items()}}
-        self.scene = measure.load_scene(SCENES / "plane.xml", params)
+        self.scene = measure.load_scene(scenes.path("plane"), params)
         self.params = mi.traverse(self.scene)
         keys = [k for k in self.params.keys() if k.endswith("reflectance.time")]
         if len(keys) != 1:
@@ -169,7 +169,6 @@ class _Renderer:
 def render_frames(shader: str, parallax: str, settings: FlickerSettings, method: str,
                   choices_file: Path | None = None) -> tuple[np.ndarray, float]:
     """Frames (K, H, W, C) of one method and the mean wall time per frame (s)."""
-    from mi_bandlimit import measure
     if method == "no AA":
         params, spp, base = dict(measure.NO_AA), 1, 0
     elif method == "Dorn":
@@ -232,9 +231,8 @@ def _diff(frames: np.ndarray) -> np.ndarray:
 def figure(studies: Sequence[dict], path: Path) -> Path:
     """One row per configuration: bars (flicker vs truth's, excess) and the first frame
     difference of the truth and of each method."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from mi_bandlimit.figures import pyplot, save
+    plt = pyplot()
     n = len(studies)
     cols = 2 + len(METHODS)
     fig, axes = plt.subplots(n, cols, figsize=(2.3 * cols + 1.5, 2.5 * n + 0.4), dpi=100, squeeze=False,
@@ -264,11 +262,7 @@ def figure(studies: Sequence[dict], path: Path) -> Path:
     fig.suptitle("temporal flicker (solid: RMS frame-to-frame difference; hatched: excess over the truth's)",
                  fontsize=9)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save(fig, path)
 
 
 def table_markdown(data: dict) -> str:
@@ -290,8 +284,8 @@ def table_markdown(data: dict) -> str:
 
 
 def run(configs: Sequence[tuple[str, str]] = ANIMATED, settings: FlickerSettings = FlickerSettings(),
-        results: Path = ROOT / "results" / "experiments", out: Path = ROOT / "results" / "flicker",
-        docs: Path = ROOT / "docs", progress: bool = True, command: str | None = None) -> dict:
+        results: Path = RESULTS / "experiments", out: Path = RESULTS / "flicker",
+        docs: Path = DOCS, progress: bool = True, command: str | None = None) -> dict:
     """The flicker study; writes ``out/flicker.json`` and ``docs/flicker.png``."""
     settings.check()
     out = Path(out)
@@ -304,10 +298,10 @@ def run(configs: Sequence[tuple[str, str]] = ANIMATED, settings: FlickerSettings
         studies.append(study_config(s, p, settings, results, out, progress))
     figure(studies, Path(docs) / "flicker.png")
     data = {"format": "mi_bandlimit-flicker", "version": 1, "date": _dt.datetime.now().isoformat(timespec="seconds"),
-            "machine": f"{platform.machine()}, {platform.system()}", **asdict(settings),
-            "command": command or "python -m tuning.flicker",
+            "machine": measure.machine(), **asdict(settings),
+            "command": command or f"{COMMAND} flicker",
             "configs": [{k: v for k, v in st.items() if not k.startswith("_")} for st in studies]}
-    from .checkpoint import write_json
+    from ..checkpoint import write_json
     write_json(out / "flicker.json", data)
     return data
 
@@ -315,7 +309,7 @@ def run(configs: Sequence[tuple[str, str]] = ANIMATED, settings: FlickerSettings
 def main(argv: Sequence[str] | None = None) -> int:
     import shlex
     argv = list(sys.argv[1:] if argv is None else argv)
-    ap = argparse.ArgumentParser(prog="python -m tuning.flicker", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=f"{COMMAND} flicker", description=__doc__.split("\n\n")[0])
     ap.add_argument("--configs", default=None,
                     help="comma-separated shader:parallax on the plane (default fire:none,sin_quadratic:none,"
                          "checkerboard:ripples)")
@@ -326,10 +320,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--height", type=int, default=d.height)
     ap.add_argument("--gt-spp", type=int, default=d.gt_spp)
     ap.add_argument("--ss-spp", type=int, default=d.ss_spp)
-    ap.add_argument("--results", default=str(ROOT / "results" / "experiments"),
+    ap.add_argument("--results", default=str(RESULTS / "experiments"),
                     help="experiments folder whose tuning results give the 'tuned' program")
-    ap.add_argument("--out", default=str(ROOT / "results" / "flicker"))
-    ap.add_argument("--docs", default=str(ROOT / "docs"))
+    ap.add_argument("--out", default=str(RESULTS / "flicker"))
+    ap.add_argument("--docs", default=str(DOCS))
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     try:
@@ -347,7 +341,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         settings = FlickerSettings(frames=args.frames, dt=args.dt, width=args.width, height=args.height,
                                    gt_spp=args.gt_spp, ss_spp=args.ss_spp).check()
         data = run(configs, settings, Path(args.results), Path(args.out), Path(args.docs), not args.quiet,
-                   command=("python -m tuning.flicker " + " ".join(shlex.quote(a) for a in argv)).strip())
+                   command=(f"{COMMAND} flicker " + " ".join(shlex.quote(a) for a in argv)).strip())
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
