@@ -244,13 +244,16 @@ def compare_main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m mi_bandlimit compare",
         description="Render ground truth (cached), no AA, Dorn, adaptive Gaussian and "
-                    "supersampling; print RMS error (clamp01) and warm render time; write an "
-                    "image grid with per-pixel error heat maps.")
+                    "supersampling; print RMS error (clamp01) and warm frozen render time, "
+                    "interleaved with the no-AA render as the tuner times it (supersampling: "
+                    "the faster of one N-spp render and N 1-spp renders); write an image grid "
+                    "with per-pixel error heat maps.")
     _common(ap)
     ap.add_argument("--gt-spp", type=int, default=1024, help="ground-truth samples per pixel (1024)")
     ap.add_argument("--ss", default="4,16,64", help="supersampling sample counts (4,16,64)")
     ap.add_argument("--choices", help="a tuned choice file: adds a 'tuned' row")
-    ap.add_argument("--repeats", type=int, default=5, help="warm renders timed per method (5)")
+    ap.add_argument("--repeats", type=int, default=5,
+                    help="interleaved timing pairs (no AA, method) per method (5)")
     ap.add_argument("--out", default="compare.png",
                     help="image grid .png (default compare.png); a folder: FOLDER/compare.png "
                          "and FOLDER/compare.json")
@@ -286,15 +289,23 @@ def compare_main(argv: list[str]) -> int:
         gt = measure.ground_truth(args.scene, params, spp=args.gt_spp,
                                   cache_dir=False if args.no_cache else args.cache)
         print(f"ground truth: {args.gt_spp} spp ({time.perf_counter() - t0:.1f} s incl. cache)")
+        # the tuner's protocol: frozen warm renders, interleaved with the no-AA render
+        base_scene = measure.load_scene(args.scene, {**params, **measure.NO_AA, "spp": "1"})
+        timer = measure.InterleavedTimer(base_scene)
         results = []
         for label, extra, spp in methods(ss, args.choices):
             scene = measure.load_scene(args.scene, {**params, **extra, "spp": str(spp)})
-            timing = measure.time_render_detailed(scene, spp=spp, repeats=args.repeats)
-            img = timing.image
+            fn = measure.frozen_render(spp)
+            img, info = measure.first_render(scene, fn)
+            if spp > 1:
+                one = measure.load_scene(args.scene, {**params, **extra, "spp": "1"})
+                timing = timer.supersampling(scene, fn, spp, one, measure.frozen_render(1), pairs=args.repeats)
+            else:
+                timing = timer.relative(scene, fn, pairs=args.repeats)
             actual = int(scene.sensors()[0].sampler().sample_count())
             results.append({"method": label, "spp": actual, "error": measure.rms_error(img, gt),
-                            "time_ms": timing.median_s * 1e3, "kernel_ms": timing.kernel_s * 1e3,
-                            "compile_ms": timing.compile_s * 1e3, "image": img})
+                            "time_ms": timing["ms"], "time": timing["time"], "ops": info["ops"],
+                            "compile_ms": info["compile_s"] * 1e3, "image": img})
         base = results[0]
         print_table(results, base)
         write_grid(out, gt, results, title=_title(args.scene, params))
@@ -325,35 +336,36 @@ def record_table(path: str, title: str, results: list[dict], base: dict, args, a
 
     from .bench import write
     from .measure import machine
-    lines = ["| method | spp | RMS error | error / no AA | warm time ms | time / no AA | compile ms |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| method | spp | RMS error | error / no AA | warm time ms | time / no AA | kernel ops | compile ms |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in results:
         lines.append(f"| {r['method']} | {r['spp']} | {r['error']:.4f} | {r['error'] / base['error']:.2f}x "
-                     f"| {r['time_ms']:.1f} | {r['time_ms'] / base['time_ms']:.2f}x | {r['compile_ms']:.0f} |")
+                     f"| {r['time_ms']:.2f} | {r['time']:.2f}x | {r['ops']} | {r['compile_ms']:.0f} |")
     body = (f"Measured {_dt.datetime.now():%Y-%m-%d %H:%M} on {machine()}; ground truth {args.gt_spp} spp; "
-            f"warm median of {args.repeats} renders, all methods in one run.\n"
+            f"frozen warm renders, median of {args.repeats} interleaved (no AA, method) pairs; "
+            "supersampling: the faster of one N-spp render and N 1-spp renders.\n"
             f"Command: `python -m mi_bandlimit compare {' '.join(argv)}`\n\n" + "\n".join(lines))
     write(path, f"Render: {title}", body)
 
 
 def print_table(results: list[dict], base: dict) -> None:
-    """The comparison table: error and time, absolute and relative to no AA."""
+    """The comparison table: error and time, absolute and relative to no AA (time: the median
+    of interleaved per-pair ratios)."""
     head = f"{'method':<10} {'spp':>5} {'RMS error':>10} {'vs noAA':>8} {'time ms':>9} {'vs noAA':>8} " \
-           f"{'kernel ms':>9} {'compile ms':>10}"
+           f"{'ops':>7} {'compile ms':>10}"
     print(head)
     print("-" * len(head))
     for r in results:
         e_rel = r["error"] / base["error"] if base["error"] > 0 else float("nan")
-        t_rel = r["time_ms"] / base["time_ms"] if base["time_ms"] > 0 else float("nan")
-        print(f"{r['method']:<10} {r['spp']:>5} {r['error']:>10.4f} {e_rel:>7.2f}x {r['time_ms']:>9.1f} "
-              f"{t_rel:>7.2f}x {r['kernel_ms']:>9.1f} {r['compile_ms']:>10.0f}")
+        print(f"{r['method']:<10} {r['spp']:>5} {r['error']:>10.4f} {e_rel:>7.2f}x {r['time_ms']:>9.2f} "
+              f"{r['time']:>7.2f}x {r['ops']:>7} {r['compile_ms']:>10.0f}")
 
 
 def write_grid(path: str, gt, results: list[dict], title: str = "") -> None:
     """One PNG: ground truth and each method (top), per-pixel error heat maps (bottom)."""
     from .figures import image_grid
 
-    image_grid(path, gt, [(f"{r['method']}: {r['error']:.4f}\n{r['time_ms']:.1f} ms", r["image"])
+    image_grid(path, gt, [(f"{r['method']}: {r['error']:.4f}\n{r['time']:.2f}x no AA time", r["image"])
                           for r in results], title=title)
 
 

@@ -224,6 +224,130 @@ def time_render(scene, spp: int = 1, repeats: int = 5) -> tuple[float, float]:
     return t.median_s, t.compile_s
 
 
+# ---- frozen, interleaved timing -------------------------------------------------------------------
+MIN_SAMPLE_S = 0.03      # each timing sample lasts at least this long (batches of short renders)
+TIMING_PAIRS = 5         # interleaved (reference, candidate) pairs behind every reported time
+WARM_PAIRS = 2           # untimed pairs first: a frozen function may re-record on its first replays
+
+
+def frozen_render(spp: int = 1):
+    """``mi.render(scene, spp=spp, seed=seed)`` through ``dr.freeze``: a replay launches the
+    recorded kernels without re-tracing the Python plugins (what a render costs in use). Call it
+    as ``fn(scene, dr.opaque(mi.UInt32, seed))``: an opaque seed is an input, not a new recording."""
+    mi = _mi()
+    import drjit as dr
+
+    return dr.freeze(lambda scene, seed: mi.render(scene, spp=spp, seed=seed))
+
+
+def first_render(scene, fn) -> tuple[np.ndarray, dict]:
+    """Render once through ``fn`` (compiling): the image and ``compile_s`` (Dr.Jit codegen +
+    LLVM backend of the launched kernels; 0 when they came from Dr.Jit's cache), ``ops`` (their
+    operation count) and ``first_s`` (wall time)."""
+    mi = _mi()
+    import drjit as dr
+
+    dr.set_flag(dr.JitFlag.KernelHistory, True)      # flags are per thread (dask worker threads)
+    dr.kernel_history()
+    t0 = time.perf_counter()
+    img = fn(scene, dr.opaque(mi.UInt32, 0))
+    dr.eval(img)
+    dr.sync_thread()
+    wall = time.perf_counter() - t0
+    ks = [k for k in dr.kernel_history() if k.get("type") == dr.KernelType.JIT]
+    compile_s = _history_sum(ks, "codegen_time") + _history_sum(ks, "backend_time")
+    ops = int(sum(k.get("operation_count", 0) for k in ks))
+    return np.array(img, dtype=np.float64), {"compile_s": compile_s, "ops": ops, "first_s": wall}
+
+
+def _batch(seconds: float, min_sample_s: float) -> int:
+    """How many back-to-back calls of ``seconds`` each make one timing sample (1..200)."""
+    return max(1, min(200, math.ceil(min_sample_s / max(seconds, 1e-6))))
+
+
+class InterleavedTimer:
+    """Warm frozen renders timed against a reference render (the plain shader), interleaved.
+
+    A relative time is the median over ``pairs`` of ``t_candidate / t_reference``, each pair
+    timing the reference and then the candidate in this process, so load that others put on a
+    shared machine cancels in the ratio (Yang & Barnes 2018, sec. 7, report time relative to the
+    plain shader). Each timing sample lasts at least ``min_sample_s``: shorter renders are timed
+    as batches of back-to-back renders (a 1 ms render on a loaded 2-core machine measures the OS
+    scheduler's wake-up latency, not the kernel). Renders are frozen (:func:`frozen_render`) and
+    warmed by one replay before timing.
+
+    Args:
+        reference: the reference scene (no AA: 1 spp at the pixel centre, box filter -- the
+            smoothed render's own film set-up, so ratios time the texture alone).
+        min_sample_s: shortest timing sample, seconds.
+    """
+
+    def __init__(self, reference, min_sample_s: float = MIN_SAMPLE_S) -> None:
+        self.reference = reference
+        self.min_sample_s = float(min_sample_s)
+        self.reference_fn = frozen_render(1)
+        self.reference_image, self.reference_info = first_render(reference, self.reference_fn)
+        self._seed = 0
+        self.batch = 1
+        self.seconds(self._render(reference, self.reference_fn))
+        t = min(self.seconds(self._render(reference, self.reference_fn)) for _ in range(3))
+        self.batch = _batch(t, self.min_sample_s)
+
+    def _render(self, scene, fn, renders: int = 1):
+        """A call that renders ``renders`` times through ``fn`` (new seeds), summing the images."""
+        mi = _mi()
+        import drjit as dr
+
+        def call():
+            acc = None
+            for _ in range(renders):
+                self._seed += 1
+                img = fn(scene, dr.opaque(mi.UInt32, self._seed))
+                acc = img if acc is None else acc + img
+                dr.eval(acc)
+            dr.sync_thread()
+        return call
+
+    def seconds(self, call, batch: int | None = None) -> float:
+        """Seconds per ``call()``, over a batch of back-to-back calls."""
+        n = batch or self.batch
+        t0 = time.perf_counter()
+        for _ in range(n):
+            call()
+        return (time.perf_counter() - t0) / n
+
+    def relative(self, scene, fn, pairs: int = TIMING_PAIRS, renders: int = 1) -> dict:
+        """``{"time": median ratio, "ms": median candidate ms, "reference_ms": ..., "ratios"}``
+        of ``renders`` renders through ``fn`` against one reference render, warm, interleaved."""
+        if pairs < 1:
+            raise ValueError(f"pairs must be >= 1, got {pairs}")
+        call = self._render(scene, fn, renders)
+        ref = self._render(self.reference, self.reference_fn)
+        for _ in range(WARM_PAIRS):     # replays that re-record (a literal turned opaque) stay untimed
+            ref()
+            call()
+        batch = _batch(self.seconds(call, 1), self.min_sample_s)
+        ratios, ts, ps = [], [], []
+        for _ in range(pairs):
+            p = self.seconds(ref)
+            t = self.seconds(call, batch)
+            ratios.append(t / p)
+            ts.append(t)
+            ps.append(p)
+        return {"time": statistics.median(ratios), "ms": 1e3 * statistics.median(ts),
+                "reference_ms": 1e3 * statistics.median(ps), "ratios": ratios}
+
+    def supersampling(self, scene_n, fn_n, spp: int, scene_1, fn_1, pairs: int = TIMING_PAIRS) -> dict:
+        """Supersampling at ``spp``: the faster of one ``spp``-sample render (``fn_n`` on
+        ``scene_n``) and ``spp`` accumulated 1-spp renders (``fn_1`` on ``scene_1``), each timed
+        as :meth:`relative`. One many-sample render is one wavefront (memory traffic: at 16 spp
+        it can cost ~40x a 1-spp render); accumulating 1-spp renders costs ~spp x."""
+        one = self.relative(scene_n, fn_n, pairs)
+        many = self.relative(scene_1, fn_1, pairs, renders=spp) if spp > 1 else one
+        best = min((one, "one render"), (many, "accumulated 1-spp renders"), key=lambda t: t[0]["time"])
+        return {**best[0], "how": best[1], "one_render": one["time"], "accumulated": many["time"]}
+
+
 # ---- ground truth --------------------------------------------------------------------------------
 _FILENAME = re.compile(r'name\s*=\s*"filename"\s+value\s*=\s*"([^"$]+)"')
 
@@ -344,6 +468,6 @@ def ground_truth(scene_path: str | os.PathLike, params: Mapping | None = None,
     return img
 
 
-__all__ = ["machine_info", "machine", "rms_error", "error_map", "time_render", "time_render_detailed", "RenderTiming",
+__all__ = ["machine_info", "machine", "frozen_render", "first_render", "InterleavedTimer", "rms_error", "error_map", "time_render", "time_render_detailed", "RenderTiming",
            "ground_truth", "ground_truth_key", "default_cache_dir", "load_scene", "render",
            "GROUND_TRUTH", "SUPERSAMPLING", "NO_AA", "DEFAULT_GT_SPP"]

@@ -22,9 +22,10 @@ def test_candidates_are_new_enough_and_sorted():
 
 
 def test_loaded_llvm_is_new_enough():
+    _llvm.check_loaded()                      # initialises the LLVM backend: libLLVM is mapped
     v = _llvm.loaded_version()
-    assert v is None or v >= _llvm.MIN_VERSION
-    _llvm.check_loaded()
+    assert v is not None, "no libLLVM mapped into the process after the LLVM backend started"
+    assert v >= _llvm.MIN_VERSION
 
 
 def test_too_old_llvm_raises_with_install_hint(monkeypatch):

@@ -43,11 +43,14 @@ def test_tiny_run_frontier_and_baselines(tiny):
     b = res["baselines"]
     for k in ("plain", "dorn", "gaussian", "box"):
         assert b[k]["status"] == "ok" and b[k]["error"] > 0, k
-    assert b["plain"]["time"] == 1.0
+    # ops: the plain baseline renders the reference kernel itself, op for op
+    assert b["plain"]["time_measured"] == 1.0 and b["plain"]["ops"] > 0
     ss = b["supersample"]
     assert [p["spp"] for p in ss] == [2, 4, 8, 16, 32, 64] and all(p["status"] == "ok" for p in ss)
     assert ss[-1]["error"] < ss[0]["error"] < b["plain"]["error"]     # supersampling converges
     assert min(p["error"] for p in res["frontier"]) < 0.5 * b["plain"]["error"]
+    # every frontier program was timed again after the search (ops: exactly the search's figure)
+    assert all(p["retimed"] and p["time"] == p["search_time"] for p in res["frontier"])
     for f in ("chart.png", "chart_cost.png", "images.png", "frontier.json"):
         assert (out / f).stat().st_size > 0
 
@@ -101,10 +104,28 @@ def test_dask_executor(tiny):
 def test_render_time_measure(tmp_path):
     fit = RenderFitness(Problem("checker", "plane", "none", repeats=2, **SIZE), cache=tmp_path)
     plain = fit.baseline("plain")
-    g = fit({"default": {"rule": "gaussian", "rho": "zero", "samples": 8}, "nodes": {}})
+    gaussian = {"default": {"rule": "gaussian", "rho": "zero", "samples": 8}, "nodes": {}}
+    g = fit(gaussian)
     for r in (plain, g):
         assert math.isfinite(r["time"]) and r["time"] > 0 and r["plain_ms"] > 0 and r["render_ms"] > 0
-    assert plain["time"] == 1.0 and g["ops"] > plain["ops"] and g["compile_s"] >= 0
+    # the plain render timed against itself, interleaved: 1 up to noise (wide margin: a loaded CI)
+    assert 1 / 3 < plain["time_measured"] < 3
+    assert g["ops"] > plain["ops"] and g["compile_s"] >= 0
+    # the search times with `repeats` pairs; reported times (baselines, re-timing) with >= 5
+    again = fit.retime(gaussian)
+    assert (g["pairs"], plain["pairs"], again["pairs"]) == (2, 5, 5)
+    assert again["error"] == g["error"] and again["ops"] == g["ops"]
+
+
+def test_supersampling_timing_is_the_faster_protocol(tmp_path):
+    """Supersampling at N spp is timed as the faster of one N-spp render and N accumulated 1-spp
+    renders, interleaved with plain; 16x the samples is slower than plain by a wide margin."""
+    fit = RenderFitness(Problem("checker", "plane", "none", width=120, height=80, gt_spp=16, repeats=2),
+                        cache=tmp_path)
+    ss = fit.baseline("supersample", 16)
+    assert ss["time"] == min(ss["one_render"], ss["accumulated"]) and ss["pairs"] == 5
+    assert ss["how"] == ("one render" if ss["one_render"] <= ss["accumulated"] else "accumulated 1-spp renders")
+    assert ss["time"] > 2.0, ss
 
 
 def test_failing_candidate_raises_clearly(tiny):

@@ -9,13 +9,13 @@ centre, box film filter, the ``footprint`` integrator), and scored as the paper 
   ground truth is the plain shader at ``gt_spp`` Gaussian-jittered samples per pixel
   (gaussian film filter, stddev 0.5 px), rendered once and cached on disk;
 * ``time`` = the candidate's warm 1-spp render time / the plain shader's warm 1-spp render
-  time, measured interleaved (plain, candidate, plain, candidate, ...) in the same process
-  and taken as the median of the per-pair ratios, so the figure is stable on a loaded
-  machine and comparable across machines. Each timing sample lasts at least 30 ms (small
-  images are timed as batches of back-to-back renders: a 1 ms render on a loaded 2-core
-  machine measures the OS scheduler's wake-up latency, not the kernel). Renders are replayed through ``@dr.freeze``
-  (the Python side of a Mitsuba render re-traces every op of the texture; a frozen
-  render replays the recorded kernels, which is what a tuned program costs in use).
+  time, measured interleaved (plain, candidate, plain, candidate, ...) in the same process on
+  frozen renders and taken as the median of the per-pair ratios
+  (:class:`mi_bandlimit.measure.InterleavedTimer`: each timing sample lasts at least 30 ms,
+  batching renders of small images). The search times each candidate with ``repeats`` pairs;
+  every reported time (baselines, the re-timed frontier, transfers) uses
+  ``max(repeats, TIMING_PAIRS)`` pairs (:meth:`RenderFitness.retime`). Supersampling at N spp
+  is timed the same way as the faster of one N-spp render and N accumulated 1-spp renders.
   ``time_measure="ops"`` instead uses the kernel's operation count / the plain shader's
   (deterministic; for tests and reproducible runs);
 * recorded too: ``compile_s`` (Dr.Jit codegen + LLVM backend time of the first render,
@@ -34,16 +34,15 @@ import json
 import math
 import os
 import re
-import statistics
 import threading
-import time as _time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mi_bandlimit import scenes
+from mi_bandlimit import measure, scenes
+from mi_bandlimit.measure import TIMING_PAIRS, first_render, frozen_render
 
 from .paths import RESULTS
 from .run import UsageError
@@ -52,7 +51,6 @@ SCENES = Path(scenes.FOLDER)
 VARIANT = "llvm_ad_rgb"
 GT_VERSION = 1            # bump when the ground-truth protocol changes (invalidates the cache)
 GT_PASS_SPP = 64          # ground truth is rendered in passes of this many samples
-MIN_SAMPLE_S = 0.03       # each timing sample lasts at least this long (batches of renders)
 
 
 #: The paper's geometries (docs/protocol.md); each is a bundled scene (:mod:`mi_bandlimit.scenes`) rendered with the
@@ -165,11 +163,12 @@ class _State:
         self.lock = threading.Lock()
         dr.set_flag(dr.JitFlag.KernelHistory, True)
         self.plain_scene = self.load(rule="none")
-        self.plain_render = self.frozen()
-        self.plain_img, info = self.first_render(self.plain_scene, self.plain_render)
-        self.plain_ops = max(1, info["ops"])
-        self.plain_compile_s = info["compile_s"]
-        self.calibrate_batch()
+        self.timer = measure.InterleavedTimer(self.plain_scene)
+        self.plain_render = self.timer.reference_fn
+        self.plain_img = self.timer.reference_image
+        self.plain_ops = max(1, self.timer.reference_info["ops"])
+        self.plain_compile_s = self.timer.reference_info["compile_s"]
+        self._supersampling: dict[int, tuple] = {}
         self._truth: np.ndarray | None = None
 
     # scenes ------------------------------------------------------------------------------
@@ -206,60 +205,6 @@ class _State:
                 raise RuntimeError(msg) from None
             raise
 
-    def frozen(self, spp: int = 1):
-        mi = self.mi
-        return self.dr.freeze(lambda scene: mi.render(scene, spp=spp))
-
-    def _kernels(self) -> list[dict]:
-        dr = self.dr
-        return [k for k in dr.kernel_history() if k.get("type") == dr.KernelType.JIT]
-
-    def first_render(self, scene, fn) -> tuple[np.ndarray, dict]:
-        """Render once (compiling), return the image and compile time / op count."""
-        dr = self.dr
-        dr.set_flag(dr.JitFlag.KernelHistory, True)   # flags are per thread (dask worker threads)
-        dr.kernel_history()
-        t0 = _time.perf_counter()
-        img = fn(scene)
-        dr.eval(img)
-        dr.sync_thread()
-        wall = _time.perf_counter() - t0
-        ks = self._kernels()
-        compile_s = sum(k.get("codegen_time", 0.0) + k.get("backend_time", 0.0) for k in ks) / 1000.0
-        ops = int(sum(k.get("operation_count", 0) for k in ks))
-        return np.array(img, dtype=np.float64), {"compile_s": compile_s, "ops": ops, "first_s": wall}
-
-    def timed(self, scene, fn) -> float:
-        """Seconds per render, over a batch of ``self.batch`` back-to-back renders."""
-        dr = self.dr
-        t0 = _time.perf_counter()
-        for _ in range(self.batch):
-            img = fn(scene)
-            dr.eval(img)
-            dr.sync_thread()
-        return (_time.perf_counter() - t0) / self.batch
-
-    def calibrate_batch(self) -> None:
-        """Renders shorter than MIN_SAMPLE_S are timed in batches: a single millisecond render
-        on a loaded machine measures the OS scheduler, not the kernel."""
-        self.batch = 1
-        self.timed(self.plain_scene, self.plain_render)
-        t = min(self.timed(self.plain_scene, self.plain_render) for _ in range(3))
-        self.batch = max(1, min(200, math.ceil(MIN_SAMPLE_S / max(t, 1e-6))))
-
-    def relative_time(self, scene, fn, repeats: int | None = None, warm: bool = True) -> tuple[float, float, float]:
-        """Median of interleaved (candidate / plain) warm render-time ratios, and the medians."""
-        if warm:
-            self.timed(scene, fn)                  # the frozen function's first replay
-        ratios, ts, ps = [], [], []
-        for _ in range(repeats or self.problem.repeats):
-            p = self.timed(self.plain_scene, self.plain_render)
-            t = self.timed(scene, fn)
-            ratios.append(t / p)
-            ts.append(t)
-            ps.append(p)
-        return statistics.median(ratios), statistics.median(ts), statistics.median(ps)
-
     # ground truth ------------------------------------------------------------------------
     def truth(self) -> np.ndarray:
         if self._truth is None:
@@ -287,9 +232,12 @@ class _State:
         return acc / passes
 
     def supersample(self, spp: int):
-        """Plain shader, ``spp`` independent samples per pixel, gaussian film filter."""
-        scene = self.load(independent=True, rule="none", rfilter="gaussian", spp=spp)
-        return scene, self.frozen(spp)
+        """Plain shader, ``spp`` independent samples per pixel, gaussian film filter: the scene
+        and its frozen render (built once per spp)."""
+        if spp not in self._supersampling:
+            scene = self.load(independent=True, rule="none", rfilter="gaussian", spp=spp)
+            self._supersampling[spp] = (scene, frozen_render(spp))
+        return self._supersampling[spp]
 
 
 class RenderFitness:
@@ -351,34 +299,50 @@ class RenderFitness:
             os.replace(tmp, path)
         return path
 
-    def _measure(self, st: _State, scene, fn, spp: int = 1) -> dict:
-        """Render once (compile time, op count, error), then time it against the plain render.
-        Long supersampled renders (>= 16 spp) are timed once, without a warm-up replay."""
-        img, info = st.first_render(scene, fn)
+    def _measure(self, st: _State, scene, fn, pairs: int, spp: int = 1) -> dict:
+        """Render once (compile time, op count, error), then time it against the plain render
+        with ``pairs`` interleaved pairs (supersampling: :meth:`InterleavedTimer.supersampling`)."""
+        img, info = first_render(scene, fn)
         if not np.all(np.isfinite(img)):
             bad = int(np.sum(~np.isfinite(img)))
             raise FloatingPointError(f"the render has {bad} non-finite pixel values")
         err = rms_error(img, st.truth())
         out = {"error": err, "compile_s": info["compile_s"], "ops": info["ops"]}
         if self.problem.time_measure == "ops":
-            out["time"] = info["ops"] / st.plain_ops
+            out["time"] = spp * info["ops"] / st.plain_ops     # supersampling: spp samples per pixel
+            return out
+        if spp > 1:
+            r = st.timer.supersampling(scene, fn, spp, *st.supersample(1), pairs=pairs)
+            out.update(how=r["how"], one_render=r["one_render"], accumulated=r["accumulated"])
         else:
-            long = spp >= 16
-            ratio, t, p = st.relative_time(scene, fn, repeats=1 if long else None, warm=not long)
-            out.update(time=ratio, render_ms=1e3 * t, plain_ms=1e3 * p, batch=st.batch)
+            r = st.timer.relative(scene, fn, pairs=pairs)
+        out.update(time=r["time"], render_ms=r["ms"], plain_ms=r["reference_ms"], pairs=pairs)
         return out
 
-    def __call__(self, choices: dict) -> dict:
-        """Render the program with ``choices``; {"time", "error", "compile_s", "ops", ...}."""
+    def _render(self, choices: dict, pairs: int) -> dict:
         st = self._st()
         with st.lock:
             st.truth()
             scene = st.load(rule=self.choice_file(choices))
             calibrated = st.calibrated
-            out = self._measure(st, scene, st.frozen())
+            out = self._measure(st, scene, frozen_render(1), pairs)
             if calibrated:
                 out["rho_values"] = {k: v for r in calibrated.values() for k, v in r.items()}
             return out
+
+    def __call__(self, choices: dict) -> dict:
+        """Render the program with ``choices``; {"time", "error", "compile_s", "ops", ...}, the
+        time from ``problem.repeats`` interleaved pairs (the search's measure)."""
+        return self._render(choices, self.problem.repeats)
+
+    def retime(self, choices: dict) -> dict:
+        """As :meth:`__call__`, timed with ``max(repeats, TIMING_PAIRS)`` interleaved pairs: the
+        time reported for a frontier program, a uniform baseline or a transferred program."""
+        return self._render(choices, self.report_pairs)
+
+    @property
+    def report_pairs(self) -> int:
+        return max(self.problem.repeats, TIMING_PAIRS)
 
     def baseline(self, name: str, spp: int = 1) -> dict:
         """``plain`` (the shader without antialiasing) or ``supersample`` at ``spp``."""
@@ -386,16 +350,14 @@ class RenderFitness:
         with st.lock:
             st.truth()
             if name == "plain":
-                out = self._measure(st, st.plain_scene, st.plain_render)
+                out = self._measure(st, st.plain_scene, st.plain_render, self.report_pairs)
                 # plain / plain is 1 by definition; the measured ratio shows the timing noise
                 out.update(compile_s=st.plain_compile_s, time=1.0, time_measured=out["time"])
                 return out
             if name == "supersample":
                 scene, fn = st.supersample(spp)
-                out = self._measure(st, scene, fn, spp)
+                out = self._measure(st, scene, fn, self.report_pairs, spp)
                 out["spp"] = spp
-                if self.problem.time_measure == "ops":
-                    out["time"] = spp * out["ops"] / st.plain_ops
                 return out
         raise ValueError(f"unknown baseline {name!r}; allowed: plain, supersample")
 
@@ -408,7 +370,7 @@ class RenderFitness:
                 img = st.mi.render(scene, spp=1)
             elif "spp" in spec:
                 scene, fn = st.supersample(int(spec["spp"]))
-                img = fn(scene)
+                img = fn(scene, st.mi.UInt32(0))
             else:
                 return st.plain_img
             return np.array(img, dtype=np.float64)

@@ -3,10 +3,18 @@
 The driver is written against a small fitness interface (:class:`Fitness`), which
 :class:`tuning.fitness.RenderFitness` implements by rendering; tests may inject another.
 
+Reported times are measured again, not taken from the search: after a search every frontier
+program is re-timed (``fitness.retime``: at least 5 interleaved pairs against the plain
+render), and the uniform baselines and transferred programs are timed the same way; the
+search's own single measurement is kept as ``search_time``. Selecting on one noisy minimum
+flatters the programs that happened to be timed fast. A fitness without ``retime`` (an exact
+time measure) is reported as measured.
+
 Output folder of ``tune``::
 
     checkpoint.json      every evaluated program and the populations (resume from here)
-    frontier.json        the Pareto-optimal programs: time, error, compile_s, ops, choices
+    frontier.json        the Pareto-optimal programs: time (re-timed), search_time, error,
+                         compile_s, ops, choices
     choices/NNN.json     one choice file per frontier program (mb.smooth(choices=...) and the
                          ``choices`` property of the ``bandlimited`` texture take it)
     chart.png            time vs error (supplement Fig. 7), chart_cost.png (ops, compile time)
@@ -29,6 +37,7 @@ import numpy as np
 from mi_bandlimit import figures
 
 from . import checkpoint
+from .paths import COMMAND
 from .search import GeneticSearch, InlineExecutor, Record, SearchConfig, SearchSpace, is_dominated
 
 log = logging.getLogger("tuning")
@@ -41,6 +50,7 @@ class Fitness(Protocol):
     """What the driver needs from a fitness (see :class:`tuning.fitness.RenderFitness`)."""
 
     def __call__(self, choices: dict) -> dict: ...          # {"time", "error", "compile_s", "ops"}
+    # optional: retime(choices) -> the same, timed for a report (more interleaved pairs)
     def config(self) -> dict: ...                           # identifies the problem
     def program(self) -> Any: ...                           # the traced Program being tuned
     def baseline(self, name: str, spp: int = 1) -> dict: ...  # "plain" | "supersample"
@@ -58,10 +68,10 @@ class UsageError(ValueError):
 def measure_baselines(fitness: Fitness, space: SearchSpace, executor: Executor,
                       supersampling: Sequence[int] = SUPERSAMPLING) -> dict:
     """Plain, Dorn / Gaussian / box everywhere, supersampling at ``supersampling`` spp,
-    all with the fitness's own time measure."""
+    all with the fitness's own time measure, timed as reported times are (:func:`reported`)."""
     jobs: dict[str, Any] = {"plain": executor.submit(fitness.baseline, "plain", 1)}
     for r in UNIFORM_BASELINES:
-        jobs[r] = executor.submit(fitness, space.to_choices(space.uniform(r)))
+        jobs[r] = executor.submit(reported(fitness), space.to_choices(space.uniform(r)))
     ss = {n: executor.submit(fitness.baseline, "supersample", n) for n in supersampling}
     out: dict[str, Any] = {}
     for name, f in jobs.items():
@@ -70,6 +80,27 @@ def measure_baselines(fitness: Fitness, space: SearchSpace, executor: Executor,
             out[name]["choices"] = space.to_choices(space.uniform(name))
     out["supersample"] = [{"spp": n, **_result(f, f"supersampling {n} spp")} for n, f in ss.items()]
     return out
+
+
+def reported(fitness: Fitness):
+    """The fitness call behind a reported time: ``fitness.retime`` where the fitness has one
+    (more interleaved timing pairs than the search uses), else ``fitness`` itself."""
+    return getattr(fitness, "retime", fitness)
+
+
+def retime_frontier(fitness: Fitness, search: GeneticSearch, executor: Executor) -> int:
+    """Re-time every frontier program not re-timed yet; the result goes into its record's
+    ``info["retimed"]`` (kept in the checkpoint). Returns how many were re-timed."""
+    retime = getattr(fitness, "retime", None)
+    if retime is None:
+        return 0
+    todo = [r for r in search.frontier() if "retimed" not in r.info]
+    futures = [executor.submit(retime, search.space.to_choices(r.genome)) for r in todo]
+    for r, f in zip(todo, futures):
+        res = _result(f, "re-timing of a frontier program")
+        keep = ("time", "render_ms", "plain_ms", "pairs", "status", "message")
+        r.info["retimed"] = {k: res[k] for k in keep if k in res}
+    return len(todo)
 
 
 def _result(future, what: str) -> dict:
@@ -87,9 +118,17 @@ def _result(future, what: str) -> dict:
 # outputs
 # ---------------------------------------------------------------------------------------
 def _point(r: Record, space: SearchSpace) -> dict:
-    return {"time": r.time, "error": r.error, "generation": r.generation,
-            **{k: v for k, v in r.info.items() if k != "message"},
-            "choices": space.to_choices(r.genome)}
+    """A frontier program as frontier.json lists it: ``time`` re-timed where it was
+    (:func:`retime_frontier`), ``search_time`` as the search measured it."""
+    again = r.info.get("retimed") or {}
+    ok = again.get("status") == "ok"
+    p = {"time": again["time"] if ok else r.time, "search_time": r.time, "error": r.error,
+         "generation": r.generation, **{k: v for k, v in r.info.items() if k not in ("message", "retimed")},
+         "choices": space.to_choices(r.genome)}
+    if ok:
+        p.update(retimed=True, render_ms=again.get("render_ms"), plain_ms=again.get("plain_ms"),
+                 pairs=again.get("pairs"))
+    return p
 
 
 def with_rho_values(choices: dict, rho_values: dict | None) -> dict:
@@ -112,22 +151,23 @@ def write_outputs(out: Path, search: GeneticSearch, baselines: dict, config: dic
     cdir.mkdir(parents=True, exist_ok=True)
     for old in cdir.glob("*.json"):
         old.unlink()
-    points = []
-    for k, r in enumerate(front):
-        p = _point(r, space)
+    points = sorted((_point(r, space) for r in front), key=lambda p: (p["time"], p["error"]))
+    objs = [(p["time"], p["error"]) for p in points]
+    for k, p in enumerate(points):
+        p["non_dominated"] = not is_dominated((p["time"], p["error"]), objs)   # after re-timing
         name = f"choices/{k:03d}.json"
         checkpoint.write_json(out / name, {
             "shader": program_name, "parallax": config.get("parallax"),
-            "meta": {"time": r.time, "error": r.error, "geometry": config.get("geometry"),
+            "meta": {"time": p["time"], "error": p["error"], "geometry": config.get("geometry"),
                      "tuned": {k2: config.get(k2) for k2 in ("shader", "geometry", "parallax",
                                                                "width", "height")}},
             **with_rho_values(p["choices"], p.get("rho_values"))})
         p["choices_file"] = name
-        points.append(p)
     failed = [r for r in search.records if r.status != "ok"]
     summary = {"config": config, "generations": search.generation, "evaluations": len(search.records),
                "failed": len(failed), "elapsed_s": search.elapsed_s, "stopped": search.stopped,
-               "best_error_at_2x": search.best_error(2.0), "frontier": points, "baselines": baselines}
+               "best_error_at_2x": min((p["error"] for p in points if p["time"] <= 2.0), default=math.inf),
+               "frontier": points, "baselines": baselines}
     checkpoint.write_json(out / "frontier.json", summary)
     if failed:
         with open(out / "failures.log", "w") as f:
@@ -237,6 +277,9 @@ def tune(fitness: Fitness, out: Path, search_config: SearchConfig, resume: bool 
 
     search.on_generation = on_generation
     search.run(max_generations=max_generations)
+    n = retime_frontier(fitness, search, executor)
+    if n:
+        log.info("re-timed %d frontier program(s)", n)
     checkpoint.save(out, config, search.state(), baselines)
     points = write_outputs(out, search, baselines, config, program.name)
     if images:
@@ -251,7 +294,7 @@ def load_run(folder: Path) -> dict:
     """frontier.json of a finished (or partial) run, with a clear error if missing."""
     path = Path(folder) / "frontier.json"
     if not path.exists():
-        raise UsageError(f"{folder} holds no tuning result (no frontier.json); run `mi-bandlimit-tune tune` (python -m mi_bandlimit.tuning tune) first")
+        raise UsageError(f"{folder} holds no tuning result (no frontier.json); run `{COMMAND} tune` first")
     return json.loads(path.read_text())
 
 
@@ -272,7 +315,7 @@ def transfer(fitness: Fitness, source: Path, out: Path, against: Path | None = N
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     baselines = measure_baselines(fitness, space, executor)
-    futures = [executor.submit(fitness, p["choices"]) for p in src["frontier"]]
+    futures = [executor.submit(reported(fitness), p["choices"]) for p in src["frontier"]]
     points = []
     for p, f in zip(src["frontier"], futures):
         r = _result(f, "transferred program")
