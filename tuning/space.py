@@ -13,6 +13,7 @@ import random
 from typing import Any, Sequence
 
 from mi_bandlimit.ir import NodeChoices
+from mi_bandlimit.rules import MC_SAMPLES
 
 Gene = tuple[str, str, int]
 Genome = tuple[Gene, ...]
@@ -21,7 +22,7 @@ Genome = tuple[Gene, ...]
 INITIAL_RULES = ("none", "gaussian", "dorn", "box", "tent")
 #: Per node, the rule used when a node does not allow the one asked for.
 FALLBACK = ("gaussian", "box", "tent", "dorn", "mc", "none")
-DEFAULT_SAMPLES = (2, 4, 8, 16, 32)
+DEFAULT_SAMPLES = MC_SAMPLES
 CANONICAL_SAMPLES = 8
 
 
