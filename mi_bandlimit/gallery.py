@@ -1,7 +1,7 @@
 """``python -m mi_bandlimit gallery``: every built-in shader on the plane, plain vs smoothed.
 
 For each shader of :data:`mi_bandlimit.shaders.NAMES` (or ``--shaders``) it renders,
-on ``scenes/plane.xml``:
+on the bundled scene ``plane`` (:func:`mi_bandlimit.scenes.path`):
 
 * the plain shader at 1 spp (pixel centre, box filter: the "no AA" protocol),
 * the all-gaussian smoothed shader at 1 spp (the scene's default protocol),
@@ -79,7 +79,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--shaders", default=None,
                     help="comma-separated shader names (default: all built-ins)")
     ap.add_argument("--parallax", default="none", help="none | ripples | spheres (none)")
-    ap.add_argument("--scene", default=None, help="scene file (default: scenes/plane.xml)")
+    ap.add_argument("--scene", default=None, help="scene file (default: the bundled plane scene)")
     ap.add_argument("--time", type=float, default=0.0, help="the shaders' time input t (0)")
     ap.add_argument("--cache", default=None,
                     help="ground-truth cache folder (default: $MI_BANDLIMIT_CACHE or ./.cache/ground_truth)")

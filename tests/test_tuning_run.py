@@ -191,3 +191,33 @@ def test_transfer_and_compare(tuned, tmp_path):
     assert path.exists()
     with pytest.raises(run.UsageError, match="no frontier.json"):
         run.load_run(tmp_path / "nothing")
+
+
+class RetimedFitness(GridFitness):
+    """A fitness whose reported times differ from the search's: timed again, a program takes
+    1 + 10 x its op ratio (as a second, more careful measurement may disagree with the first)."""
+
+    def retime(self, choices):
+        r = self(choices)
+        return {**r, "time": 1.0 + 10.0 * r["time"], "pairs": 5}
+
+
+def test_frontier_and_baselines_report_retimed_times(tmp_path):
+    fit = RetimedFitness()
+    res = run.tune(fit, tmp_path, SearchConfig(**CFG), **KW, images=False)
+    front = res["frontier"]
+    assert front
+    for p in front:          # the reported time is the re-timing; the search's figure is kept
+        assert p["retimed"] and p["pairs"] == 5
+        assert p["time"] == pytest.approx(1.0 + 10.0 * p["search_time"])
+    assert [p["time"] for p in front] == sorted(p["time"] for p in front)
+    objs = [(p["time"], p["error"]) for p in front]
+    assert all(p["non_dominated"] == (not is_dominated((p["time"], p["error"]), objs)) for p in front)
+    under = [p["error"] for p in front if p["time"] <= 2.0]
+    assert res["best_error_at_2x"] == (min(under) if under else None)
+    # uniform baselines are timed the reported way too
+    g = res["baselines"]["gaussian"]
+    assert g["time"] == pytest.approx(fit.retime(g["choices"])["time"])
+    # the re-timing is kept in the checkpoint: a resumed or redrawn run does not time again
+    recs = checkpoint.load(tmp_path)["search"]["records"]
+    assert sum("retimed" in r["info"] for r in recs) == len(front)

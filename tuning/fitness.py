@@ -1,9 +1,9 @@
 """Render-based fitness: how wrong and how slow one choice of per-node rules is.
 
 For a :class:`Problem` (shader, geometry, parallax mapping, image size), a candidate
-choice dict (:meth:`tuning.search.SearchSpace.to_choices`) is rendered through the
-``bandlimited`` texture in the project's scene ``scenes/<geometry>.xml`` at 1 spp (pixel
-centre, box film filter, the ``footprint`` integrator), and scored as the paper does:
+choice dict (:meth:`.space.SearchSpace.to_choices`) is rendered through the ``bandlimited``
+texture in the bundled scene of the geometry (``mi_bandlimit.scenes.path(geometry)``) at 1 spp
+(pixel centre, box film filter, the ``footprint`` integrator), and scored as the paper does:
 
 * ``error`` = RMS over pixels and channels of ``clamp01(candidate) - clamp01(truth)``; the
   ground truth is the plain shader at ``gt_spp`` Gaussian-jittered samples per pixel
@@ -78,7 +78,7 @@ class Problem:
 
     Attributes:
         shader: a built-in shader (``mi_bandlimit.shaders.NAMES``).
-        geometry: a scene of ``scenes/`` (plane, sphere, saddle, hyperboloid).
+        geometry: a bundled scene (:data:`GEOMETRIES`: plane, sphere, saddle, hyperboloid).
         parallax: ``none | ripples | spheres``.
         width, height: image size (the paper's protocol is 480 x 320; the default is a
             quarter of its pixels, to tune in minutes on 2 cores).
