@@ -247,7 +247,7 @@ class RenderFitness:
         problem: the tuning configuration (checked here: unknown shader, geometry or
             parallax raise :class:`ProblemError` naming what is allowed).
         cache: folder for the ground truth and the candidates' choice files
-            (default ``results/.cache``, :mod:`tuning.paths`).
+            (default ``results/.cache``, :mod:`.paths`).
     """
 
     _states: dict[tuple, _State] = {}

@@ -1,7 +1,7 @@
 """Tuning runs: search + baselines + output folder (frontier, choice files, charts, images).
 
 The driver is written against a small fitness interface (:class:`Fitness`), which
-:class:`tuning.fitness.RenderFitness` implements by rendering; tests may inject another.
+:class:`.fitness.RenderFitness` implements by rendering; tests may inject another.
 
 Reported times are measured again, not taken from the search: after a search every frontier
 program is re-timed (``fitness.retime``: at least 5 interleaved pairs against the plain
@@ -47,7 +47,7 @@ UNIFORM_BASELINES = ("dorn", "gaussian", "box")
 
 
 class Fitness(Protocol):
-    """What the driver needs from a fitness (see :class:`tuning.fitness.RenderFitness`)."""
+    """What the driver needs from a fitness (see :class:`.fitness.RenderFitness`)."""
 
     def __call__(self, choices: dict) -> dict: ...          # {"time", "error", "compile_s", "ops"}
     # optional: retime(choices) -> the same, timed for a report (more interleaved pairs)

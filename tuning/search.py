@@ -239,7 +239,7 @@ class GeneticSearch:
         return len(self.populations)
 
     def state(self) -> dict:
-        """JSON-ready search state (see :mod:`tuning.checkpoint`)."""
+        """JSON-ready search state (see :mod:`.checkpoint`)."""
         return {"records": [r.to_json() for r in self.records], "populations": self.populations,
                 "elapsed_s": self.elapsed_s}
 

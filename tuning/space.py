@@ -43,7 +43,7 @@ class SearchSpace:
             (itself included). Default: each gene alone.
         samples: the Monte Carlo sample counts (``mi_bandlimit.MC_SAMPLES``).
         exclude_rhos: rho rules left out of the search (the render fitness calibrates
-            ``"sampled"`` genes on the scene before rendering; see :mod:`tuning.fitness`).
+            ``"sampled"`` genes on the scene before rendering; see :mod:`.fitness`).
         mc_budget: the most Monte Carlo samples per gene on average a genome may use
             (``sum of samples over mc genes <= mc_budget * len(genes)``); None: no limit.
             The mc rule costs ~170 kernel ops per sample per node and LLVM's compile time

@@ -85,7 +85,7 @@ class Settings:
 
     ``population`` x ``generations``: the search budget (``--short``: 10 x 5; else 40 x 20);
     ``width`` x ``height``, ``gt_spp``, ``time_measure``: the fitness protocol
-    (:class:`tuning.fitness.Problem`); ``repeats`` only changes timing noise and ``minutes``
+    (:class:`..fitness.Problem`); ``repeats`` only changes timing noise and ``minutes``
     only stops early, so neither identifies a result.
     """
 
