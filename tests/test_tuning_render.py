@@ -115,6 +115,9 @@ def test_render_time_measure(tmp_path):
     again = fit.retime(gaussian)
     assert (g["pairs"], plain["pairs"], again["pairs"]) == (2, 5, 5)
     assert again["error"] == g["error"] and again["ops"] == g["ops"]
+    # an all-`none` program costs about what the plain shader costs (wide margin: a loaded CI)
+    none = fit.retime({"default": {"rule": "none", "rho": "zero", "samples": 8}, "nodes": {}})
+    assert none["time"] < 3.0 and none["error"] == pytest.approx(plain["error"], abs=1e-6)
 
 
 def test_supersampling_timing_is_the_faster_protocol(tmp_path):
