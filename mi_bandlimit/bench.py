@@ -22,7 +22,7 @@ import drjit as dr
 
 from . import ops as o
 from . import smooth
-from .measure import machine
+from .timing import machine
 from .rules import RULES
 
 

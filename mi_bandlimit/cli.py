@@ -270,7 +270,7 @@ def compare_main(argv: list[str]) -> int:
         import numpy as np
 
         params = _setup(args)
-        from mi_bandlimit import measure
+        from mi_bandlimit import measure, timing
 
         ss = _spp_list(args.ss)
         out, table = args.out, args.json
@@ -291,20 +291,20 @@ def compare_main(argv: list[str]) -> int:
         print(f"ground truth: {args.gt_spp} spp ({time.perf_counter() - t0:.1f} s incl. cache)")
         # the tuner's protocol: frozen warm renders, interleaved with the no-AA render
         base_scene = measure.load_scene(args.scene, {**params, **measure.NO_AA, "spp": "1"})
-        timer = measure.InterleavedTimer(base_scene)
+        timer = timing.InterleavedTimer(base_scene)
         results = []
         for label, extra, spp in methods(ss, args.choices):
             scene = measure.load_scene(args.scene, {**params, **extra, "spp": str(spp)})
-            fn = measure.frozen_render(spp)
-            img, info = measure.first_render(scene, fn)
+            fn = timing.frozen_render(spp)
+            img, info = timing.first_render(scene, fn)
             if spp > 1:
                 one = measure.load_scene(args.scene, {**params, **extra, "spp": "1"})
-                timing = timer.supersampling(scene, fn, spp, one, measure.frozen_render(1), pairs=args.repeats)
+                t = timer.supersampling(scene, fn, spp, one, timing.frozen_render(1), pairs=args.repeats)
             else:
-                timing = timer.relative(scene, fn, pairs=args.repeats)
+                t = timer.relative(scene, fn, pairs=args.repeats)
             actual = int(scene.sensors()[0].sampler().sample_count())
             results.append({"method": label, "spp": actual, "error": measure.rms_error(img, gt),
-                            "time_ms": timing["ms"], "time": timing["time"], "ops": info["ops"],
+                            "time_ms": t["ms"], "time": t["time"], "ops": info["ops"],
                             "compile_ms": info["compile_s"] * 1e3, "image": img})
         base = results[0]
         print_table(results, base)
@@ -335,7 +335,7 @@ def record_table(path: str, title: str, results: list[dict], base: dict, args, a
     import datetime as _dt
 
     from .bench import write
-    from .measure import machine
+    from .timing import machine
     lines = ["| method | spp | RMS error | error / no AA | warm time ms | time / no AA | kernel ops | compile ms |",
              "|---|---|---|---|---|---|---|---|"]
     for r in results:

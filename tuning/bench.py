@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from mi_bandlimit.measure import machine
+from mi_bandlimit.timing import machine
 
 from .paths import COMMAND, ROOT
 

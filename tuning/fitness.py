@@ -11,7 +11,7 @@ texture in the bundled scene of the geometry (``mi_bandlimit.scenes.path(geometr
 * ``time`` = the candidate's warm 1-spp render time / the plain shader's warm 1-spp render
   time, measured interleaved (plain, candidate, plain, candidate, ...) in the same process on
   frozen renders and taken as the median of the per-pair ratios
-  (:class:`mi_bandlimit.measure.InterleavedTimer`: each timing sample lasts at least 30 ms,
+  (:class:`mi_bandlimit.timing.InterleavedTimer`: each timing sample lasts at least 30 ms,
   batching renders of small images). The search times each candidate with ``repeats`` pairs;
   every reported time (baselines, the re-timed frontier, transfers) uses
   ``max(repeats, TIMING_PAIRS)`` pairs (:meth:`RenderFitness.retime`). Supersampling at N spp
@@ -41,8 +41,8 @@ from typing import Any
 
 import numpy as np
 
-from mi_bandlimit import measure, scenes
-from mi_bandlimit.measure import TIMING_PAIRS, first_render, frozen_render
+from mi_bandlimit import scenes
+from mi_bandlimit.timing import TIMING_PAIRS, InterleavedTimer, first_render, frozen_render
 
 from .paths import RESULTS
 from .run import UsageError
@@ -163,7 +163,7 @@ class _State:
         self.lock = threading.Lock()
         dr.set_flag(dr.JitFlag.KernelHistory, True)
         self.plain_scene = self.load(rule="none")
-        self.timer = measure.InterleavedTimer(self.plain_scene)
+        self.timer = InterleavedTimer(self.plain_scene)
         self.plain_render = self.timer.reference_fn
         self.plain_img = self.timer.reference_image
         self.plain_ops = max(1, self.timer.reference_info["ops"])

@@ -43,6 +43,7 @@ from typing import Sequence
 import numpy as np
 
 from mi_bandlimit import measure, scenes
+from mi_bandlimit.timing import machine
 
 from ..paths import COMMAND, DOCS, RESULTS
 
@@ -298,7 +299,7 @@ def run(configs: Sequence[tuple[str, str]] = ANIMATED, settings: FlickerSettings
         studies.append(study_config(s, p, settings, results, out, progress))
     figure(studies, Path(docs) / "flicker.png")
     data = {"format": "mi_bandlimit-flicker", "version": 1, "date": _dt.datetime.now().isoformat(timespec="seconds"),
-            "machine": measure.machine(), **asdict(settings),
+            "machine": machine(), **asdict(settings),
             "command": command or f"{COMMAND} flicker",
             "configs": [{k: v for k, v in st.items() if not k.startswith("_")} for st in studies]}
     from ..checkpoint import write_json

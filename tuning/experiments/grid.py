@@ -42,7 +42,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Sequence
 
-from mi_bandlimit.measure import machine_info
+from mi_bandlimit.timing import machine_info
 
 from .. import checkpoint
 from ..paths import RESULTS

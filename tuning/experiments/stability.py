@@ -37,7 +37,7 @@ import numpy as np
 
 from mi_bandlimit.rules import RULES
 
-from mi_bandlimit.measure import machine
+from mi_bandlimit.timing import machine
 
 from ..paths import COMMAND, DOCS, RESULTS
 from .stability_reference import StudyProgram, programs, reference_table
