@@ -156,6 +156,7 @@ def test_flicker_study_in_miniature(tmp_path):
     for m in F.METHODS:
         r = st["methods"][m]
         assert all(math.isfinite(r[k]) and r[k] >= 0 for k in ("flicker", "excess", "error"))
+        assert math.isfinite(r["time"]) and r["time"] > 0          # relative to no AA, interleaved
         assert len(r["per_pair"]) == 2
     assert st["truth"]["flicker"] > 0              # the shader moves
     assert st["methods"]["no AA"]["excess"] > st["methods"]["tuned"]["excess"]

@@ -22,7 +22,10 @@ Measures (images clamped to [0, 1], as the error protocol does)::
     error(m)   = mean over k of RMS(I_m[k] - G[k])
 
 The truth's own flicker is the true motion (its fixed sample pattern keeps its noise from
-flickering). ``excess`` is the temporal aliasing a viewer sees as crawling or popping.
+flickering). ``excess`` is the temporal aliasing a viewer sees as crawling or popping. Each
+method's ``time`` is one frame's render time relative to no AA, timed as the tuner times
+(:class:`mi_bandlimit.timing.InterleavedTimer`); ``frame_s`` is the wall time of one
+unfrozen frame.
 
     python -m mi_bandlimit.tuning flicker                       # docs/flicker.png + results/flicker/flicker.json
     python -m mi_bandlimit.tuning flicker --frames 8 --width 32 --height 24 --out /tmp/fl --docs /tmp/fl
@@ -43,7 +46,7 @@ from typing import Sequence
 import numpy as np
 
 from mi_bandlimit import measure, scenes
-from mi_bandlimit.timing import machine
+from mi_bandlimit.timing import InterleavedTimer, frozen_render, machine
 
 from ..paths import COMMAND, DOCS, RESULTS
 
@@ -167,21 +170,25 @@ class _Renderer:
         return np.asarray(self.measure.render(self.scene, spp=spp, seed=seed), dtype=np.float64)
 
 
+def _method_params(method: str, settings: FlickerSettings, choices_file: Path | None) -> tuple[dict, int, int]:
+    """Scene parameters, samples per pixel and base seed of one method (or ``truth``)."""
+    if method == "no AA":
+        return dict(measure.NO_AA), 1, 0
+    if method == "Dorn":
+        return {"rule": "dorn"}, 1, 0
+    if method == "tuned":
+        return {"rule": choices_file or "gaussian"}, 1, 0
+    if method in ("supersampling", "supersampling, reseeded"):
+        return {**measure.SUPERSAMPLING, "spp": min(settings.ss_spp, 64)}, settings.ss_spp, 5000
+    if method == "truth":
+        return {**measure.GROUND_TRUTH, "spp": min(settings.gt_spp, 64)}, settings.gt_spp, 9000
+    raise ValueError(f"unknown method {method!r}; allowed: {', '.join(METHODS)}, truth")
+
+
 def render_frames(shader: str, parallax: str, settings: FlickerSettings, method: str,
                   choices_file: Path | None = None) -> tuple[np.ndarray, float]:
     """Frames (K, H, W, C) of one method and the mean wall time per frame (s)."""
-    if method == "no AA":
-        params, spp, base = dict(measure.NO_AA), 1, 0
-    elif method == "Dorn":
-        params, spp, base = {"rule": "dorn"}, 1, 0
-    elif method == "tuned":
-        params, spp, base = {"rule": choices_file or "gaussian"}, 1, 0
-    elif method in ("supersampling", "supersampling, reseeded"):
-        params, spp, base = {**measure.SUPERSAMPLING, "spp": min(settings.ss_spp, 64)}, settings.ss_spp, 5000
-    elif method == "truth":
-        params, spp, base = {**measure.GROUND_TRUTH, "spp": min(settings.gt_spp, 64)}, settings.gt_spp, 9000
-    else:
-        raise ValueError(f"unknown method {method!r}; allowed: {', '.join(METHODS)}, truth")
+    params, spp, base = _method_params(method, settings, choices_file)
     r = _Renderer(shader, parallax, settings, params)
     r.frame(settings.t0, spp, base)          # compile outside the clock
     step = 1 if method == "supersampling, reseeded" else 0
@@ -189,6 +196,18 @@ def render_frames(shader: str, parallax: str, settings: FlickerSettings, method:
     for k, t in enumerate(settings.times()):
         out.append(r.frame(t, spp, base + step * k))
     return np.stack(out), (_time.perf_counter() - t0) / settings.frames
+
+
+def relative_time(shader: str, parallax: str, settings: FlickerSettings, method: str, timer: InterleavedTimer,
+                  choices_file: Path | None = None) -> float:
+    """One frame's render time / the no-AA render's, by the project's protocol (frozen warm
+    renders, interleaved; supersampling: the faster of one N-spp and N 1-spp renders)."""
+    params, spp, _ = _method_params(method, settings, choices_file)
+    r = _Renderer(shader, parallax, settings, params)
+    if spp == 1:
+        return timer.relative(r.scene, frozen_render(1))["time"]
+    one = _Renderer(shader, parallax, settings, {**params, "spp": 1})
+    return timer.supersampling(r.scene, frozen_render(spp), spp, one.scene, frozen_render(1))["time"]
 
 
 def study_config(shader: str, parallax: str, settings: FlickerSettings, results: Path,
@@ -205,11 +224,13 @@ def study_config(shader: str, parallax: str, settings: FlickerSettings, results:
            "truth": {"flicker": flicker(truth), "per_pair": per_pair(truth), "frame_s": t_truth},
            "tuned_source": source, "methods": {}}
     diffs = {"ground truth": _diff(truth)}
+    timer = InterleavedTimer(_Renderer(shader, parallax, settings, dict(measure.NO_AA)).scene)
     for m in METHODS:
         t0 = _time.perf_counter()
         frames, ft = render_frames(shader, parallax, settings, m, cfile)
         res["methods"][m] = {"flicker": flicker(frames), "excess": excess_flicker(frames, truth),
-                             "error": mean_error(frames, truth), "per_pair": per_pair(frames), "frame_s": ft}
+                             "error": mean_error(frames, truth), "per_pair": per_pair(frames), "frame_s": ft,
+                             "time": relative_time(shader, parallax, settings, m, timer, cfile)}
         diffs[m] = _diff(frames)
         if progress:
             print(f"  {res['name']} {m}: flicker {res['methods'][m]['flicker']:.4f} (truth "
@@ -267,12 +288,13 @@ def figure(studies: Sequence[dict], path: Path) -> Path:
 
 
 def table_markdown(data: dict) -> str:
-    """Configurations x methods: flicker (/ truth's), excess, mean error, time per frame."""
+    """Configurations x methods: flicker (/ truth's), excess, mean error, time (relative to no
+    AA, the project's timing protocol) and wall time per frame."""
     lines = ["| configuration | method | flicker | flicker / truth's | excess (not motion) | mean error | "
-             "ms / frame |", "|" + "---|" * 7]
+             "time / no AA | ms / frame |", "|" + "---|" * 8]
     for st in data["configs"]:
         tf = st["truth"]["flicker"]
-        lines.append(f"| `{st['name']}` | ground truth ({data['gt_spp']} spp) | {tf:.4f} | 1.00 | 0 | 0 | "
+        lines.append(f"| `{st['name']}` | ground truth ({data['gt_spp']} spp) | {tf:.4f} | 1.00 | 0 | 0 | - | "
                      f"{1e3 * st['truth']['frame_s']:.1f} |")
         for m in METHODS:
             r = st["methods"][m]
@@ -280,8 +302,13 @@ def table_markdown(data: dict) -> str:
                      "supersampling, reseeded": f"supersampling {data['ss_spp']} spp, new seed per frame",
                      "tuned": f"tuned: {st['tuned_source']}"}.get(m, m)
             lines.append(f"| | {label} | {r['flicker']:.4f} | {r['flicker'] / tf if tf else float('nan'):.2f} | "
-                         f"{r['excess']:.4f} | {r['error']:.4f} | {1e3 * r['frame_s']:.1f} |")
+                         f"{r['excess']:.4f} | {r['error']:.4f} | {_times(r.get('time'))} | "
+                         f"{1e3 * r['frame_s']:.1f} |")
     return "\n".join(lines)
+
+
+def _times(t: float | None) -> str:
+    return "-" if t is None else f"{t:.2f}x"
 
 
 def run(configs: Sequence[tuple[str, str]] = ANIMATED, settings: FlickerSettings = FlickerSettings(),

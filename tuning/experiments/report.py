@@ -264,8 +264,10 @@ def _flicker_section(folder: Path | None, docs: Path, out: Path) -> list[str]:
              f"px, ground truth {data.get('gt_spp')} spp per frame. Flicker: RMS over pixels, channels and "
              "consecutive frame pairs of the frame-to-frame difference; the ground truth's own flicker is the "
              "true motion. Excess: RMS of (method's frame difference - ground truth's frame difference), the "
-             "flicker that is not motion. Error: mean over frames of the RMS error vs that frame's truth. Time: wall "
-             "time of one frame's render (mi.render, not frozen: it includes tracing the texture).\n")
+             "flicker that is not motion. Error: mean over frames of the RMS error vs that frame's truth. Time / no AA: "
+             "one frame's render time relative to the no-AA render (frozen warm renders, interleaved; "
+             "supersampling the faster of one N-spp and N 1-spp renders); ms / frame: wall time of one "
+             "frame's render (mi.render, not frozen: it includes tracing the texture).\n")
     L.append(ftable(data) + "\n")
     png = Path(docs) / "flicker.png"
     if png.exists():
