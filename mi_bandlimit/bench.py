@@ -4,10 +4,10 @@
 
 For each shader and each rule, the grid (u, v) with a footprint sigma that
 varies across it is evaluated as one Dr.Jit kernel; we report the warm median
-wall time (trace + launch + execution, synchronised), the kernel's own
-execution time from Dr.Jit's kernel history, and both as ratios to the plain
-shader measured in the same run, interleaved, so the ratios are stable on a
-shared machine. Target: all-gaussian <= 4x plain.
+wall time (trace + launch + execution, synchronised) and, as ratios to the plain
+shader, the median over interleaved (plain, smoothed) pairs of the wall time and
+of the kernel's own execution time (Dr.Jit's kernel history), so the ratios are
+stable on a shared machine. Target: all-gaussian <= 4x plain.
 """
 
 from __future__ import annotations
@@ -65,26 +65,31 @@ def _grid(size: int):
     return u, v, su, sv
 
 
-def _time(fn, repeats: int) -> tuple[float, float]:
-    """Median wall seconds and median kernel execution seconds of fn() (warm)."""
+def _once(fn) -> tuple[float, float]:
+    """Wall seconds and kernel execution seconds (Dr.Jit's kernel history) of one fn()."""
+    dr.kernel_history()   # clear
+    t0 = time.perf_counter()
     out = fn()
     dr.eval(out)
     dr.sync_thread()
-    walls, kernels = [], []
-    for _ in range(repeats):
-        dr.kernel_history()   # clear
-        t0 = time.perf_counter()
-        out = fn()
-        dr.eval(out)
-        dr.sync_thread()
-        walls.append(time.perf_counter() - t0)
-        hist = dr.kernel_history()
-        kernels.append(sum(h.get("execution_time", 0.0) for h in hist) / 1000.0)
-    return statistics.median(walls), statistics.median(kernels)
+    wall = time.perf_counter() - t0
+    return wall, sum(h.get("execution_time", 0.0) for h in dr.kernel_history()) / 1000.0
+
+
+def _interleaved(plain, smoothed, repeats: int) -> dict:
+    """``repeats`` warm (plain, smoothed) pairs: median times and median per-pair ratios."""
+    for fn in (plain, smoothed):
+        _once(fn)                                    # compile outside the clock
+    pairs = [(_once(plain), _once(smoothed)) for _ in range(repeats)]
+    med = statistics.median
+    return {"plain_ms": 1e3 * med(p[0] for p, _ in pairs), "ms": 1e3 * med(q[0] for _, q in pairs),
+            "ratio": med(q[0] / p[0] for p, q in pairs),
+            "kernel_ratio": med(q[1] / p[1] if p[1] > 0 else float("nan") for p, q in pairs)}
 
 
 def run(size: int = 1024, repeats: int = 7, shaders=None, rules=RULES) -> list[dict]:
-    """Measure every (shader, rule); returns rows with absolute and relative times."""
+    """Measure every (shader, rule) against the plain shader, interleaved; rows with absolute
+    and relative times."""
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     u, v, su, sv = _grid(size)
     dr.eval(u, v, su, sv)
@@ -92,15 +97,9 @@ def run(size: int = 1024, repeats: int = 7, shaders=None, rules=RULES) -> list[d
     for name in shaders or SHADERS:
         fn = SHADERS[name]
         progs = {r: smooth(fn, rule=r, samples=8) for r in rules}
-        plain_w, plain_k = _time(lambda: fn(u, v), repeats)
         for r in rules:
-            w, k = _time(lambda: progs[r](u, v, sigma=(su, sv)), repeats)
-            # re-measure plain right after, interleaved, and use the mean of the two plain runs
-            pw2, pk2 = _time(lambda: fn(u, v), repeats)
-            pw, pk = 0.5 * (plain_w + pw2), 0.5 * (plain_k + pk2)
-            rows.append(dict(shader=name, rule=r, nodes=len(progs[r].program),
-                             plain_ms=pw * 1e3, ms=w * 1e3, ratio=w / pw,
-                             kernel_ratio=(k / pk) if pk > 0 else float("nan")))
+            t = _interleaved(lambda: fn(u, v), lambda: progs[r](u, v, sigma=(su, sv)), repeats)
+            rows.append(dict(shader=name, rule=r, nodes=len(progs[r].program), **t))
     return rows
 
 
