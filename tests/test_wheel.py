@@ -22,6 +22,8 @@ from pathlib import Path
 
 import pytest
 
+import mi_bandlimit  # noqa: F401  (mi_bandlimit._llvm sets DRJIT_LIBLLVM_PATH, passed on below)
+
 pytestmark = pytest.mark.wheel
 
 ROOT = Path(__file__).resolve().parent.parent
