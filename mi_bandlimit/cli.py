@@ -169,15 +169,9 @@ def write_image(path: str, img, srgb: bool = False) -> None:
 
         mi.Bitmap(img).write(path)
     elif ext == ".png":
-        import matplotlib
+        from .figures import write_png
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        a = np.clip(np.nan_to_num(img), 0.0, 1.0)
-        if a.ndim == 3 and a.shape[2] == 1:
-            a = a[..., 0]
-        plt.imsave(path, a, cmap="gray" if a.ndim == 2 else None, vmin=0.0, vmax=1.0)
+        write_png(path, img)
     else:
         raise UsageError(f"--out {path!r}: unsupported format {ext or '(none)'}; use .png, .exr or .npy")
 
@@ -250,13 +244,16 @@ def compare_main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m mi_bandlimit compare",
         description="Render ground truth (cached), no AA, Dorn, adaptive Gaussian and "
-                    "supersampling; print RMS error (clamp01) and warm render time; write an "
-                    "image grid with per-pixel error heat maps.")
+                    "supersampling; print RMS error (clamp01) and warm frozen render time, "
+                    "interleaved with the no-AA render as the tuner times it (supersampling: "
+                    "the faster of one N-spp render and N 1-spp renders); write an image grid "
+                    "with per-pixel error heat maps.")
     _common(ap)
     ap.add_argument("--gt-spp", type=int, default=1024, help="ground-truth samples per pixel (1024)")
     ap.add_argument("--ss", default="4,16,64", help="supersampling sample counts (4,16,64)")
     ap.add_argument("--choices", help="a tuned choice file: adds a 'tuned' row")
-    ap.add_argument("--repeats", type=int, default=5, help="warm renders timed per method (5)")
+    ap.add_argument("--repeats", type=int, default=5,
+                    help="interleaved timing pairs (no AA, method) per method (5)")
     ap.add_argument("--out", default="compare.png",
                     help="image grid .png (default compare.png); a folder: FOLDER/compare.png "
                          "and FOLDER/compare.json")
@@ -273,7 +270,7 @@ def compare_main(argv: list[str]) -> int:
         import numpy as np
 
         params = _setup(args)
-        from mi_bandlimit import measure
+        from mi_bandlimit import measure, timing
 
         ss = _spp_list(args.ss)
         out, table = args.out, args.json
@@ -292,15 +289,23 @@ def compare_main(argv: list[str]) -> int:
         gt = measure.ground_truth(args.scene, params, spp=args.gt_spp,
                                   cache_dir=False if args.no_cache else args.cache)
         print(f"ground truth: {args.gt_spp} spp ({time.perf_counter() - t0:.1f} s incl. cache)")
+        # the tuner's protocol: frozen warm renders, interleaved with the no-AA render
+        base_scene = measure.load_scene(args.scene, {**params, **measure.NO_AA, "spp": "1"})
+        timer = timing.InterleavedTimer(base_scene)
         results = []
         for label, extra, spp in methods(ss, args.choices):
             scene = measure.load_scene(args.scene, {**params, **extra, "spp": str(spp)})
-            timing = measure.time_render_detailed(scene, spp=spp, repeats=args.repeats)
-            img = timing.image
+            fn = timing.frozen_render(spp)
+            img, info = timing.first_render(scene, fn)
+            if spp > 1:
+                one = measure.load_scene(args.scene, {**params, **extra, "spp": "1"})
+                t = timer.supersampling(scene, fn, spp, one, timing.frozen_render(1), pairs=args.repeats)
+            else:
+                t = timer.relative(scene, fn, pairs=args.repeats)
             actual = int(scene.sensors()[0].sampler().sample_count())
             results.append({"method": label, "spp": actual, "error": measure.rms_error(img, gt),
-                            "time_ms": timing.median_s * 1e3, "kernel_ms": timing.kernel_s * 1e3,
-                            "compile_ms": timing.compile_s * 1e3, "image": img})
+                            "time_ms": t["ms"], "time": t["time"], "ops": info["ops"],
+                            "compile_ms": info["compile_s"] * 1e3, "image": img})
         base = results[0]
         print_table(results, base)
         write_grid(out, gt, results, title=_title(args.scene, params))
@@ -329,75 +334,39 @@ def record_table(path: str, title: str, results: list[dict], base: dict, args, a
     """Write the comparison as a markdown section of ``path`` (one section per scene title)."""
     import datetime as _dt
 
-    from .bench import machine, write
-    lines = ["| method | spp | RMS error | error / no AA | warm time ms | time / no AA | compile ms |",
-             "|---|---|---|---|---|---|---|"]
+    from .bench import write
+    from .timing import machine
+    lines = ["| method | spp | RMS error | error / no AA | warm time ms | time / no AA | kernel ops | compile ms |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in results:
         lines.append(f"| {r['method']} | {r['spp']} | {r['error']:.4f} | {r['error'] / base['error']:.2f}x "
-                     f"| {r['time_ms']:.1f} | {r['time_ms'] / base['time_ms']:.2f}x | {r['compile_ms']:.0f} |")
+                     f"| {r['time_ms']:.2f} | {r['time']:.2f}x | {r['ops']} | {r['compile_ms']:.0f} |")
     body = (f"Measured {_dt.datetime.now():%Y-%m-%d %H:%M} on {machine()}; ground truth {args.gt_spp} spp; "
-            f"warm median of {args.repeats} renders, all methods in one run.\n"
+            f"frozen warm renders, median of {args.repeats} interleaved (no AA, method) pairs; "
+            "supersampling: the faster of one N-spp render and N 1-spp renders.\n"
             f"Command: `python -m mi_bandlimit compare {' '.join(argv)}`\n\n" + "\n".join(lines))
     write(path, f"Render: {title}", body)
 
 
 def print_table(results: list[dict], base: dict) -> None:
-    """The comparison table: error and time, absolute and relative to no AA."""
+    """The comparison table: error and time, absolute and relative to no AA (time: the median
+    of interleaved per-pair ratios)."""
     head = f"{'method':<10} {'spp':>5} {'RMS error':>10} {'vs noAA':>8} {'time ms':>9} {'vs noAA':>8} " \
-           f"{'kernel ms':>9} {'compile ms':>10}"
+           f"{'ops':>7} {'compile ms':>10}"
     print(head)
     print("-" * len(head))
     for r in results:
         e_rel = r["error"] / base["error"] if base["error"] > 0 else float("nan")
-        t_rel = r["time_ms"] / base["time_ms"] if base["time_ms"] > 0 else float("nan")
-        print(f"{r['method']:<10} {r['spp']:>5} {r['error']:>10.4f} {e_rel:>7.2f}x {r['time_ms']:>9.1f} "
-              f"{t_rel:>7.2f}x {r['kernel_ms']:>9.1f} {r['compile_ms']:>10.0f}")
+        print(f"{r['method']:<10} {r['spp']:>5} {r['error']:>10.4f} {e_rel:>7.2f}x {r['time_ms']:>9.2f} "
+              f"{r['time']:>7.2f}x {r['ops']:>7} {r['compile_ms']:>10.0f}")
 
 
 def write_grid(path: str, gt, results: list[dict], title: str = "") -> None:
     """One PNG: ground truth and each method (top), per-pixel error heat maps (bottom)."""
-    import matplotlib
+    from .figures import image_grid
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from .measure import error_map
-
-    n = len(results) + 1
-    h, w = gt.shape[:2]
-    fig_w = min(3.2 * n, 26.0)
-    fig, axes = plt.subplots(2, n, figsize=(fig_w, fig_w / n * 2 * h / w + 0.9), squeeze=False)
-    maps = [error_map(r["image"], gt) for r in results]
-    vmax = max(float(np.percentile(maps[0], 99)), 1e-3)
-
-    def show(ax, img):
-        a = np.clip(np.nan_to_num(np.asarray(img, dtype=np.float32)), 0, 1)
-        ax.imshow(a[..., 0] if a.shape[2] == 1 else a, cmap="gray", vmin=0, vmax=1,
-                  interpolation="nearest")
-        ax.set_xticks([])
-        ax.set_yticks([])
-
-    show(axes[0, 0], gt)
-    axes[0, 0].set_title("ground truth", fontsize=9)
-    axes[1, 0].axis("off")
-    im = None
-    for j, (r, m) in enumerate(zip(results, maps), start=1):
-        show(axes[0, j], r["image"])
-        axes[0, j].set_title(f"{r['method']}: {r['error']:.4f}\n{r['time_ms']:.1f} ms", fontsize=9)
-        im = axes[1, j].imshow(m, cmap="inferno", vmin=0, vmax=vmax, interpolation="nearest")
-        axes[1, j].set_xticks([])
-        axes[1, j].set_yticks([])
-    if im is not None:
-        cax = axes[1, 0].inset_axes([0.45, 0.05, 0.1, 0.9])
-        fig.colorbar(im, cax=cax, label="|error| (RMS over channels)")
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    image_grid(path, gt, [(f"{r['method']}: {r['error']:.4f}\n{r['time']:.2f}x no AA time", r["image"])
+                          for r in results], title=title)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
-"""Error and timing measurements of renders (PAPER.md, "Published evaluation protocol").
+"""Error and timing measurements of renders (Yang & Barnes 2018, section 7; docs/protocol.md).
 
 * :func:`rms_error` -- RMS over pixels and channels of clamp01(img) - clamp01(ref);
 * :func:`error_map` -- its per-pixel version (for heat maps);
-* :func:`time_render` -- warm render time (median of several) and compile time;
+* :func:`time_render` -- warm render time (median of several) and compile time
+  (:mod:`mi_bandlimit.timing`, with the interleaved protocol the tuner and ``compare`` use);
 * :func:`ground_truth` -- the unsmoothed shader, gaussian pixel filter (stddev 0.5 px),
   ~1000 jittered samples per pixel, cached on disk;
 * :func:`load_scene`, :func:`render` -- a scene file with ``$`` parameters, rendered
@@ -30,30 +31,19 @@ import json
 import math
 import os
 import re
-import statistics
 import time
-from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
+
+# the timing functions were first written here; ``measure.time_render`` stays public
+from .timing import RenderTiming, _mi, time_render, time_render_detailed  # noqa: F401
 
 GROUND_TRUTH = {"rule": "none", "rfilter": "gaussian", "jitter": "true"}
 SUPERSAMPLING = GROUND_TRUTH
 NO_AA = {"rule": "none", "rfilter": "box", "jitter": "false"}
 DEFAULT_GT_SPP = 1024
 DEFAULT_PASS_SPP = 64
-
-
-def _mi():
-    import mitsuba as mi
-
-    if mi.variant() is None:
-        mi.set_variant("llvm_ad_rgb")
-    import mi_bandlimit  # noqa: F401  (registers the plugins)
-    from mi_bandlimit import plugins
-
-    plugins.register()
-    return mi
 
 
 # ---- error -----------------------------------------------------------------------------------
@@ -126,71 +116,6 @@ def render(scene, spp: int | None = None, seed: int = 0, pass_spp: int = DEFAULT
         a = np.array(img, dtype=np.float64)
         acc = a if acc is None else acc + a
     return (acc / n).astype(np.float32)
-
-
-# ---- timing ------------------------------------------------------------------------------------
-@dataclass
-class RenderTiming:
-    """Timings of one render configuration, in seconds.
-
-    ``median_s``: warm wall time of ``mi.render`` + evaluation (tracing the
-    Python plugins into Dr.Jit's IR included, as it runs at every render);
-    ``kernel_s``: median execution time of the launched kernels alone;
-    ``compile_s``: codegen + backend time of the first (cold) render;
-    ``times``: every warm repeat; ``image``: the last warm render.
-    """
-
-    median_s: float
-    kernel_s: float
-    compile_s: float
-    times: list[float]
-    image: np.ndarray | None = None      # the last warm render, (H, W, C) float32
-
-
-def _history_sum(history, key) -> float:
-    return sum(float(h.get(key, 0.0)) for h in history) / 1000.0
-
-
-def time_render_detailed(scene, spp: int = 1, repeats: int = 5, seed: int = 0) -> RenderTiming:
-    """Cold render once (compile time from the kernel history), then ``repeats`` warm renders."""
-    mi = _mi()
-    import drjit as dr
-
-    if repeats < 1:
-        raise ValueError(f"repeats must be >= 1, got {repeats}")
-    flag = dr.flag(dr.JitFlag.KernelHistory)
-    dr.set_flag(dr.JitFlag.KernelHistory, True)
-    try:
-        dr.kernel_history()                         # clear
-        img = mi.render(scene, spp=spp, seed=seed)
-        dr.eval(img)
-        dr.sync_thread()
-        hist = dr.kernel_history()
-        compile_s = _history_sum(hist, "codegen_time") + _history_sum(hist, "backend_time")
-        times, kernels = [], []
-        for i in range(repeats):
-            dr.kernel_history()
-            t0 = time.perf_counter()
-            img = mi.render(scene, spp=spp, seed=seed + 1 + i)
-            dr.eval(img)
-            dr.sync_thread()
-            times.append(time.perf_counter() - t0)
-            kernels.append(_history_sum(dr.kernel_history(), "execution_time"))
-    finally:
-        dr.set_flag(dr.JitFlag.KernelHistory, flag)
-    return RenderTiming(statistics.median(times), statistics.median(kernels), compile_s, times,
-                        np.array(img, dtype=np.float32))
-
-
-def time_render(scene, spp: int = 1, repeats: int = 5) -> tuple[float, float]:
-    """(median warm render time, compile time of the cold render), in seconds.
-
-    Warm time: ``mi.render`` + ``dr.eval`` + ``dr.sync_thread`` (mi.render may
-    return before its kernel finished), median of ``repeats`` runs; it includes
-    the Python tracing of the plugins, which reruns at every render.
-    """
-    t = time_render_detailed(scene, spp=spp, repeats=repeats)
-    return t.median_s, t.compile_s
 
 
 # ---- ground truth --------------------------------------------------------------------------------

@@ -22,10 +22,13 @@ Measures (images clamped to [0, 1], as the error protocol does)::
     error(m)   = mean over k of RMS(I_m[k] - G[k])
 
 The truth's own flicker is the true motion (its fixed sample pattern keeps its noise from
-flickering). ``excess`` is the temporal aliasing a viewer sees as crawling or popping.
+flickering). ``excess`` is the temporal aliasing a viewer sees as crawling or popping. Each
+method's ``time`` is one frame's render time relative to no AA, timed as the tuner times
+(:class:`mi_bandlimit.timing.InterleavedTimer`); ``frame_s`` is the wall time of one
+unfrozen frame.
 
-    python -m tuning.flicker                       # docs/flicker.png + results/flicker/flicker.json
-    python -m tuning.flicker --frames 8 --width 32 --height 24 --out /tmp/fl --docs /tmp/fl
+    python -m mi_bandlimit.tuning flicker                       # docs/flicker.png + results/flicker/flicker.json
+    python -m mi_bandlimit.tuning flicker --frames 8 --width 32 --height 24 --out /tmp/fl --docs /tmp/fl
 """
 
 from __future__ import annotations
@@ -34,7 +37,6 @@ import argparse
 import datetime as _dt
 import json
 import math
-import platform
 import sys
 import time as _time
 from dataclasses import asdict, dataclass
@@ -43,8 +45,11 @@ from typing import Sequence
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-SCENES = ROOT / "scenes"
+from mi_bandlimit import measure, scenes
+from mi_bandlimit.timing import InterleavedTimer, frozen_render, machine
+
+from ..paths import COMMAND, DOCS, RESULTS
+
 #: (shader, parallax) on the plane
 ANIMATED = (("fire", "none"), ("sin_quadratic", "none"), ("checkerboard", "ripples"))
 METHODS = ("no AA", "Dorn", "supersampling", "supersampling, reseeded", "tuned")
@@ -129,7 +134,7 @@ def tuned_choices(results: Path, shader: str, parallax: str, geometry: str = "pl
     path = Path(results) / "runs" / f"{shader}-{geometry}-{parallax}" / "frontier.json"
     if not path.exists():
         return None, "all-gaussian (no tuning result)"
-    from .run import pick_at
+    from ..run import pick_at
     data = json.loads(path.read_text())
     pick = pick_at(data.get("frontier", []), 2.0)
     if pick is None:
@@ -147,11 +152,10 @@ class _Renderer:
         import mitsuba as mi
         if mi.variant() is None:
             mi.set_variant("llvm_ad_rgb")
-        from mi_bandlimit import measure
         self.mi, self.measure = mi, measure
         params = {"shader": shader, "parallax": parallax, "width": settings.width, "height": settings.height,
                   "time": settings.t0, **{k: str(v) for k, v in extra.items()}}
-        self.scene = measure.load_scene(SCENES / "plane.xml", params)
+        self.scene = measure.load_scene(scenes.path("plane"), params)
         self.params = mi.traverse(self.scene)
         keys = [k for k in self.params.keys() if k.endswith("reflectance.time")]
         if len(keys) != 1:
@@ -166,22 +170,25 @@ class _Renderer:
         return np.asarray(self.measure.render(self.scene, spp=spp, seed=seed), dtype=np.float64)
 
 
+def _method_params(method: str, settings: FlickerSettings, choices_file: Path | None) -> tuple[dict, int, int]:
+    """Scene parameters, samples per pixel and base seed of one method (or ``truth``)."""
+    if method == "no AA":
+        return dict(measure.NO_AA), 1, 0
+    if method == "Dorn":
+        return {"rule": "dorn"}, 1, 0
+    if method == "tuned":
+        return {"rule": choices_file or "gaussian"}, 1, 0
+    if method in ("supersampling", "supersampling, reseeded"):
+        return {**measure.SUPERSAMPLING, "spp": min(settings.ss_spp, 64)}, settings.ss_spp, 5000
+    if method == "truth":
+        return {**measure.GROUND_TRUTH, "spp": min(settings.gt_spp, 64)}, settings.gt_spp, 9000
+    raise ValueError(f"unknown method {method!r}; allowed: {', '.join(METHODS)}, truth")
+
+
 def render_frames(shader: str, parallax: str, settings: FlickerSettings, method: str,
                   choices_file: Path | None = None) -> tuple[np.ndarray, float]:
     """Frames (K, H, W, C) of one method and the mean wall time per frame (s)."""
-    from mi_bandlimit import measure
-    if method == "no AA":
-        params, spp, base = dict(measure.NO_AA), 1, 0
-    elif method == "Dorn":
-        params, spp, base = {"rule": "dorn"}, 1, 0
-    elif method == "tuned":
-        params, spp, base = {"rule": choices_file or "gaussian"}, 1, 0
-    elif method in ("supersampling", "supersampling, reseeded"):
-        params, spp, base = {**measure.SUPERSAMPLING, "spp": min(settings.ss_spp, 64)}, settings.ss_spp, 5000
-    elif method == "truth":
-        params, spp, base = {**measure.GROUND_TRUTH, "spp": min(settings.gt_spp, 64)}, settings.gt_spp, 9000
-    else:
-        raise ValueError(f"unknown method {method!r}; allowed: {', '.join(METHODS)}, truth")
+    params, spp, base = _method_params(method, settings, choices_file)
     r = _Renderer(shader, parallax, settings, params)
     r.frame(settings.t0, spp, base)          # compile outside the clock
     step = 1 if method == "supersampling, reseeded" else 0
@@ -189,6 +196,18 @@ def render_frames(shader: str, parallax: str, settings: FlickerSettings, method:
     for k, t in enumerate(settings.times()):
         out.append(r.frame(t, spp, base + step * k))
     return np.stack(out), (_time.perf_counter() - t0) / settings.frames
+
+
+def relative_time(shader: str, parallax: str, settings: FlickerSettings, method: str, timer: InterleavedTimer,
+                  choices_file: Path | None = None) -> float:
+    """One frame's render time / the no-AA render's, by the project's protocol (frozen warm
+    renders, interleaved; supersampling: the faster of one N-spp and N 1-spp renders)."""
+    params, spp, _ = _method_params(method, settings, choices_file)
+    r = _Renderer(shader, parallax, settings, params)
+    if spp == 1:
+        return timer.relative(r.scene, frozen_render(1))["time"]
+    one = _Renderer(shader, parallax, settings, {**params, "spp": 1})
+    return timer.supersampling(r.scene, frozen_render(spp), spp, one.scene, frozen_render(1))["time"]
 
 
 def study_config(shader: str, parallax: str, settings: FlickerSettings, results: Path,
@@ -205,11 +224,13 @@ def study_config(shader: str, parallax: str, settings: FlickerSettings, results:
            "truth": {"flicker": flicker(truth), "per_pair": per_pair(truth), "frame_s": t_truth},
            "tuned_source": source, "methods": {}}
     diffs = {"ground truth": _diff(truth)}
+    timer = InterleavedTimer(_Renderer(shader, parallax, settings, dict(measure.NO_AA)).scene)
     for m in METHODS:
         t0 = _time.perf_counter()
         frames, ft = render_frames(shader, parallax, settings, m, cfile)
         res["methods"][m] = {"flicker": flicker(frames), "excess": excess_flicker(frames, truth),
-                             "error": mean_error(frames, truth), "per_pair": per_pair(frames), "frame_s": ft}
+                             "error": mean_error(frames, truth), "per_pair": per_pair(frames), "frame_s": ft,
+                             "time": relative_time(shader, parallax, settings, m, timer, cfile)}
         diffs[m] = _diff(frames)
         if progress:
             print(f"  {res['name']} {m}: flicker {res['methods'][m]['flicker']:.4f} (truth "
@@ -232,9 +253,8 @@ def _diff(frames: np.ndarray) -> np.ndarray:
 def figure(studies: Sequence[dict], path: Path) -> Path:
     """One row per configuration: bars (flicker vs truth's, excess) and the first frame
     difference of the truth and of each method."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from mi_bandlimit.figures import pyplot, save
+    plt = pyplot()
     n = len(studies)
     cols = 2 + len(METHODS)
     fig, axes = plt.subplots(n, cols, figsize=(2.3 * cols + 1.5, 2.5 * n + 0.4), dpi=100, squeeze=False,
@@ -264,20 +284,17 @@ def figure(studies: Sequence[dict], path: Path) -> Path:
     fig.suptitle("temporal flicker (solid: RMS frame-to-frame difference; hatched: excess over the truth's)",
                  fontsize=9)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save(fig, path)
 
 
 def table_markdown(data: dict) -> str:
-    """Configurations x methods: flicker (/ truth's), excess, mean error, time per frame."""
+    """Configurations x methods: flicker (/ truth's), excess, mean error, time (relative to no
+    AA, the project's timing protocol) and wall time per frame."""
     lines = ["| configuration | method | flicker | flicker / truth's | excess (not motion) | mean error | "
-             "ms / frame |", "|" + "---|" * 7]
+             "time / no AA | ms / frame |", "|" + "---|" * 8]
     for st in data["configs"]:
         tf = st["truth"]["flicker"]
-        lines.append(f"| `{st['name']}` | ground truth ({data['gt_spp']} spp) | {tf:.4f} | 1.00 | 0 | 0 | "
+        lines.append(f"| `{st['name']}` | ground truth ({data['gt_spp']} spp) | {tf:.4f} | 1.00 | 0 | 0 | - | "
                      f"{1e3 * st['truth']['frame_s']:.1f} |")
         for m in METHODS:
             r = st["methods"][m]
@@ -285,13 +302,18 @@ def table_markdown(data: dict) -> str:
                      "supersampling, reseeded": f"supersampling {data['ss_spp']} spp, new seed per frame",
                      "tuned": f"tuned: {st['tuned_source']}"}.get(m, m)
             lines.append(f"| | {label} | {r['flicker']:.4f} | {r['flicker'] / tf if tf else float('nan'):.2f} | "
-                         f"{r['excess']:.4f} | {r['error']:.4f} | {1e3 * r['frame_s']:.1f} |")
+                         f"{r['excess']:.4f} | {r['error']:.4f} | {_times(r.get('time'))} | "
+                         f"{1e3 * r['frame_s']:.1f} |")
     return "\n".join(lines)
 
 
+def _times(t: float | None) -> str:
+    return "-" if t is None else f"{t:.2f}x"
+
+
 def run(configs: Sequence[tuple[str, str]] = ANIMATED, settings: FlickerSettings = FlickerSettings(),
-        results: Path = ROOT / "results" / "experiments", out: Path = ROOT / "results" / "flicker",
-        docs: Path = ROOT / "docs", progress: bool = True, command: str | None = None) -> dict:
+        results: Path = RESULTS / "experiments", out: Path = RESULTS / "flicker",
+        docs: Path = DOCS, progress: bool = True, command: str | None = None) -> dict:
     """The flicker study; writes ``out/flicker.json`` and ``docs/flicker.png``."""
     settings.check()
     out = Path(out)
@@ -304,10 +326,10 @@ def run(configs: Sequence[tuple[str, str]] = ANIMATED, settings: FlickerSettings
         studies.append(study_config(s, p, settings, results, out, progress))
     figure(studies, Path(docs) / "flicker.png")
     data = {"format": "mi_bandlimit-flicker", "version": 1, "date": _dt.datetime.now().isoformat(timespec="seconds"),
-            "machine": f"{platform.machine()}, {platform.system()}", **asdict(settings),
-            "command": command or "python -m tuning.flicker",
+            "machine": machine(), **asdict(settings),
+            "command": command or f"{COMMAND} flicker",
             "configs": [{k: v for k, v in st.items() if not k.startswith("_")} for st in studies]}
-    from .checkpoint import write_json
+    from ..checkpoint import write_json
     write_json(out / "flicker.json", data)
     return data
 
@@ -315,7 +337,7 @@ def run(configs: Sequence[tuple[str, str]] = ANIMATED, settings: FlickerSettings
 def main(argv: Sequence[str] | None = None) -> int:
     import shlex
     argv = list(sys.argv[1:] if argv is None else argv)
-    ap = argparse.ArgumentParser(prog="python -m tuning.flicker", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog=f"{COMMAND} flicker", description=__doc__.split("\n\n")[0])
     ap.add_argument("--configs", default=None,
                     help="comma-separated shader:parallax on the plane (default fire:none,sin_quadratic:none,"
                          "checkerboard:ripples)")
@@ -326,10 +348,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--height", type=int, default=d.height)
     ap.add_argument("--gt-spp", type=int, default=d.gt_spp)
     ap.add_argument("--ss-spp", type=int, default=d.ss_spp)
-    ap.add_argument("--results", default=str(ROOT / "results" / "experiments"),
+    ap.add_argument("--results", default=str(RESULTS / "experiments"),
                     help="experiments folder whose tuning results give the 'tuned' program")
-    ap.add_argument("--out", default=str(ROOT / "results" / "flicker"))
-    ap.add_argument("--docs", default=str(ROOT / "docs"))
+    ap.add_argument("--out", default=str(RESULTS / "flicker"))
+    ap.add_argument("--docs", default=str(DOCS))
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     try:
@@ -347,7 +369,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         settings = FlickerSettings(frames=args.frames, dt=args.dt, width=args.width, height=args.height,
                                    gt_spp=args.gt_spp, ss_spp=args.ss_spp).check()
         data = run(configs, settings, Path(args.results), Path(args.out), Path(args.docs), not args.quiet,
-                   command=("python -m tuning.flicker " + " ".join(shlex.quote(a) for a in argv)).strip())
+                   command=(f"{COMMAND} flicker " + " ".join(shlex.quote(a) for a in argv)).strip())
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
