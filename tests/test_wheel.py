@@ -74,9 +74,14 @@ def installed(tmp_path_factory) -> dict:
 
 def test_wheel_holds_the_subpackages_scenes_and_meshes(installed):
     names = set(zipfile.ZipFile(installed["wheel"]).namelist())
-    for pkg in ("mi_bandlimit", "mi_bandlimit/plugins", "mi_bandlimit/tuning", "mi_bandlimit/scenes",
-                "mi_bandlimit/rules", "mi_bandlimit/shaders"):
-        assert f"{pkg}/__init__.py" in names, pkg
+    # every package of the source tree, under the name pyproject's package-dir gives it
+    mapped = {"mi_bandlimit": "mi_bandlimit", "plugins": "mi_bandlimit/plugins",
+              "tuning": "mi_bandlimit/tuning", "scenes": "mi_bandlimit/scenes"}
+    packages = [f"{target}/{init.parent.relative_to(ROOT / folder)}".removesuffix("/.")
+                for folder, target in mapped.items() for init in (ROOT / folder).rglob("__init__.py")]
+    assert "mi_bandlimit/tuning/experiments" in packages
+    for pkg in packages:
+        assert f"{pkg}/__init__.py" in names, f"{pkg} is missing from the wheel: list it in pyproject.toml"
     scenes = sorted(p.name for p in (ROOT / "scenes").glob("*.xml"))
     meshes = sorted(p.name for p in (ROOT / "scenes" / "meshes").glob("*.ply"))
     assert scenes and meshes
