@@ -13,8 +13,8 @@ turns into its band-limited version.
 
 Primitives (one smoothing rule each per kernel) are declared in
 :mod:`mi_bandlimit.primitives`; the composites below (``ceil``, ``mod``,
-``clamp``, ``mix``, ``step``, ``smoothstep``, the comparisons, the vector
-ops) are written in terms of them, so they are smoothed through their parts.
+``mix``, ``step``, the comparisons, the vector ops; ``clamp`` and ``smoothstep`` with varying
+bounds) are written in terms of them, so they are smoothed through their parts.
 """
 
 from __future__ import annotations
@@ -242,10 +242,16 @@ def step(edge, x):
 
 
 def smoothstep(e0, e1, x):
-    """GLSL smoothstep: t = clamp((x - e0) / (e1 - e0), 0, 1); t^2 (3 - 2t) = 3 t^2 - 2 t^3.
+    """GLSL smoothstep: t = clamp((x - e0) / (e1 - e0), 0, 1); t^2 (3 - 2t).
 
-    Written as powers of the one node t so its moments are exact given t's (mean, var),
-    instead of a product of two correlated factors."""
+    Constant edges (e0 < e1; e0 >= e1 is rejected: GLSL leaves it undefined): the primitive
+    ``smoothstep``, smoothed exactly under every kernel. Varying edges: powers of the one
+    clamped node t (``3 t^2 - 2 t^3``), so its moments are exact given t's (mean, var)."""
+    c0, c1 = _constant(e0), _constant(e1)
+    if c0 is not None and c1 is not None:
+        if not c0 < c1:
+            raise ValueError(f"smoothstep: the edges must satisfy e0 < e1, got e0 = {c0}, e1 = {c1}")
+        return apply("smoothstep", (x,), (c0, c1))
     t = clamp((x - e0) / (e1 - e0), 0.0, 1.0)
     return 3.0 * pow(t, 2) - 2.0 * pow(t, 3)
 

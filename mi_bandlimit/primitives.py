@@ -90,6 +90,17 @@ def _fract_step_deriv(m, v, p):
     return (d if above else -d,)
 
 
+def _smoothstep(x, lo: float, hi: float):
+    t = dr.clip((x - lo) / (hi - lo), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def _smoothstep_deriv(m, v, p):
+    lo, hi = p
+    t = dr.clip((m[0] - lo) / (hi - lo), 0.0, 1.0)
+    return (6.0 * t * (1.0 - t) / (hi - lo),)
+
+
 def _tan_pole_distance(x, p=None):
     # poles at pi/2 + k pi: distance = pi/2 - |x - pi * round(x / pi)|
     return PI / 2 - dr.abs(x - PI * dr.round(x / PI))
@@ -193,6 +204,9 @@ _PRIMS = [
     _p("clamp", 1, lambda x, lo, hi: dr.clip(x, lo, hi),
        lambda m, v, p: (dr.select((m[0] > p[0]) & (m[0] < p[1]), 1.0, 0.0),),
        params=("lo", "hi"), doc="clamp(x, lo, hi) for constant bounds"),
+    _p("smoothstep", 1, _smoothstep, _smoothstep_deriv, bounds=(0.0, 1.0), params=("lo", "hi"),
+       doc="GLSL smoothstep(lo, hi, x) = t^2 (3 - 2t), t = clamp((x - lo) / (hi - lo), 0, 1), "
+           "constant edges lo < hi"),
     _p("min", 2, dr.minimum,
        lambda m, v, p: (dr.select(m[0] < m[1], 1.0, 0.0), dr.select(m[0] < m[1], 0.0, 1.0)),
        correlated=True, doc="min(a, b)"),

@@ -13,7 +13,7 @@ to their own size). Mean error / scale and variance error / scale^2 must stay un
 
 * exact rules: ``EXACT`` (float32 precision; variances are E[f^2] - E[f]^2 and lose a few bits;
   the "variance" error is the larger of the variance's and the second moment's, var + mean^2);
-* rules listed in ``kernel_table.APPROXIMATE``: the per-case tolerance written next to the case
+* rules listed in ``rules.APPROXIMATE``: the per-case tolerance written next to the case
   (measured, with a margin of about 2x; the reason is the APPROXIMATE entry).
 
 Ops with a singularity (log, sqrt, tan, asin, acos, negative / fractional pow, division) have
@@ -38,7 +38,8 @@ import mi_bandlimit as mb
 from mi_bandlimit import ops as o
 from mi_bandlimit import primitives as P
 from mi_bandlimit.kernels import KERNELS
-from mi_bandlimit.rules import kernel_table as KT
+from mi_bandlimit.rules import APPROXIMATE
+from mi_bandlimit.rules import periodic as PER
 from mi_bandlimit.smooth import BIG
 
 from conftest import (KERNEL_NAMES, Float, expect1, expect2, grid, record,  # noqa: E402
@@ -106,6 +107,17 @@ FRACT_SIGMAS = (0.01, 0.1, 0.12, 0.13, 0.2, 0.26, 0.3, 0.6, 1.5, 3.0)   # both s
 FRACT_MUS = (-3.3, 0.0, 0.1, 0.5, 0.93, 7.25, 1000.3)
 
 
+SMOOTHSTEP_MUS = tuple(np.linspace(-0.5, 1.5, 11))
+SMOOTHSTEP_SIGMAS = (0.0, 0.001, 0.02, 0.05, 0.1, 0.12, 0.13, 0.2, 0.3, 0.6, 1.0, 2.0, 3.0)
+
+
+def _np_smoothstep(lo, hi):
+    def f(x):
+        t = np.clip((x - lo) / (hi - lo), 0.0, 1.0)
+        return t * t * (3.0 - 2.0 * t)
+    return f
+
+
 def _approx(g, b=None, t=None):
     """Per-kernel (mean, var) tolerances; box and tent default to the Gaussian's."""
     return {"gaussian": g, "box": b or g, "tent": t or b or g}
@@ -130,6 +142,11 @@ UNARY: list[Unary] = [
           lambda x: ((x - np.floor(x)) > 0.8).astype(float), FRACT_MUS, FRACT_SIGMAS, _ints_and(0.8)),
     Unary("clamp", "clamp", lambda x: o.clamp(x, -0.3, 0.8), lambda x: np.clip(x, -0.3, 0.8),
           breaks=lambda m, s: [-0.3, 0.8]),
+    Unary("smoothstep", "smoothstep", lambda x: o.smoothstep(0.3, 0.7, x), _np_smoothstep(0.3, 0.7),
+          SMOOTHSTEP_MUS, SMOOTHSTEP_SIGMAS, breaks=lambda m, s: [0.3, 0.7]),
+    Unary("smoothstep(-1,2)", "smoothstep", lambda x: o.smoothstep(-1.0, 2.0, x),
+          _np_smoothstep(-1.0, 2.0), (-2.5, -1.0, 0.0, 0.7, 2.0, 3.5), SMOOTHSTEP_SIGMAS,
+          breaks=lambda m, s: [-1.0, 2.0]),
     # ---- quadrature rules (APPROXIMATE) -----------------------------------------------------------
     Unary("tanh", "tanh", o.tanh, np.tanh, tol=_approx((1e-3, 3e-3), (5e-4, 2e-3))),
     Unary("atan", "atan", o.atan, np.arctan, tol=_approx((5e-3, 2e-2), (2e-3, 7e-3))),
@@ -336,21 +353,21 @@ def test_every_primitive_is_covered():
 
 
 def test_approximate_cases_are_documented():
-    """A looser tolerance is only allowed for a rule kernel_table.APPROXIMATE lists."""
+    """A looser tolerance is only allowed for a rule rules.APPROXIMATE lists."""
     for c in list(UNARY) + list(BINARY):
         if c.tol is not None:
-            assert c.op in KT.APPROXIMATE, f"case {c.id}: op {c.op!r} has a loose tolerance " \
-                                           "but is not listed in kernel_table.APPROXIMATE"
+            assert c.op in APPROXIMATE, f"case {c.id}: op {c.op!r} has a loose tolerance " \
+                                           "but is not listed in rules.APPROXIMATE"
 
 
-# ---- the fract / floor switch at sigma = 1/4 and the periodic formulas (eqs. 17-21) -------------
+# ---- the fract / floor switch at sigma = 1/8 and the periodic formulas (eqs. 17-21) -------------
 @pytest.mark.parametrize("kernel", KERNEL_NAMES)
 @pytest.mark.parametrize("shader", [o.fract, o.floor], ids=["fract", "floor"])
 def test_fract_floor_continuous_across_the_switch(kernel, shader):
-    """Below and above sigma = 1/4 two different formulas run; they must meet."""
+    """Below and above sigma = 1/8 two different formulas run; they must meet."""
     mu = np.linspace(-2.0, 2.0, 41)
-    lo_m, lo_v = stats(shader, kernel, [mu], [np.full_like(mu, KT.SMALL_SIGMA * (1 - 1e-6))])
-    hi_m, hi_v = stats(shader, kernel, [mu], [np.full_like(mu, KT.SMALL_SIGMA * (1 + 1e-6))])
+    lo_m, lo_v = stats(shader, kernel, [mu], [np.full_like(mu, PER.SMALL_SIGMA * (1 - 1e-6))])
+    hi_m, hi_v = stats(shader, kernel, [mu], [np.full_like(mu, PER.SMALL_SIGMA * (1 + 1e-6))])
     assert np.max(np.abs(lo_m - hi_m)) < 1e-5
     assert np.max(np.abs(lo_v - hi_v)) < 1e-5
 
@@ -361,11 +378,11 @@ def test_periodic_antiderivative_formula(kernel):
     F_p = (1 - cos 2 pi x) / (2 pi), F_p2 = x / (2 pi) - sin(2 pi x) / (4 pi^2); the box / tent
     convolution must equal sin(2 pi mu) times the kernel's characteristic function at 2 pi s."""
     w = 2 * math.pi
-    F, F2 = KT._periodic(lambda x: (1 - dr.cos(w * x)) / w, 0.0,
-                         lambda x: x / w - dr.sin(w * x) / (w * w), 1.0 / w)
+    F = PER.periodic_antiderivatives(lambda x: (1 - dr.cos(w * x)) / w, 0.0,
+                                     lambda x: x / w - dr.sin(w * x) / (w * w), 1.0 / w)
     mu, s = grid(np.linspace(-2.3, 3.1, 13), (0.05, 0.2, 0.7, 1.6, 4.0))
     r = Float(mu - np.floor(mu))
-    got = np.array(KT._compact_periodic(KERNELS[kernel], r, Float(s), F, F2))
+    got = np.array(KERNELS[kernel].convolve_antiderivative(F, r, Float(s)))
     ref = np.array([expect1(lambda x: np.sin(w * x), mu[i], s[i], kernel)[0] for i in range(len(mu))])
     err = np.max(np.abs(got - ref))
     record(f"periodic sin(2 pi x) [{kernel}]", float(err), 0.0)

@@ -12,7 +12,7 @@ tent       the same with a tent of half-width sqrt6 s
 mc         N Gaussian samples of the operands (N in MC_SAMPLES)
 ========== ==================================================================
 
-The kernel rules live in one table, :data:`kernel_table.TABLE` (op -> kernel
+The kernel rules live in one table, :data:`table.TABLE` (op -> kernel
 -> rule). ``dorn`` needs the op's Gaussian mean; ``none`` and ``mc`` need only
 the plain op, so every op has them.
 """
@@ -24,7 +24,8 @@ from typing import Callable
 import drjit as dr
 
 from .. import primitives as P
-from .kernel_table import APPROXIMATE, TABLE, std
+from .base import is_kernel_generic, std
+from .table import APPROXIMATE, TABLE
 
 RULES = ("none", "dorn", "gaussian", "box", "tent", "mc")
 KERNEL_RULES = ("gaussian", "box", "tent")
@@ -100,7 +101,7 @@ def register_op(prim: P.Primitive, rules: dict[str, Callable],
     says which rules are not exact convolutions (a note, recorded in
     :data:`APPROXIMATE` under the op's name).
     """
-    unknown = set(rules) - set(KERNEL_RULES)
+    unknown = set() if is_kernel_generic(rules) else set(rules) - set(KERNEL_RULES)
     if unknown:
         raise ValueError(f"register_op({prim.name!r}): unknown kernel(s) {sorted(unknown)}; "
                          f"allowed: {', '.join(KERNEL_RULES)}")
@@ -108,7 +109,7 @@ def register_op(prim: P.Primitive, rules: dict[str, Callable],
         if TABLE.get(prim.name) == dict(rules):
             return P.PRIMITIVES[prim.name]
     P.PRIMITIVES[prim.name] = prim
-    TABLE[prim.name] = dict(rules)
+    TABLE[prim.name] = rules if is_kernel_generic(rules) else dict(rules)
     if approximate:
         APPROXIMATE[prim.name] = (approximate if isinstance(approximate, str)
                                   else "; ".join(f"{k}: {v}" for k, v in approximate.items()))

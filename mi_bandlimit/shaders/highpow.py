@@ -1,7 +1,7 @@
 """``cospow(x, p) = clamp(x, 0, 1)^p``: a cosine to a large power, with a rule that stays accurate.
 
 The specular terms ``max(R.V, 0)^25`` and ``^50`` are the hard case of
-PAPER.md. Expanded as Hermite polynomials the moments of degree 50 (and 100
+Yang & Barnes 2018 (sec. 6). Expanded as Hermite polynomials the moments of degree 50 (and 100
 for the variance) cancel catastrophically in float32; and smoothing ``max``
 then ``pow`` one after the other models the rectified value as a Gaussian,
 whose tail beyond 1 makes E[X^50] explode (a footprint over a rippled normal
@@ -27,14 +27,14 @@ Measured against scipy quadrature for p in {25, 50, 100},
 s in [1e-4, 0.5], mu in [-0.5, 1.5]: relative error below 1e-5 in float64
 (tests/test_highpow.py checks the float32 Dr.Jit version).
 
-Box and tent kernels (U[-sqrt3 s, sqrt3 s] and the tent of half-width h = sqrt6 s): for
-p h >= 1 exact by repeated integration (Heckbert 1986) of the clamped power's
-antiderivatives; for narrower kernels, where those differences lose their digits in
-float32, by 8-point Gauss-Legendre on the kernel's linear pieces split at the kink x = 1,
-with the variance summed as w (f - mean)^2 over the same nodes.
+Antiderivative kernels (box, tent, any box spline of half-width h = half_width s): for
+p h >= 1 exact by repeated integration (Heckbert 1986) of the clamped power's n-th
+antiderivative at the kernel's knots; for narrower kernels, where those differences lose
+their digits in float32, by 8-point Gauss-Legendre on the kernel's polynomial pieces split
+at the kink x = 1, with the variance summed as w (f - mean)^2 over the same nodes.
 
-Registered with :func:`mi_bandlimit.register_op` (``gaussian``, ``box``, ``tent``; ``none``,
-``dorn`` and ``mc`` come with every op).
+Registered with :func:`mi_bandlimit.register_op` (one rule per kernel form, ``by_form``;
+``none``, ``dorn`` and ``mc`` come with every op).
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ import numpy as np
 from .. import ops as o
 from .. import primitives as P
 from ..rules import register_op
+from ..rules.base import by_form
 
 _X, _W = np.polynomial.legendre.leggauss(16)
 NODES = tuple(float(x) for x in _X)
@@ -117,26 +118,30 @@ def _gaussian(kernel, args, cov, params):
     return mean, dr.maximum(square - mean * mean, 0.0)
 
 
-def _antiderivatives(x, p: float):
-    """F(x) = int_-inf^x f and F2(x) = int_-inf^x F of f = clamp(t, 0, 1)^p."""
+def _antiderivative(n: int, x, p: float):
+    """F_n(x), the n-th antiderivative (from -inf) of f = clamp(t, 0, 1)^p:
+    F_n = clamp(x, 0, 1)^(p+n) / prod_(i<=n) (p+i) + sum_(m=1..n) (x-1)_+^m / (m! prod_(i<=n-m) (p+i))."""
     xc = dr.clip(x, 0.0, 1.0)
     over = dr.maximum(x - 1.0, 0.0)
-    F = dr.power(xc, p + 1.0) / (p + 1.0) + over
-    F2 = (dr.power(xc, p + 2.0) / ((p + 1.0) * (p + 2.0)) + over / (p + 1.0) + 0.5 * over * over)
-    return F, F2
+    rising = [1.0]
+    for i in range(1, n + 1):
+        rising.append(rising[-1] * (p + i))
+    out = dr.power(xc, p + n) / rising[n]
+    over_m = 1.0
+    for m in range(1, n + 1):
+        over_m = over_m * over
+        out = out + over_m / (math.factorial(m) * rising[n - m])
+    return out
 
 
 def _compact_moment(kernel, mu, var, p: float):
-    """E[clamp(X, 0, 1)^p] for the box (half-width sqrt3 s: (F(mu + a) - F(mu - a)) / 2a) or the
-    tent (half-width b = sqrt6 s: (F2(mu + b) - 2 F2(mu) + F2(mu - b)) / b^2), Heckbert's repeated
-    integration. For large p the antiderivatives carry 1/(p+1)(p+2), so the differences keep
-    their digits in float32 down to s ~ 1e-3 (below that the engine's plain value takes over)."""
+    """E[clamp(X, 0, 1)^p] under an antiderivative kernel of order n: the divided differences of
+    F_n at its knots (Heckbert's repeated integration; box: (F_1(mu + a) - F_1(mu - a)) / 2a).
+    For large p the antiderivatives carry 1/(p+1)...(p+n), so the differences keep their digits
+    in float32 down to s ~ 1e-3 (below that the engine's plain value takes over)."""
     s = dr.sqrt(dr.maximum(var, 0.0))
-    h = dr.maximum(kernel.half_width * s, 1e-12)
-    if kernel.name == "box":
-        return (_antiderivatives(mu + h, p)[0] - _antiderivatives(mu - h, p)[0]) / (2.0 * h)
-    f2 = lambda x: _antiderivatives(x, p)[1]  # noqa: E731
-    return (f2(mu + h) - 2.0 * f2(mu) + f2(mu - h)) / (h * h)
+    return kernel.convolve_antiderivative(lambda n, x: _antiderivative(n, x, p), mu,
+                                          dr.maximum(s, 1e-12))
 
 
 NARROW = 1.0     # p * half-width below which the compact kernels use panel quadrature
@@ -144,24 +149,24 @@ _GL8_X, _GL8_W = np.polynomial.legendre.leggauss(8)
 
 
 def _compact_panels(kernel, mu, var, p: float):
-    """(E f, Var f) for a narrow box / tent by 8-point Gauss-Legendre on the kernel's linear
-    pieces, each split at the kink x = 1; the variance is sum w (f - mean)^2 over the same
-    nodes, so nothing cancels. Exact to float32 where p h < 1 (x^p ~ exp(p y / x) on a piece)."""
-    s = dr.sqrt(dr.maximum(var, 0.0))
-    h = dr.maximum(kernel.half_width * s, 1e-12)
-    lo, hi = mu - h, mu + h
-    if kernel.name == "box":
-        pieces = [(lo, hi, lambda x: 0.5 / h)]
-    else:
-        pieces = [(lo, mu, lambda x: (x - lo) / (h * h)), (mu, hi, lambda x: (hi - x) / (h * h))]
+    """(E f, Var f) for a narrow compact kernel by 8-point Gauss-Legendre on each polynomial
+    piece of its density (``kernel.pieces``), each split at the kink x = 1; the variance is
+    sum w (f - mean)^2 over the same nodes, so nothing cancels. Exact to float32 where p h < 1
+    (x^p ~ exp(p y / x) on a piece)."""
+    s = dr.maximum(dr.sqrt(dr.maximum(var, 0.0)), 1e-12)
     nodes = []
-    for a, b, dens in pieces:
+    for left, right, poly in kernel.pieces:
+        a, b = mu + s * left, mu + s * right
         c = dr.clip(1.0, a, b)
         for x0, x1 in ((a, c), (c, b)):
             half, mid = 0.5 * (x1 - x0), 0.5 * (x0 + x1)
             for t, w in zip(_GL8_X, _GL8_W):
                 x = mid + half * float(t)
-                nodes.append((float(w) * half * dens(x), _plain(x, p)))
+                u = (x - mu) / s
+                dens = 0.0
+                for coef in reversed(poly):
+                    dens = dens * u + coef
+                nodes.append((float(w) * half * dens / s, _plain(x, p)))
     mean = 0.0
     for w, f in nodes:
         mean = mean + w * f
@@ -172,7 +177,7 @@ def _compact_panels(kernel, mu, var, p: float):
 
 
 def _compact(kernel, args, cov, params):
-    """clamp(X, 0, 1)^p under the box or tent kernel: exact antiderivatives for wide kernels
+    """clamp(X, 0, 1)^p under an antiderivative kernel: exact antiderivatives for wide kernels
     (p h >= 1), panel quadrature for narrow ones, where E[f^2] - E[f]^2 would cancel in float32."""
     p = _check_p(params[0])
     x = args[0]
@@ -191,7 +196,7 @@ def _compact(kernel, args, cov, params):
 
 COSPOW = P.Primitive("cospow", 1, _plain, _deriv, params=("exponent",), bounds=(0.0, 1.0),
                      doc="clamp(x, 0, 1)^p for a constant p >= 1 (specular highlights)")
-register_op(COSPOW, rules={"gaussian": _gaussian, "box": _compact, "tent": _compact})
+register_op(COSPOW, rules=by_form(gaussian=_gaussian, antiderivative=_compact))
 
 
 def cospow(x, p: float) -> Any:

@@ -39,11 +39,10 @@ convolution says, with no hand-tuned frequency clamp.
 
 The ops are added to the smoothing core with :func:`mi_bandlimit.register_op`
 only: this module is the worked example of a user-defined op with its own rule.
-``gaussian`` is the rule above; ``box`` and ``tent`` reuse it with the footprint of
-the same covariance (moment-matched: a box or tent filter of a Gaussian-envelope
-kernel has no closed form, and the two differ only at fourth order in the
-footprint, where the noise has already faded); ``none``, ``dorn`` and ``mc`` come
-with every op.
+One rule serves every kernel (``every_kernel``): the Gaussian formula above with the
+footprint of the kernel's covariance (moment-matched: a box or tent filter of a
+Gaussian-envelope kernel has no closed form, and the two differ only at fourth order in the
+footprint, where the noise has already faded); ``none``, ``dorn`` and ``mc`` come with every op.
 
 Parameters (static, baked into the IR node): ``gabor``:
 ``(K, a, F0, omega0, impulses_per_kernel, period, seed)``; ``vnoise``:
@@ -63,6 +62,7 @@ import drjit as dr
 from .. import ops as o
 from .. import primitives as P
 from ..rules import register_op
+from ..rules.base import every_kernel
 from ._hash import INV_2_24, lowbias32
 
 # --- the paper's bricks noise: K=1, a=0.05, F0=0.05, omega0=0, 64 impulses, period 256 ---
@@ -383,14 +383,12 @@ VNOISE = P.Primitive(
     params=("period", "seed"),
     doc="lattice Gaussian-bump value noise of (u, v), period-1 cells, about [-1, 1]")
 
-# box and tent: the Gaussian closed form of the same covariance (moment-matched, see the docstring)
+# every kernel: the Gaussian closed form at the same covariance (moment-matched, see the docstring)
 _GABOR_RULE, _VNOISE_RULE = _noise_rule(gabor_layout), _noise_rule(vnoise_layout)
-_COMPACT_NOTE = {"box": "the Gaussian formula at the same covariance",
-                 "tent": "the Gaussian formula at the same covariance"}
-register_op(GABOR, rules={"gaussian": _GABOR_RULE, "box": _GABOR_RULE, "tent": _GABOR_RULE},
-            approximate={"gaussian": "variance exact to first order in the footprint", **_COMPACT_NOTE})
-register_op(VNOISE, rules={"gaussian": _VNOISE_RULE, "box": _VNOISE_RULE, "tent": _VNOISE_RULE},
-            approximate=_COMPACT_NOTE)
+_MOMENT_MATCHED = "kernels other than the Gaussian: the Gaussian formula at the same covariance"
+register_op(GABOR, rules=every_kernel(_GABOR_RULE),
+            approximate=f"gaussian: variance exact to first order in the footprint; {_MOMENT_MATCHED}")
+register_op(VNOISE, rules=every_kernel(_VNOISE_RULE), approximate=_MOMENT_MATCHED)
 
 
 # ---- shader-side wrappers --------------------------------------------------------------------------

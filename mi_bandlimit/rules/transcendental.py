@@ -1,0 +1,145 @@
+"""sin, cos, exp, sinh, cosh through the kernel's transforms; tanh and atan (sigmoids).
+
+- sin, cos: E[sin(mu + sW)] = sin(mu) phi(s), phi the kernel's characteristic function;
+  sin^2 = 1/2 - cos(2x)/2.
+- exp, sinh, cosh: E[e^(mu + sW)] = e^mu M(s), M the kernel's moment generating function.
+- atan, tanh, where quadrature fails once sigma exceeds the transition width:
+  f ~ sum a_i erf(k_i x), f^2 ~ L^2 (1 - sum b_i exp(-c_i x^2)), each term smoothed exactly
+  by the kernel (``Kernel.expect_erf`` / ``expect_bump``), plus the kernel quadrature of the
+  small remainder (:func:`sigmoid_mean_square`).
+- tanh under an antiderivative kernel, exactly where its antiderivatives are elementary:
+  int tanh = log cosh (the box's mean), int sech^2 = tanh and int int sech^2 = log cosh (the
+  box's and the tent's E[tanh^2] = 1 - E[sech^2]); the erf-mixture rule where they cancel
+  (half-width below :data:`TANH_EXACT_WIDTH`) or where no antiderivative of that order is known.
+"""
+
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+
+from .. import primitives as P
+from ..kernels import Kernel
+from .base import std, unary, var_from_square
+
+
+def _sin(k, mu, var, params):
+    """sin: sin(mu) phi(s); sin^2 = 1/2 - cos(2 mu) phi(2 s) / 2, cos 2mu = 1 - 2 sin^2 mu."""
+    c, c2 = k.charfn_1_2(std(var))
+    sn = dr.sin(mu)
+    return sn * c, 0.5 - 0.5 * (1.0 - 2.0 * sn * sn) * c2
+
+
+def _cos(k, mu, var, params):
+    """cos: cos(mu) phi(s); cos^2 = 1/2 + cos(2 mu) phi(2 s) / 2, cos 2mu = 2 cos^2 mu - 1."""
+    c, c2 = k.charfn_1_2(std(var))
+    cs = dr.cos(mu)
+    return cs * c, 0.5 + 0.5 * (2.0 * cs * cs - 1.0) * c2
+
+
+def _exp(k, mu, var, params):
+    """exp: e^mu M(s); exp^2: e^(2 mu) M(2 s) (the mean's exponent saturates at 80 like the
+    plain op, the square's at 160: it overflows to inf and the variance saturates)."""
+    s = std(var)
+    m = dr.exp(dr.minimum(mu + dr.log(k.mgf(s)), P.EXP_MAX))
+    sq = dr.exp(dr.minimum(2.0 * mu + dr.log(k.mgf(2.0 * s)), 2.0 * P.EXP_MAX))
+    return m, sq
+
+
+def _sinh(k, mu, var, params):
+    """sinh: M(s) sinh(mu); sinh^2 = (M(2s) cosh(2 mu) - 1) / 2."""
+    s = std(var)
+    x = dr.clip(mu, -P.EXP_MAX / 2, P.EXP_MAX / 2)
+    return k.mgf(s) * dr.sinh(x), 0.5 * (k.mgf(2.0 * s) * dr.cosh(2.0 * x) - 1.0)
+
+
+def _cosh(k, mu, var, params):
+    """cosh: M(s) cosh(mu); cosh^2 = (M(2s) cosh(2 mu) + 1) / 2."""
+    s = std(var)
+    x = dr.clip(mu, -P.EXP_MAX / 2, P.EXP_MAX / 2)
+    return k.mgf(s) * dr.cosh(x), 0.5 * (k.mgf(2.0 * s) * dr.cosh(2.0 * x) + 1.0)
+
+
+SIN, COS, EXP, SINH, COSH = (unary(f) for f in (_sin, _cos, _exp, _sinh, _cosh))
+
+
+# ---- sigmoids: an erf mixture smoothed in closed form plus a quadrature of the remainder ---------
+def sigmoid_mean_square(op: str, limit: float, odd: tuple, even: tuple):
+    """Rule for a sigmoid f (f -> +-limit): f ~ sum a_i erf(k_i x) and
+    f^2 ~ limit^2 (1 - sum b_i exp(-c_i x^2)), both smoothed exactly by the kernel; the kernel
+    quadrature only sees the small, smooth remainders. Plain quadrature of a sigmoid fails once
+    sigma exceeds its transition width (errors 0.1-0.25 at sigma ~ 3-30); the coefficients are
+    least-squares fits of the remainders on [0, 1e4]."""
+    prim = P.get(op)
+    a, kk = odd
+    b, cc = even
+    L2 = limit * limit
+
+    def base(x):
+        return sum(ai * dr.erf(ki * x) for ai, ki in zip(a, kk))
+
+    def base2(x):
+        return L2 * (1.0 - sum(bi * dr.exp(-ci * x * x) for bi, ci in zip(b, cc)))
+
+    def mean_square(k: Kernel, mu, var, params):
+        s = std(var)
+        mean = sum(ai * k.expect_erf(mu, s, ki) for ai, ki in zip(a, kk))
+        square = L2 * (1.0 - sum(bi * k.expect_bump(mu, s, ci) for bi, ci in zip(b, cc)))
+        # remainders f - base, f^2 - base2 by the kernel's quadrature (one pass over the nodes)
+        for w, wt in zip(k.quad_nodes, k.quad_weights):
+            x = mu + s * w
+            fx = prim.plain(x)
+            mean = mean + wt * (fx - base(x))
+            square = square + wt * (fx * fx - base2(x))
+        return mean, square
+    mean_square.__doc__ = f"{op}: erf-mixture sigmoid rule (see sigmoid_mean_square())"
+    return mean_square
+
+
+# tanh: 2 + 2 terms (max error vs convolution 6e-4 / 1.4e-3 over sigma up to 1e3, all kernels);
+# atan: 3 + 3 terms (4e-3 / 2e-2; its 1/x tails are the hard part)
+TANH_FIT = ((0.4498482929177611, 0.54991926943841), (0.6222349098639369, 1.0948729565910693))
+TANH2_FIT = ((0.5879229919148861, 0.40999685193258306), (1.331504909661512, 0.44309967730808286))
+ATAN_FIT = ((0.6073049646921573, 0.6287443073601053, 0.29605666962540167),
+            (1.000935642185334, 0.3634458529593302, 0.09273618454518215))
+ATAN2_FIT = ((0.3823767849084115, 0.3736431790078508, 0.2354866309472398),
+             (0.7395218186078277, 0.10065147081688278, 0.006491083994049928))
+TANH_MEAN_SQUARE = sigmoid_mean_square("tanh", 1.0, TANH_FIT, TANH2_FIT)
+ATAN_MEAN_SQUARE = sigmoid_mean_square("atan", math.pi / 2, ATAN_FIT, ATAN2_FIT)
+
+TANH_EXACT_WIDTH = 0.3     # kernel half-width (x units) from which the antiderivative forms run
+LOG2 = math.log(2.0)
+
+
+def _log_cosh(x):
+    """log cosh x = |x| + log(1 + e^(-2|x|)) - log 2 (no overflow)."""
+    a = dr.abs(x)
+    return a + dr.log(1.0 + dr.exp(-2.0 * a)) - LOG2
+
+
+# n-th antiderivatives known in closed form, n -> F(x)
+_TANH_ANTIDERIVATIVES = {1: _log_cosh}
+_SECH2_ANTIDERIVATIVES = {1: dr.tanh, 2: _log_cosh}
+
+
+def _tanh_antiderivative(k: Kernel, mu, var, params):
+    """tanh under an antiderivative kernel: E tanh from log cosh (order 1), E tanh^2 =
+    1 - E sech^2 from tanh / log cosh (orders 1, 2), where the half-width is at least
+    TANH_EXACT_WIDTH (x units); the erf-mixture rule elsewhere."""
+    s = std(var)
+    fit_m, fit_sq = TANH_MEAN_SQUARE(k, mu, var, params)
+    wide = k.half_width * s >= TANH_EXACT_WIDTH
+    mean, square = fit_m, fit_sq
+    F = _TANH_ANTIDERIVATIVES.get(k.order)
+    if F is not None:
+        mean = dr.select(wide, k.convolve_antiderivative(lambda n, x: F(x), mu, s), fit_m)
+    G = _SECH2_ANTIDERIVATIVES.get(k.order)
+    if G is not None:
+        exact_sq = 1.0 - k.convolve_antiderivative(lambda n, x: G(x), mu, s)
+        square = dr.select(wide, exact_sq, fit_sq)
+    return mean, square
+
+
+TANH = {"gaussian": unary(TANH_MEAN_SQUARE), "antiderivative": unary(_tanh_antiderivative)}
+ATAN = unary(ATAN_MEAN_SQUARE)
