@@ -102,3 +102,16 @@ def expect2(f: Callable[[np.ndarray, np.ndarray], np.ndarray], mu1: float, s1: f
         m += p * np.sum(wt2 * fx)
         sq += p * np.sum(wt2 * fx * fx)
     return float(m), float(sq)
+
+
+def scaled_pdf(kernel: str | Kernel, y: np.ndarray, sigma: float) -> np.ndarray:
+    """Density of ``sigma W`` at ``y`` (float64)."""
+    return kernel_pdf(kernel, np.asarray(y, dtype=np.float64) / sigma) / sigma
+
+
+def density_breaks(kernel: str | Kernel, mu: float, sigma: float) -> list[float]:
+    """Where the density of X = mu + sigma W jumps or has a kink (its finite support ends and
+    the kernel's kinks); empty for the Gaussian."""
+    k = get_kernel(kernel)
+    ends = [] if math.isinf(k.half_width) else list(k.support)
+    return [mu + sigma * t for t in sorted(ends + list(k.kinks))]

@@ -512,6 +512,10 @@ class _Interpreter:
         return dr.sqrt(-2.0 * dr.log(u1)) * dr.cos(2.0 * math.pi * u2)
 
     def mc(self, i, node, prim, args, cov, n):
+        if prim.name in LINEAR and sum(not a.exact for a in args) == 1:
+            # affine in its one varying operand: the moments are exact, and sampling them would
+            # only add noise (and could leave the range of the value it scales, e.g. mod's fract)
+            return kernel_rule(node.op, "gaussian")(KERNELS["gaussian"], args, cov, node.params)
         zs = [[self.normal(i, s, j) for j in range(len(args))] for s in range(n)]
         sds = [std(a.var) for a in args]
         rho = 0.0

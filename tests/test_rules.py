@@ -511,3 +511,32 @@ def test_mc_is_deterministic():
         est[n] = a[0]
     # the sample count is part of the choice: a different count is a different estimate
     assert np.max(np.abs(est[2] - est[8])) > 1e-4
+
+
+# ---- smoothstep: a primitive for constant edges -----------------------------------------------------
+def test_smoothstep_constant_edges_trace_to_one_primitive():
+    prog = mb.trace(lambda x: o.smoothstep(0.3, 0.7, x))
+    ops = [prog.nodes[i].op for i in prog.live if not prog.nodes[i].is_leaf]
+    assert ops == ["smoothstep"]
+    assert prog.nodes[prog.outputs[0]].params == (0.3, 0.7)
+
+
+def test_smoothstep_varying_edges_keep_the_decomposition():
+    prog = mb.trace(lambda x, e: o.smoothstep(e, e + 0.5, x))
+    ops = {prog.nodes[i].op for i in prog.live if not prog.nodes[i].is_leaf}
+    assert "smoothstep" not in ops and {"clamp", "pow"} <= ops
+    x, e = Float(0.1, 0.4, 0.9), Float(0.2, 0.2, 0.2)
+    t = np.clip((np.array(x) - 0.2) / 0.5, 0, 1)
+    np.testing.assert_allclose(np.array(o.smoothstep(e, e + 0.5, x)), t * t * (3 - 2 * t), atol=1e-6)
+
+
+@pytest.mark.parametrize("edges", [(0.7, 0.3), (0.5, 0.5)])
+def test_smoothstep_rejects_edges_out_of_order(edges):
+    with pytest.raises(ValueError, match=r"smoothstep: the edges must satisfy e0 < e1"):
+        mb.trace(lambda x: o.smoothstep(edges[0], edges[1], x))
+
+
+def test_smoothstep_plain_matches_glsl():
+    x = np.linspace(-0.5, 1.5, 41, dtype=np.float32)
+    t = np.clip((x.astype(np.float64) - 0.3) / 0.4, 0, 1)
+    np.testing.assert_allclose(np.array(o.smoothstep(0.3, 0.7, Float(x))), t * t * (3 - 2 * t), atol=1e-6)

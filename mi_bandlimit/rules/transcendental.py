@@ -21,7 +21,7 @@ import drjit as dr
 
 from .. import primitives as P
 from ..kernels import Kernel
-from .base import std, unary, var_from_square
+from .base import std, unary
 
 
 def _sin(k, mu, var, params):
