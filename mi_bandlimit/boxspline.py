@@ -138,18 +138,20 @@ class BoxSpline(Kernel):
                 out.append((w, (float(wt) * half) * dens))
         return out
 
-    def expect_polynomial(self, coeffs, mu, s, lo, hi):
+    def expect_polynomials(self, polys, mu, s, lo, hi) -> list:
         """Exact: Gauss-Legendre in W on each density piece inside [(lo - mu)/s, (hi - mu)/s)."""
         L = hi - lo
         inv = 1.0 / dr.maximum(s, 1e-30)
         m, sp = (mu - lo) / L, s / L
-        out = 0.0
-        for w, wt in self._w_nodes((lo - mu) * inv, (hi - mu) * inv, len(coeffs) - 1):
+        out = [0.0] * len(polys)
+        top = max(len(q) for q in polys) - 1
+        for w, wt in self._w_nodes((lo - mu) * inv, (hi - mu) * inv, top):
             t = m + sp * w
-            q = 0.0
-            for c in reversed(coeffs):
-                q = q * t + c
-            out = out + wt * q
+            for i, coeffs in enumerate(polys):
+                q = 0.0
+                for c in reversed(coeffs):
+                    q = q * t + c
+                out[i] = out[i] + wt * q
         return out
 
     def raw_moments(self, mu, s, order: int) -> list:

@@ -106,27 +106,34 @@ class Kernel:
               else tuple(self.moment(j) for j in range(order + 1)))
         return tuple(b - a for a, b in zip(ga, gb))
 
-    def expect_polynomial(self, coeffs: Sequence[float], mu, s, lo: float, hi: float):
-        """E[q(T) 1{lo <= X < hi}] with T = (X - lo) / (hi - lo) and q(t) = sum_j coeffs[j] t^j."""
+    def expect_polynomials(self, polys: Sequence[Sequence[float]], mu, s, lo: float, hi: float) -> list:
+        """[E[q(T) 1{lo <= X < hi}] for each q], T = (X - lo) / (hi - lo), q(t) = sum_j q[j] t^j
+        (one pass for several polynomials: the kernel's pieces are evaluated once)."""
         raise NotImplementedError
 
-    def _taylor_polynomial(self, coeffs, mu, s, lo, hi):
+    def _taylor_polynomials(self, polys, mu, s, lo, hi) -> list:
         """The same from the partial moments of W: q(m + s' W) = sum_j q^(j)(m) s'^j W^j / j!,
         m = (mu - lo) / L, s' = s / L (stable while s' is small)."""
         L = hi - lo
         m = (mu - lo) / L
         sp = s / L
         inv = 1.0 / dr.maximum(s, 1e-30)     # the bounds in W as every piece rule computes them
-        deg = len(coeffs) - 1
-        pm = self.partial_moments((lo - mu) * inv, (hi - mu) * inv, deg)
-        out, sp_j = 0.0, 1.0
-        for j in range(deg + 1):
-            # q^(j)(m) / j! = sum_k coeffs[k] C(k, j) m^(k-j), by Horner in m
-            cj = 0.0
-            for k in range(deg, j - 1, -1):
-                cj = cj * m + coeffs[k] * math.comb(k, j)
-            out = out + cj * sp_j * pm[j]
-            sp_j = sp_j * sp
+        top = max(len(q) for q in polys) - 1
+        pm = self.partial_moments((lo - mu) * inv, (hi - mu) * inv, top)
+        sp_pow = [1.0]
+        for _ in range(top):
+            sp_pow.append(sp_pow[-1] * sp)
+        out = []
+        for coeffs in polys:
+            deg = len(coeffs) - 1
+            total = 0.0
+            for j in range(deg + 1):
+                # q^(j)(m) / j! = sum_k coeffs[k] C(k, j) m^(k-j), by Horner in m
+                cj = 0.0
+                for k in range(deg, j - 1, -1):
+                    cj = cj * m + coeffs[k] * math.comb(k, j)
+                total = total + cj * sp_pow[j] * pm[j]
+            out.append(total)
         return out
 
     def raw_moments(self, mu, s, order: int) -> list:

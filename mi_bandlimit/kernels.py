@@ -62,7 +62,7 @@ def normal_pdf_cdf(w):
 
 
 FOURIER_TERMS = 8   # exp(-2 pi^2 k^2 s^2) < 3e-9 for k > 8 at s >= 1/8
-_GL12_X, _GL12_W = np.polynomial.legendre.leggauss(12)
+_GL10_X, _GL10_W = np.polynomial.legendre.leggauss(10)
 
 
 class GaussianKernel(Kernel):
@@ -72,7 +72,7 @@ class GaussianKernel(Kernel):
     half_width = math.inf
     support = (-16.0, 16.0)
     kinks = ()
-    QUAD_SWITCH = 0.2       # s / (hi - lo) above which expect_polynomial uses Gauss-Legendre
+    QUAD_SWITCH = 0.2       # s / (hi - lo) above which expect_polynomials uses Gauss-Legendre
 
     def __init__(self, name: str = "gaussian", nodes: int = 8) -> None:
         x, w = np.polynomial.hermite_e.hermegauss(nodes)
@@ -107,23 +107,26 @@ class GaussianKernel(Kernel):
             g.append(-wp * phi + (j - 1) * g[j - 2])
         return tuple(g[:order + 1])
 
-    def expect_polynomial(self, coeffs, mu, s, lo, hi):
+    def expect_polynomials(self, polys, mu, s, lo, hi) -> list:
         """Partial moments while s < 0.2 (hi - lo) (above, the Taylor coefficients cancel); there
-        the density is smooth on [lo, hi]: 12-point Gauss-Legendre of q(t) phi((x - mu)/s) / s
-        (error < 1e-9 from s = 0.2 (hi - lo) on)."""
-        taylor = self._taylor_polynomial(coeffs, mu, s, lo, hi)
+        the density is smooth on [lo, hi]: 10-point Gauss-Legendre of q(t) phi((x - mu)/s) / s
+        (error < 4e-8 from s = 0.2 (hi - lo) on)."""
+        taylor = self._taylor_polynomials(polys, mu, s, lo, hi)
         L = hi - lo
         sl = dr.maximum(s, self.QUAD_SWITCH * L)
-        quad = 0.0
-        for t, w in zip(_GL12_X, _GL12_W):
-            tt = 0.5 + 0.5 * float(t)
-            q = 0.0
-            for c in reversed(coeffs):
-                q = q * tt + c
-            z = (lo + L * tt - mu) / sl
-            quad = quad + (0.5 * float(w) * q) * dr.exp(-0.5 * z * z)
-        quad = quad * (L * INV_SQRT2PI) / sl
-        return dr.select(s < self.QUAD_SWITCH * L, taylor, quad)
+        dens = []
+        for t in _GL10_X:
+            z = (lo + L * (0.5 + 0.5 * float(t)) - mu) / sl
+            dens.append(dr.exp(-0.5 * z * z))
+        small = s < self.QUAD_SWITCH * L
+        out = []
+        for coeffs, tay in zip(polys, taylor):
+            quad = 0.0
+            for t, w, d in zip(_GL10_X, _GL10_W, dens):
+                q = float(np.polynomial.polynomial.polyval(0.5 + 0.5 * float(t), coeffs))
+                quad = quad + (0.5 * float(w) * q) * d
+            out.append(dr.select(small, tay, quad * (L * INV_SQRT2PI) / sl))
+        return out
 
     def raw_moments(self, mu, s, order: int) -> list:
         """m_i = mu m_(i-1) + (i - 1) s^2 m_(i-2)."""

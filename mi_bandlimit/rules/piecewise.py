@@ -7,9 +7,9 @@ sign, abs, clamp (three pieces) and min / max with a constant operand (two piece
 
 smoothstep(lo, hi; x) = S((x - lo) / (hi - lo)) with S(t) = 3 t^2 - 2 t^3 on [0, 1], 0 below
 and 1 above: E = P(X >= hi) + E[S(T) 1{0 <= T < 1}], and E[S^2] the same with S^2 =
-9 t^4 - 12 t^5 + 4 t^6, the middle pieces by ``Kernel.expect_polynomial`` (exact for the
+9 t^4 - 12 t^5 + 4 t^6, the middle pieces by ``Kernel.expect_polynomials`` (exact for the
 compact kernels; for the Gaussian exact partial moments up to degree 6 while
-s < 0.3 (hi - lo), Gauss-Legendre against the smooth density above).
+s < 0.2 (hi - lo), Gauss-Legendre against the smooth density above).
 """
 
 from __future__ import annotations
@@ -89,8 +89,8 @@ def _smoothstep(k: Kernel, mu, var, params):
     s = std(var)
     inv = 1.0 / dr.maximum(s, 1e-30)
     upper = k.partial_moments((hi - mu) * inv, None, 0)[0]
-    mean = upper + k.expect_polynomial(SMOOTHSTEP, mu, s, lo, hi)
-    square = upper + k.expect_polynomial(SMOOTHSTEP_SQUARE, mu, s, lo, hi)
+    middle, middle_sq = k.expect_polynomials((SMOOTHSTEP, SMOOTHSTEP_SQUARE), mu, s, lo, hi)
+    mean, square = upper + middle, upper + middle_sq
     mean = dr.clip(mean, 0.0, 1.0)
     return mean, dr.clip(square - mean * mean, 0.0, 0.25)
 
