@@ -67,8 +67,8 @@ TABLE: dict[str, Mapping] = {
 APPROXIMATE: dict[str, str] = {
     "tan": "quadrature", "asin": "quadrature", "acos": "quadrature",
     "atan": "erf-mixture fit + quadrature of the remainder (4e-3 mean, 2e-2 square)",
-    "tanh": "gaussian / tent mean: erf-mixture fit + quadrature of the remainder (6e-4 mean, "
-            "1.4e-3 square); box and tent: exact where the half-width is >= 0.3",
+    "tanh": "gaussian: erf-mixture fit + quadrature of the remainder (6e-4 mean, 1.4e-3 "
+            "square); box and tent: exact where the half-width is >= 0.3, the fit below",
     "log": "quadrature", "sqrt": "quadrature",
     "atan2": "one constant operand: the atan rule (+ E|atan|, C^2 remainder by quadrature); two: quadrature 3x3",
     "div": "quadrature of 1/b, delta-method covariance",

@@ -7,10 +7,10 @@
   f ~ sum a_i erf(k_i x), f^2 ~ L^2 (1 - sum b_i exp(-c_i x^2)), each term smoothed exactly
   by the kernel (``Kernel.expect_erf`` / ``expect_bump``), plus the kernel quadrature of the
   small remainder (:func:`sigmoid_mean_square`).
-- tanh under an antiderivative kernel, exactly where its antiderivatives are elementary:
-  int tanh = log cosh (the box's mean), int sech^2 = tanh and int int sech^2 = log cosh (the
-  box's and the tent's E[tanh^2] = 1 - E[sech^2]); the erf-mixture rule where they cancel
-  (half-width below :data:`TANH_EXACT_WIDTH`) or where no antiderivative of that order is known.
+- tanh under an antiderivative kernel of order 1 or 2 (box, tent), exactly: int tanh = log cosh
+  (the box's mean), int log cosh = sign(x) (x^2/2 - |x| ln 2 + Li2(-e^(-2|x|))/2 + pi^2/24) (the
+  tent's), int sech^2 = tanh and int int sech^2 = log cosh (E[tanh^2] = 1 - E[sech^2]); the
+  erf-mixture rule where the differences cancel (half-width below :data:`TANH_EXACT_WIDTH`).
 """
 
 from __future__ import annotations
@@ -118,22 +118,51 @@ def _log_cosh(x):
     return a + dr.log(1.0 + dr.exp(-2.0 * a)) - LOG2
 
 
-# n-th antiderivatives known in closed form, n -> F(x)
-_TANH_ANTIDERIVATIVES = {1: _log_cosh}
+def _li2_neg(u):
+    """Li2(-u) for 0 <= u <= 1: Landen's Li2(-u) = -Li2(z) - ln(1+u)^2 / 2, z = u / (1 + u), and
+    Li2(z) = sum_n B_n w^(n+1) / (n+1)! with w = -ln(1 - z) = ln(1 + u) <= ln 2 (error < 1e-10)."""
+    w = dr.log(1.0 + u)
+    w2 = w * w
+    li = w * (1.0 + w * (-0.25 + w * (1.0 / 36.0 + w2 * (-1.0 / 3600.0 + w2 * (
+        1.0 / 211680.0 - w2 / 10886400.0)))))
+    return -li - 0.5 * w2
+
+
+def _tanh_second_antiderivative(x, sigma):
+    """F2(x) - sigma x^2 / 2 for F2(x) = int_0^x log cosh = sign(x) G(|x|),
+    G(a) = a^2/2 - a ln 2 + Li2(-e^(-2a)) / 2 + pi^2 / 24. Subtracting the quadratic of the side
+    sigma = sign(mu) (whose smoothing is the constant sigma) keeps the values O(|x|), so the
+    second differences keep their digits."""
+    a = dr.abs(x)
+    sg = dr.select(x < 0.0, -1.0, 1.0)
+    rest = -a * LOG2 + 0.5 * _li2_neg(dr.exp(-2.0 * a)) + math.pi ** 2 / 24.0
+    return 0.5 * x * x * (sg - sigma) + sg * rest
+
+
+def _tanh_mean_exact(k: Kernel, mu, s):
+    """E tanh X from its n-th antiderivative: log cosh (n = 1); n = 2 as above."""
+    if k.order == 1:
+        return k.convolve_antiderivative(lambda n, x: _log_cosh(x), mu, s)
+    side = dr.select(mu < 0.0, -1.0, 1.0)
+    return side + k.convolve_antiderivative(lambda n, x: _tanh_second_antiderivative(x, side), mu, s)
+
+
+# orders with closed-form antiderivatives: tanh (mean), sech^2 = 1 - tanh^2 (n -> F(x))
+_TANH_ORDERS = (1, 2)
 _SECH2_ANTIDERIVATIVES = {1: dr.tanh, 2: _log_cosh}
 
 
 def _tanh_antiderivative(k: Kernel, mu, var, params):
-    """tanh under an antiderivative kernel: E tanh from log cosh (order 1), E tanh^2 =
-    1 - E sech^2 from tanh / log cosh (orders 1, 2), where the half-width is at least
-    TANH_EXACT_WIDTH (x units); the erf-mixture rule elsewhere."""
+    """tanh under an antiderivative kernel of order 1 or 2: E tanh from log cosh (order 1) or
+    its antiderivative (dilogarithm, order 2), E tanh^2 = 1 - E sech^2 from tanh / log cosh,
+    where the half-width is at least TANH_EXACT_WIDTH (x units); the erf-mixture rule elsewhere
+    (and for higher orders)."""
     s = std(var)
     fit_m, fit_sq = TANH_MEAN_SQUARE(k, mu, var, params)
     wide = k.half_width * s >= TANH_EXACT_WIDTH
     mean, square = fit_m, fit_sq
-    F = _TANH_ANTIDERIVATIVES.get(k.order)
-    if F is not None:
-        mean = dr.select(wide, k.convolve_antiderivative(lambda n, x: F(x), mu, s), fit_m)
+    if k.order in _TANH_ORDERS:
+        mean = dr.select(wide, _tanh_mean_exact(k, mu, s), fit_m)
     G = _SECH2_ANTIDERIVATIVES.get(k.order)
     if G is not None:
         exact_sq = 1.0 - k.convolve_antiderivative(lambda n, x: G(x), mu, s)
