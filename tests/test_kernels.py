@@ -163,3 +163,20 @@ def test_new_kernel_binary_against_convolution(case, trapezoid):
 def test_every_core_op_has_a_rule_for_the_new_kernel(trapezoid):
     missing = [op for op in sorted(P.PRIMITIVES) if kernel_rule(op, "trapezoid") is None]
     assert missing == []
+
+
+def test_a_kernel_of_another_form_lacks_only_the_per_form_rules():
+    """Entries written per kernel form (by_form) serve no kernel of an unknown form; every
+    kernel-generic entry does. The by_form ops are the explicit list of form-specific rules."""
+    from mi_bandlimit.kernels import GaussianKernel
+
+    class OtherForm(GaussianKernel):
+        exact_form = "other"
+
+    register_kernel(OtherForm("other-form"))
+    try:
+        lacking = sorted(op for op in P.PRIMITIVES if kernel_rule(op, "other-form") is None)
+        assert lacking == sorted(op for op in ("floor", "tanh", "cospow") if op in P.PRIMITIVES)
+        assert kernel_rule("sin", "other-form") is kernel_rule("sin", "gaussian")
+    finally:
+        KERNELS.pop("other-form", None)

@@ -42,7 +42,7 @@ TABLE: dict[str, Mapping] = {
     "tan": every_kernel(quadrature("tan")),
     "asin": every_kernel(quadrature("asin")),
     "acos": every_kernel(quadrature("acos")),
-    "atan": every_kernel(T.ATAN),
+    "atan": by_form(**T.ATAN),
     "atan2": every_kernel(B.ATAN2),
     "sinh": every_kernel(T.SINH),
     "cosh": every_kernel(T.COSH),
@@ -66,7 +66,8 @@ TABLE: dict[str, Mapping] = {
 # Rules marked approximate (not exact convolutions); the tests use looser tolerances for them.
 APPROXIMATE: dict[str, str] = {
     "tan": "quadrature", "asin": "quadrature", "acos": "quadrature",
-    "atan": "erf-mixture fit + quadrature of the remainder (4e-3 mean, 2e-2 square)",
+    "atan": "erf-mixture fit + quadrature of the remainder (4e-3 mean, 2e-2 square); box and "
+            "tent: the mean exact where the half-width is >= 0.3",
     "tanh": "gaussian: erf-mixture fit + quadrature of the remainder (6e-4 mean, 1.4e-3 "
             "square); box and tent: exact where the half-width is >= 0.3, the fit below",
     "log": "quadrature", "sqrt": "quadrature",

@@ -11,6 +11,8 @@
   (the box's mean), int log cosh = sign(x) (x^2/2 - |x| ln 2 + Li2(-e^(-2|x|))/2 + pi^2/24) (the
   tent's), int sech^2 = tanh and int int sech^2 = log cosh (E[tanh^2] = 1 - E[sech^2]); the
   erf-mixture rule where the differences cancel (half-width below :data:`TANH_EXACT_WIDTH`).
+  atan's mean the same way (int atan = x atan x - ln(1 + x^2)/2, and its antiderivative);
+  atan^2 has no elementary antiderivative and keeps the erf-mixture rule.
 """
 
 from __future__ import annotations
@@ -170,5 +172,34 @@ def _tanh_antiderivative(k: Kernel, mu, var, params):
     return mean, square
 
 
+def _atan_antiderivative(n: int, x, side):
+    """n-th antiderivative of atan, less the quadratic side (pi/4) x^2 for n = 2 (side = sign mu;
+    its smoothing is the constant side pi/2): F1 = x atan x - ln(1 + x^2)/2,
+    F2 = (x^2 - 1) atan(x)/2 + x/2 - x ln(1 + x^2)/2, with atan x - sign(x) pi/2 = -atan(1/x)
+    so that nothing of size x^2 cancels."""
+    l1 = dr.log(1.0 + x * x)
+    at = dr.atan(x)
+    if n == 1:
+        return x * at - 0.5 * l1
+    sg = dr.select(x < 0.0, -1.0, 1.0)
+    off = -dr.atan(1.0 / x) + (sg - side) * (0.5 * math.pi)      # atan x - side pi/2
+    return 0.5 * x * x * off - 0.5 * at + 0.5 * x - 0.5 * x * l1
+
+
+def _atan_antiderivative_rule(k: Kernel, mu, var, params):
+    """atan under an antiderivative kernel of order 1 or 2: the mean exact from the
+    antiderivatives where the half-width is at least TANH_EXACT_WIDTH; E atan^2 (whose
+    antiderivative is not elementary) and narrower kernels by the erf-mixture rule."""
+    fit_m, fit_sq = ATAN_MEAN_SQUARE(k, mu, var, params)
+    if k.order not in (1, 2):
+        return fit_m, fit_sq
+    s = std(var)
+    side = dr.select(mu < 0.0, -1.0, 1.0)
+    exact = k.convolve_antiderivative(lambda n, x: _atan_antiderivative(n, x, side), mu, s)
+    if k.order == 2:
+        exact = exact + side * (0.5 * math.pi)
+    return dr.select(k.half_width * s >= TANH_EXACT_WIDTH, exact, fit_m), fit_sq
+
+
 TANH = {"gaussian": unary(TANH_MEAN_SQUARE), "antiderivative": unary(_tanh_antiderivative)}
-ATAN = unary(ATAN_MEAN_SQUARE)
+ATAN = {"gaussian": unary(ATAN_MEAN_SQUARE), "antiderivative": unary(_atan_antiderivative_rule)}
