@@ -176,7 +176,7 @@ def test_a_kernel_of_another_form_lacks_only_the_per_form_rules():
     register_kernel(OtherForm("other-form"))
     try:
         lacking = sorted(op for op in P.PRIMITIVES if kernel_rule(op, "other-form") is None)
-        assert lacking == sorted(op for op in ("floor", "tanh", "cospow") if op in P.PRIMITIVES)
+        assert lacking == sorted(op for op in ("atan", "floor", "tanh", "cospow") if op in P.PRIMITIVES)
         assert kernel_rule("sin", "other-form") is kernel_rule("sin", "gaussian")
     finally:
         KERNELS.pop("other-form", None)
