@@ -185,13 +185,13 @@ def register_kernel(kernel: Kernel) -> Kernel:
 
 
 def get_kernel(kernel: str | Kernel) -> Kernel:
-    """The kernel object for a name (or the kernel itself)."""
+    """The kernel object for a name (or the kernel itself); a ValueError naming the known ones."""
     if isinstance(kernel, Kernel):
         return kernel
     try:
         return KERNELS[kernel]
     except KeyError:
-        raise KeyError(f"unknown kernel {kernel!r}; known: {', '.join(KERNELS)}") from None
+        raise ValueError(f"unknown kernel {kernel!r}; allowed: {', '.join(KERNELS)}") from None
 
 
 __all__ = ["Kernel", "Periodic", "GaussianKernel", "BoxSpline", "BSpline", "GAUSSIAN", "BOX", "TENT",

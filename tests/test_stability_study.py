@@ -75,8 +75,8 @@ def test_compact_kernels_give_their_own_cdf(kernel):
     """step convolved with box / tent: the kernel's CDF at mu / sigma (unit variance)."""
     def cdf(w):
         if kernel == "box":
-            return float(np.clip((w + SR.SQRT3) / (2 * SR.SQRT3), 0, 1))
-        h = SR.SQRT6
+            return float(np.clip((w + math.sqrt(3.0)) / (2 * math.sqrt(3.0)), 0, 1))
+        h = math.sqrt(6.0)
         w = float(np.clip(w, -h, h))
         return 0.5 + w / h - math.copysign(w * w, w) / (2 * h * h)
     for s in (0.001, 0.1, 1.0, 100.0):

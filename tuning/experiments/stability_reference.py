@@ -27,9 +27,11 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from mi_bandlimit.kernels import get_kernel
+from mi_bandlimit.oracle import density_breaks, scaled_pdf
+
 GAUSS_REACH = 16.0        # the Gaussian is integrated over mu +- 16 sigma
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(16)
-SQRT3, SQRT6 = math.sqrt(3.0), math.sqrt(6.0)
 
 # ---------------------------------------------------------------------------------------
 # the programs
@@ -160,29 +162,14 @@ def programs() -> dict[str, StudyProgram]:
 # ---------------------------------------------------------------------------------------
 # float64 reference convolution
 # ---------------------------------------------------------------------------------------
-def kernel_pdf(kernel: str, y: np.ndarray, sigma: float) -> np.ndarray:
-    """Density of ``sigma W`` at ``y``: W ~ N(0, 1), U[-sqrt3, sqrt3] or the tent of
-    half-width sqrt6 (all of variance 1)."""
-    if kernel == "gaussian":
-        return np.exp(-0.5 * (y / sigma) ** 2) / (sigma * math.sqrt(2.0 * math.pi))
-    if kernel == "box":
-        return np.where(np.abs(y) <= SQRT3 * sigma, 1.0 / (2.0 * SQRT3 * sigma), 0.0)
-    if kernel == "tent":
-        h = SQRT6 * sigma
-        return np.maximum(1.0 - np.abs(y) / h, 0.0) / h
-    raise ValueError(f"unknown kernel {kernel!r}; allowed: gaussian, box, tent")
+kernel_pdf = scaled_pdf          # density of sigma W at y (float64), from the one oracle
+_kinks = density_breaks          # where that density jumps or has a kink
 
 
 def _reach(kernel: str) -> float:
-    return {"gaussian": GAUSS_REACH, "box": SQRT3, "tent": SQRT6}[kernel]
-
-
-def _kinks(kernel: str, mu: float, sigma: float) -> list[float]:
-    """Where the kernel density itself has a kink or a jump."""
-    if kernel == "gaussian":
-        return []
-    h = _reach(kernel) * sigma
-    return [mu - h, mu + h] + ([mu] if kernel == "tent" else [])
+    """How far (in sigma) the kernel reaches: its support, or GAUSS_REACH for the Gaussian."""
+    k = get_kernel(kernel)
+    return GAUSS_REACH if math.isinf(k.half_width) else k.support[1]
 
 
 def _gl(edges: np.ndarray, max_len: float) -> tuple[np.ndarray, np.ndarray]:
