@@ -36,12 +36,19 @@ _llvm.check_loaded()
 from . import ops, primitives  # noqa: E402
 from .ir import Program, TraceError, trace  # noqa: E402
 from .smooth import Choice, SmoothedProgram, smooth  # noqa: E402
-from .rules import RULES, RHOS, MC_SAMPLES, choices_for, missing_rules, register_op  # noqa: E402
+from .families import RHOS, MC_SAMPLES, choices_for, missing_rules, register_op, rule_names  # noqa: E402
 
 __all__ = ["ops", "primitives", "trace", "Program", "TraceError", "smooth", "SmoothedProgram",
            "Choice", "RULES", "RHOS", "MC_SAMPLES", "choices_for", "missing_rules", "register_op"]
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    # the rule names are read from the family registry when asked for (a kernel added later counts)
+    if name == "RULES":
+        return rule_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _register_plugins() -> None:

@@ -21,6 +21,7 @@ varying input are *exact*: the smoother gives them no variance code.
 
 from __future__ import annotations
 
+import hashlib
 import inspect
 import math
 from dataclasses import dataclass
@@ -171,9 +172,6 @@ REWRITES: list[Callable[..., int | None]] = [
 ]
 
 
-_ACTIVE: list[Builder] = []
-
-
 class Tracer:
     """A traced scalar: a node of the program being built. Supports Python operators."""
 
@@ -314,6 +312,37 @@ class Program:
             out.append(NodeChoices(f"n{i}", n.op, rules, rhos))
         return out
 
+    def fingerprint(self) -> str:
+        """A stable hash of the program's structure (16 hex digits).
+
+        Covers every live node's index, op, operands, params, leaf name and constant,
+        the inputs, the uniforms' names and the outputs: what a choice file's node ids
+        refer to. Independent of Python object identity and of uniform values.
+        """
+        rows = [(i, n.op, n.args, tuple(repr(p) for p in n.params), n.name,
+                 None if n.value is None else repr(n.value)) for i, n in
+                ((i, self.nodes[i]) for i in self.live)]
+        text = repr((rows, tuple(self.inputs), tuple(self.params), tuple(sorted(self.uniforms)),
+                     tuple(self.outputs)))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def plain_values(self, inputs: Sequence, uniforms: dict | None = None) -> dict[int, Any]:
+        """Every live node's plain (aliased) value, by node index."""
+        uniforms = {**self.uniforms, **(uniforms or {})}
+        idx = {name: i for i, name in enumerate(self.inputs)}
+        vals: dict[int, Any] = {}
+        for i in self.live:
+            n = self.nodes[i]
+            if n.op == "input":
+                vals[i] = inputs[idx[n.name]]
+            elif n.op == "uniform":
+                vals[i] = uniforms[n.name]
+            elif n.op == "const":
+                vals[i] = n.value
+            else:
+                vals[i] = P.get(n.op).plain(*[vals[a] for a in n.args], *n.params)
+        return vals
+
     def __len__(self) -> int:
         return len(self.live)
 
@@ -405,11 +434,7 @@ def trace(fn: Callable, shapes: dict[str, int] | None = None, name: str | None =
                 args.append(d)
     if shapes:
         raise TraceError(f"shapes names unknown inputs {sorted(shapes)}; inputs are {inputs}")
-    _ACTIVE.append(builder)
-    try:
-        out = fn(*args)
-    finally:
-        _ACTIVE.pop()
+    out = fn(*args)
     outputs = _flatten_output(out, builder)
     return Program(name or getattr(fn, "__name__", "shader"), builder.nodes, inputs, params,
                    uniforms, outputs)

@@ -23,7 +23,7 @@ import sys
 from typing import Any
 
 from . import primitives as P
-from .ir import _ACTIVE, TraceError, Tracer
+from .ir import TraceError, Tracer
 
 pi = P.PI
 

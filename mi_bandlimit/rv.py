@@ -21,3 +21,14 @@ class RV:
     @property
     def exact(self) -> bool:
         return isinstance(self.var, (int, float)) and self.var == 0.0
+
+
+def is_zero(x: Any) -> bool:
+    """Whether ``x`` is the Python number 0 (an exact zero: no code to emit)."""
+    return isinstance(x, (int, float)) and x == 0.0
+
+
+def std(var: Any) -> Any:
+    """Standard deviation sqrt(max(var, 0)) of a Dr.Jit variance."""
+    import drjit as dr
+    return dr.sqrt(dr.maximum(var, 0.0))

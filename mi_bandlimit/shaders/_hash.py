@@ -1,38 +1,15 @@
-"""Integer hashing shared by the noise ops, in Dr.Jit and in numpy (for tests and constants).
+"""Lattice-cell hashing of the noise ops in numpy (for tests and constants).
 
-``lowbias32`` (C. Wellons, "Hash Prospector", 2018): a 32-bit integer hash with
-low bias, five operations per round. The noise ops seed one hash per lattice
-cell and draw each impulse's random numbers by re-hashing the running state.
+The hash itself, ``lowbias32``, lives in :mod:`mi_bandlimit.hashing`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-M1 = 0x7FEB352D
-M2 = 0x846CA68B
-INV_2_24 = 1.0 / 16777216.0
+from ..hashing import INV_2_24, M1, M2, lowbias32, lowbias32_np
 
-
-def lowbias32(x):
-    """lowbias32 on a Dr.Jit UInt32 array: x ^= x>>16; x *= M1; x ^= x>>15; x *= M2; x ^= x>>16."""
-    x = x ^ (x >> 16)
-    x = x * M1
-    x = x ^ (x >> 15)
-    x = x * M2
-    return x ^ (x >> 16)
-
-
-def lowbias32_np(x: np.ndarray) -> np.ndarray:
-    """numpy version of :func:`lowbias32` on uint32 arrays (wrapping arithmetic)."""
-    x = np.asarray(x, dtype=np.uint32)
-    with np.errstate(over="ignore"):
-        x = x ^ (x >> np.uint32(16))
-        x = (x * np.uint32(M1)).astype(np.uint32)
-        x = x ^ (x >> np.uint32(15))
-        x = (x * np.uint32(M2)).astype(np.uint32)
-        x = x ^ (x >> np.uint32(16))
-    return x.astype(np.uint32)
+__all__ = ["INV_2_24", "M1", "M2", "lowbias32", "lowbias32_np", "cell_seed_np", "unit_np"]
 
 
 def cell_seed_np(ix: np.ndarray, iy: np.ndarray, period: int, salt: int) -> np.ndarray:

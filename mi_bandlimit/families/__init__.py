@@ -1,0 +1,95 @@
+"""Rule families: how a node (or a sub-DAG) is smoothed; the one registry of rule names.
+
+=========== =================================================================
+none        the plain op at the mean; variance passed on by Dorn's rule
+dorn        Dorn et al. 2015, improved variant: Gaussian-smoothed mean,
+            standard deviations propagated (:data:`DORN_STD`)
+<kernel>    one per kernel of :data:`mi_bandlimit.kernels.KERNELS` (gaussian,
+            box, tent): mean f-hat, variance (f^2)-hat - f-hat^2
+mc          N Gaussian samples of the operands (N in :data:`MC_SAMPLES`)
+=========== =================================================================
+
+The interface (node rules and sub-DAG region rules) is documented in
+:mod:`.base`. ``RULES`` (the tuner's rules, in order) is derived from the
+registry when read, so a kernel added to KERNELS later is listed too.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from .. import primitives as P
+from .base import (Context, Family, Region, Site, families, family, register_family, rule_names,
+                   unregister_family)
+from .dorn import DORN_STD, DornFamily, dorn_std
+from .kernel import KernelFamily
+from .mc import MC_SAMPLES, MonteCarloFamily
+from .none import NoneFamily
+
+RHOS = ("zero", "affine", "sampled")
+
+for _f in (NoneFamily(), DornFamily(), MonteCarloFamily()):
+    register_family(_f)
+
+
+def has_rule(op: str, rule: str) -> bool:
+    """Whether ``op`` can be smoothed with ``rule``."""
+    return family(rule).has_rule(op)
+
+
+def choices_for(op: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(rules, rho rules) that a node of ``op`` may take in the tuner's genome."""
+    prim = P.get(op)
+    rules = tuple(r for r in rule_names() if family(r).has_rule(op))
+    rhos = RHOS if prim.correlated else ("zero",)
+    return rules, rhos
+
+
+def missing_rules() -> list[tuple[str, str]]:
+    """Every (op, rule) pair that has no rule: smoothing such a node raises at smooth() time."""
+    return [(op, r) for op in sorted(P.PRIMITIVES) for r in rule_names(tunable_only=False)
+            if not has_rule(op, r)]
+
+
+def kernel_names() -> tuple[str, ...]:
+    """Names of the kernel families (the kernels of :data:`mi_bandlimit.kernels.KERNELS`)."""
+    return tuple(f.name for f in families() if isinstance(f, KernelFamily))
+
+
+def register_op(prim: P.Primitive, rules: dict[str, Callable],
+                approximate: dict[str, str] | str | None = None) -> P.Primitive:
+    """Declare a new primitive with its kernel rules, without touching the core.
+
+    ``rules`` maps kernel names ('gaussian', 'box', 'tent', ...) to functions
+    ``(kernel, args: list[RV], cov, params) -> (mean, var)``; 'none', 'dorn'
+    (when a 'gaussian' rule is given) and 'mc' come for free. ``approximate``
+    says which rules are not exact convolutions (a note, recorded in
+    :data:`mi_bandlimit.rules.APPROXIMATE` under the op's name).
+    """
+    from ..rules import APPROXIMATE, TABLE
+    unknown = set(rules) - set(kernel_names())
+    if unknown:
+        raise ValueError(f"register_op({prim.name!r}): unknown kernel(s) {sorted(unknown)}; "
+                         f"allowed: {', '.join(kernel_names())}")
+    if prim.name in P.PRIMITIVES and P.PRIMITIVES[prim.name] is not prim:
+        if TABLE.get(prim.name) == dict(rules):
+            return P.PRIMITIVES[prim.name]
+    P.PRIMITIVES[prim.name] = prim
+    TABLE[prim.name] = dict(rules)
+    if approximate:
+        APPROXIMATE[prim.name] = (approximate if isinstance(approximate, str)
+                                  else "; ".join(f"{k}: {v}" for k, v in approximate.items()))
+    return prim
+
+
+def __getattr__(name: str):
+    if name == "RULES":
+        return rule_names()
+    if name == "KERNEL_RULES":
+        return kernel_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = ["Family", "Region", "Site", "Context", "register_family", "unregister_family", "family", "families",
+           "rule_names", "kernel_names", "RULES", "KERNEL_RULES", "RHOS", "MC_SAMPLES",
+           "DORN_STD", "dorn_std", "has_rule", "choices_for", "missing_rules", "register_op"]

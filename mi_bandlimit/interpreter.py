@@ -1,0 +1,230 @@
+"""The interpreter: one evaluation of a smoothed program as Dr.Jit operations.
+
+It walks the plan's nodes (:mod:`mi_bandlimit.passes`) in topological order
+and emits Dr.Jit operations for each: the whole smoothed shader becomes one
+Dr.Jit computation (one kernel inside a texture), never a per-pixel Python
+loop. Per node it asks the chosen rule family (:mod:`mi_bandlimit.families`)
+for (mean, var); around the rule it
+
+* returns the plain op exactly where every operand's variance is 0,
+* limits sigma to half the distance to a singularity (Yang & Barnes 2018,
+  sec. 4.4),
+* gives the rule the operands' covariance from the node's rho rule
+  (:mod:`mi_bandlimit.correlation`),
+* clamps the mean into the op's range, saturates |mean| <= BIG and
+  var <= BIG^2, and replaces a NaN by the plain value, so no rule returns a
+  non-finite number for finite input.
+
+Inputs with sigma 0 carry no variance and generate no variance code.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+import drjit as dr
+
+from . import primitives as P
+from .correlation import covariance
+from .families import Site, family
+from .hashing import lowbias32
+from .inputs import float_type
+from .rv import RV, is_zero
+
+BIG = 1e9
+
+# Ops whose rules are exact at sigma 0 and NaN-free for operands within +-BIG under a
+# family with ``exact_linear``: the engine skips their NaN and sigma-0 guards.
+LINEAR = frozenset({"neg", "add", "sub", "mul"})
+
+
+class Interpreter:
+    """One evaluation of a SmoothedProgram; the :class:`mi_bandlimit.families.Context` of its rules."""
+
+    def __init__(self, sp: Any, means: Sequence, factor: Sequence | None, uniforms: dict | None) -> None:
+        self.sp = sp
+        self.prog = sp.program
+        self.plan = sp.plan
+        n = len(self.prog.inputs)
+        if len(means) != n:
+            raise TypeError(f"shader {self.prog.name!r} needs {n} input means "
+                            f"({', '.join(self.prog.inputs)}), got {len(means)}")
+        factor = list(factor) if factor is not None else [None] * n
+        if len(factor) != n:
+            raise ValueError(f"factor needs one row per input ({n}), got {len(factor)}")
+        self.means = list(means)
+        self.factor = factor
+        self.k = max((len(r) for r in factor if r is not None), default=0)
+        self.Float = float_type(self.means, factor)
+        unknown = set(uniforms or {}) - set(self.prog.uniforms)
+        if unknown:
+            raise ValueError(f"unknown uniform(s) {sorted(unknown)} for shader {self.prog.name!r}; "
+                             f"it has: {', '.join(self.prog.uniforms) or 'none'}")
+        self.uniforms = {**self.prog.uniforms, **(uniforms or {})}
+        self.rv: dict[int, RV] = {}
+        self.grads: dict[int, list | None] = {}
+        self._plain: dict[int, Any] = {}
+        self._seed = None
+        self._input_index = {name: k for k, name in enumerate(self.prog.inputs)}
+
+    # ---- the Context of the rules -------------------------------------------------------------
+    def row(self, name: str):
+        """The factor row (F^T e_input) of program input ``name``; None for an exact input."""
+        return self.factor[self._input_index[name]]
+
+    def rho_value(self, i: int) -> float:
+        """The calibrated rho of a ``sampled`` node."""
+        if i not in self.sp.rho_values:
+            raise RuntimeError(f"node n{i} uses rho='sampled' but the program is not "
+                               "calibrated: call calibrate(...) or give rho_value in the choice file")
+        return self.sp.rho_values[i]
+
+    def plain(self, i: int) -> Any:
+        """The plain value of node ``i`` at the inputs' means."""
+        if i not in self._plain:
+            n = self.prog.nodes[i]
+            if n.is_leaf:
+                self._plain[i] = self.leaf(n).mean
+            else:
+                self._plain[i] = P.get(n.op).plain(*[self.plain(a) for a in n.args], *n.params)
+        return self._plain[i]
+
+    def grad(self, i: int):
+        """Affine gradient g = F^T grad of node ``i``, propagated from the op partials (lazily)."""
+        if i in self.grads:
+            return self.grads[i]
+        node = self.prog.nodes[i]
+        if node.op == "input":
+            g = self.row(node.name)
+        elif node.is_leaf or not node.deps:
+            g = None
+        else:
+            args = [self.rv.get(a) or RV(self.plain(a), 0.0) for a in node.args]
+            parts = P.get(node.op).deriv([a.mean for a in args], [a.var for a in args], node.params)
+            g = None
+            for a, d in zip(node.args, parts):
+                ga = self.grad(a)
+                if ga is None or is_zero(d):
+                    continue
+                contrib = [d * x for x in ga]
+                g = contrib if g is None else [x + y for x, y in zip(g, contrib)]
+        self.grads[i] = g
+        return g
+
+    def seed(self):
+        """Per-lane Monte Carlo seed: a hash of the input means' bits."""
+        if self._seed is None:
+            UInt32 = dr.uint32_array_t(self.Float)
+            s = UInt32(0x9E3779B9)
+            for m in self.means:
+                if dr.is_array_v(m):
+                    s = lowbias32(s ^ dr.reinterpret_array(UInt32, self.Float(m)))
+            self._seed = s
+        return self._seed
+
+    def normal(self, i: int, sample: int, operand: int):
+        """A standard normal per lane (Box-Muller on two hashes), fixed by (node, sample, operand)."""
+        UInt32 = dr.uint32_array_t(self.Float)
+        base = self.seed() ^ UInt32((i * 7919 + sample * 104729 + operand * 15485863) & 0xFFFFFFFF)
+        h1 = lowbias32(base)
+        h2 = lowbias32(h1 ^ 0x68E31DA4)
+        u1 = (self.Float(h1 >> 8) + 0.5) * (1.0 / 16777216.0)
+        u2 = self.Float(h2 >> 8) * (1.0 / 16777216.0)
+        return dr.sqrt(-2.0 * dr.log(u1)) * dr.cos(2.0 * math.pi * u2)
+
+    # ---- nodes --------------------------------------------------------------------------------
+    def leaf(self, node) -> RV:
+        if node.op == "input":
+            row = self.row(node.name)
+            var = 0.0 if row is None else sum(x * x for x in row)
+            return RV(self.means[self._input_index[node.name]], var)
+        if node.op == "uniform":
+            return RV(self.uniforms[node.name], 0.0)
+        return RV(node.value, 0.0)
+
+    def node(self, i: int) -> RV:
+        node = self.prog.nodes[i]
+        if node.is_leaf:
+            return self.leaf(node)
+        if i in self.plan.regions:
+            return self.region(i)
+        prim = P.get(node.op)
+        args = [self.rv[a] for a in node.args]
+        plain = prim.plain(*[a.mean for a in args], *node.params)
+        if all(a.exact for a in args):
+            return RV(plain, 0.0)
+        choice = self.sp.choices[i]
+        fam = family(choice.rule)
+        if prim.singular is not None and fam.reach is not None:
+            args = self.limit_sigma(prim, node, args, fam.reach)
+        cov, rho = covariance(self, i, choice, args[0], args[1]) if prim.correlated else (0.0, None)
+        mean, var = fam.node(Site(i, node, prim, args, cov, rho, plain, choice, self))
+        return self.finish(prim, args, plain, mean, var, fam)
+
+    def region(self, i: int) -> RV:
+        region = self.plan.regions[i]
+        operands = [self.rv[b] for b in region.boundary]
+        prim = P.get(self.prog.nodes[i].op)
+        plain = self.region_plain(region)
+        if all(a.exact for a in operands):
+            return RV(plain, 0.0)
+        fam = family(region.family)
+        mean, var = fam.region(self, region, operands, self.sp.choices.get(i))
+        return self.finish(prim, operands, plain, mean, var, fam)
+
+    def region_plain(self, region) -> Any:
+        """The plain value of a region's root at its operands' means."""
+        vals = {b: self.rv[b].mean for b in region.boundary}
+        for j in sorted(region.members):
+            n = self.prog.nodes[j]
+            args = [vals[a] if a in vals else self.rv.get(a, RV(self.plain(a))).mean for a in n.args]
+            vals[j] = self.leaf(n).mean if n.is_leaf else P.get(n.op).plain(*args, *n.params)
+        return vals[region.root]
+
+    @staticmethod
+    def limit_sigma(prim, node, args: list[RV], reach: float) -> list[RV]:
+        """Sec. 4.4: sigma of the singular operand <= half its distance to the singularity."""
+        j = prim.singular_arg
+        a = args[j]
+        if a.exact:
+            return args
+        d = prim.singular(a.mean, *node.params)
+        smax = 0.5 * d * (math.sqrt(3.0) / reach)
+        args = list(args)
+        args[j] = RV(a.mean, dr.minimum(a.var, smax * smax))
+        return args
+
+    def finish(self, prim, args, plain, mean, var, fam) -> RV:
+        F = self.Float
+        mean = F(mean) if not dr.is_array_v(mean) else mean
+        var = F(var) if not dr.is_array_v(var) else var
+        if prim.name in LINEAR and fam.exact_linear:
+            return RV(dr.clip(mean, -BIG, BIG), dr.minimum(var, BIG * BIG))
+        plain = dr.clip(plain, -BIG, BIG)      # x^8 at 1e6, 1/0^2: the plain op may overflow
+        if prim.bounds is not None:
+            lo, hi = prim.bounds
+            mean = dr.clip(mean, lo, hi)
+            var = dr.minimum(var, (0.5 * (hi - lo)) ** 2)
+        mean = dr.select(dr.isnan(mean), plain, dr.clip(mean, -BIG, BIG))
+        # a NaN variance comes from inf - inf (overflowing squares): saturate it
+        var = dr.select(dr.isnan(var), BIG * BIG, dr.clip(var, 0.0, BIG * BIG))
+        zero = None
+        for a in args:
+            if not a.exact:
+                z = a.var == 0.0
+                zero = z if zero is None else zero & z
+        if zero is not None:
+            mean = dr.select(zero, plain, mean)
+            var = dr.select(zero, 0.0, var)
+        return RV(mean, var)
+
+    def run(self) -> list[tuple[Any, Any]]:
+        for i in self.plan.evaluated:
+            self.rv[i] = self.node(i)
+        out = []
+        for o in self.prog.outputs:
+            r = self.rv[o]
+            mean = r.mean if dr.is_array_v(r.mean) else self.Float(r.mean)
+            out.append((mean, r.var))
+        return out
