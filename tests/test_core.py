@@ -261,8 +261,9 @@ def test_choice_file_round_trip(tmp_path):
     data = json.loads(path.read_text())
     assert data["default"]["rule"] == "box"
     assert data["nodes"][ids["fract"]]["rule"] == "tent"
-    assert data["nodes"][ids["mul"]] == {"rule": "mc", "rho": "affine", "samples": 4} or \
-        data["nodes"][ids["mul"]]["samples"] == 4
+    assert data["nodes"][ids["mul"]] == {"rule": "mc", "rho": "zero", "samples": 4}
+    assert data["nodes"][ids["add"]] == {"rule": "box", "rho": "affine", "samples": 8}
+    assert data["fingerprint"] == p.fingerprint()
     mu = [np.linspace(0, 1, 25), np.linspace(-1, 1, 25)]
     want = stats(g, None, mu, [0.05, 0.2])
     for again in (mb.smooth(_shader, choices=str(path)), mb.smooth(_shader, choices=data),
@@ -271,6 +272,41 @@ def test_choice_file_round_trip(tmp_path):
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
         assert again.choice_dict()["nodes"] == g.choice_dict()["nodes"]
+
+
+def test_program_fingerprint_is_structural():
+    def other(u, v):
+        return o.fract(u * 5.0) * o.sin(v) + o.heaviside(u - v)
+
+    def with_uniform(u, v, k=2.0):
+        return o.fract(u * k)
+    a, b = mb.trace(_shader), mb.trace(_shader)
+    assert a.fingerprint() == b.fingerprint() and len(a.fingerprint()) == 16
+    assert mb.trace(other).fingerprint() != a.fingerprint()           # a constant differs
+    assert mb.trace(lambda v, u: _shader(u, v)).fingerprint() != a.fingerprint()   # input order
+    # uniforms' values change without a re-trace: they are not part of the fingerprint
+    u1 = mb.trace(with_uniform)
+    u2 = mb.trace(lambda u, v, k=3.0: o.fract(u * k))
+    assert u1.fingerprint() == u2.fingerprint()
+
+
+def test_choice_file_for_another_program_is_refused(tmp_path):
+    def other(u, v):
+        return o.fract(u * 5.0) * o.sin(v) + o.heaviside(u - v)
+    path = tmp_path / "choices.json"
+    mb.smooth(_shader, rule="box").save(path)
+    with pytest.raises(ValueError, match="tuned for a different program: shader '_shader' "
+                                         "fingerprint [0-9a-f]{16} vs [0-9a-f]{16}"):
+        mb.smooth(other, choices=str(path))
+    data = json.loads(path.read_text())
+    with pytest.raises(ValueError, match="different program"):
+        mb.smooth(other, choices=data)
+    # a file from before fingerprints: accepted, with a warning
+    del data["fingerprint"]
+    path.write_text(json.dumps(data))
+    with pytest.warns(UserWarning, match="no program fingerprint"):
+        g = mb.smooth(_shader, choices=str(path))
+    assert {c.rule for c in g.choices.values()} == {"box"}
 
 
 # ---- second-order accuracy (supplement section 13) ----------------------------------------------------

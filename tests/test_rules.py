@@ -427,13 +427,26 @@ def test_none_is_the_plain_op_at_the_mean(name):
     np.testing.assert_array_equal(got_m, plain)
 
 
-@pytest.mark.parametrize("name", list(SINGLE_OPS))
-def test_dorn_mean_is_the_gaussian_mean(name):
+# float64 versions of SINGLE_OPS and where they jump or kink ("int": at every integer)
+SINGLE_OPS_NP = {
+    "sin": (np.sin, ()), "exp": (np.exp, ()), "fract": (lambda x: x - np.floor(x), "int"),
+    "heaviside": (lambda x: (x > 0) * 1.0, (0.0,)), "abs": (np.abs, (0.0,)),
+    "pow3": (lambda x: x ** 3, ()), "atan": (np.arctan, ()), "max": (lambda x: np.maximum(x, 0.2), (0.2,)),
+}
+
+
+@pytest.mark.parametrize("name", list(SINGLE_OPS_NP))    # log: the sigma limit near 0 (no convolution)
+def test_dorn_mean_is_the_gaussian_convolution(name):
     fn = SINGLE_OPS[name]
     mu, s = grid(np.linspace(0.05, 2.9, 11), (0.01, 0.3, 2.0))
     dm, dv = stats(fn, "dorn", [mu], [s])
-    gm, _ = stats(fn, "gaussian", [mu], [s])
-    np.testing.assert_allclose(dm, gm, rtol=1e-6, atol=1e-7)
+    f, breaks = SINGLE_OPS_NP[name]
+    want = np.array([expect1(f, m, sg, "gaussian", trunc=9.0, breaks=breaks if breaks != "int" else
+                             range(int(np.floor(m - 12 * sg)) - 1, int(np.ceil(m + 12 * sg)) + 2))[0]
+                     for m, sg in zip(mu, s)])
+    # 5e-3: the atan rule is a fitted erf mixture (2.8e-3 off); the others are within 1e-6
+    tol = 5e-3 if name == "atan" else 1e-5
+    assert np.max(np.abs(dm - want) / np.maximum(1.0, np.abs(want))) < tol
     # Dorn passes a unary op's input std-dev on (capped at half the range of a bounded op)
     if name not in ("log", "max"):
         prim = P.get(mb.trace(fn).nodes[-1].op)
