@@ -120,3 +120,47 @@ def test_a_kernel_added_later_is_a_rule_at_once():
         del R.TABLE["sin"][name]
         del K.KERNELS[name]
     assert name not in mb.RULES
+
+
+# ---- dorn2015: Dorn et al. 2015 as published ---------------------------------------------------------
+def _gauss_expect(f, mu, s, n=200001):
+    """E f(mu + s Z), Z ~ N(0, 1), by a fine midpoint sum over +-10 s (float64)."""
+    z = np.linspace(-10, 10, n)
+    w = np.exp(-0.5 * z * z)
+    return float(np.sum(w * f(mu + s * z)) / np.sum(w))
+
+
+def test_dorn2015_is_a_baseline_rule():
+    assert "dorn2015" in FAM.rule_names(tunable_only=False) and "dorn2015" not in mb.RULES
+    assert "dorn2015" not in mb.choices_for("fract")[0]      # not in the tuner's genome
+
+
+def test_dorn2015_steps_the_band_limited_fract():
+    from math import erf, sqrt
+
+    def f(u):
+        return o.step(0.5, o.fract(u))
+    assert "fract_step" in {mb.trace(f).nodes[i].op for i in mb.trace(f).live}
+    mu, s = np.array([0.25, 0.62, 0.9]), 0.2
+    got, var = (np.array(a) for a in mb.smooth(f, rule="dorn2015").stats(Float(mu), sigma=s))
+    fract_bl = [_gauss_expect(lambda x: x - np.floor(x), m, s) for m in mu]
+    want = [0.5 * (1 + erf((fb - 0.5) / (s * sqrt(2)))) for fb in fract_bl]
+    np.testing.assert_allclose(got, want, atol=1e-4)          # float32 fract, amplified by 1/s
+    np.testing.assert_allclose(var, s * s, rtol=1e-5)       # Dorn: the step passes fract's std on
+    # dorn smooths the same program as one exact square wave: a different, exact mean
+    exact = [_gauss_expect(lambda x: (x - np.floor(x) > 0.5) * 1.0, m, s) for m in mu]
+    dorn = np.array(mb.smooth(f, rule="dorn")(Float(mu), sigma=s))
+    np.testing.assert_allclose(dorn, exact, atol=1e-4)
+    assert np.max(np.abs(dorn - got)) > 1e-2
+
+
+def test_dorn2015_hand_computed_small_program():
+    def f(u):
+        return 2.0 * o.sin(u) + o.exp(u)
+    mu, s = np.array([0.3, -1.2]), 0.4
+    got, var = (np.array(a) for a in mb.smooth(f, rule="dorn2015").stats(Float(mu), sigma=s))
+    # sin has a band-limited primitive, exp has none (plain at the mean); std-devs 2 s + s
+    np.testing.assert_allclose(got, 2 * np.exp(-s * s / 2) * np.sin(mu) + np.exp(mu), rtol=1e-5)
+    np.testing.assert_allclose(var, (3 * s) ** 2, rtol=1e-5)
+    dorn = np.array(mb.smooth(f, rule="dorn")(Float(mu), sigma=s))
+    np.testing.assert_allclose(dorn, 2 * np.exp(-s * s / 2) * np.sin(mu) + np.exp(mu + s * s / 2), rtol=1e-5)

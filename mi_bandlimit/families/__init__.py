@@ -4,6 +4,8 @@
 none        the plain op at the mean; variance passed on by Dorn's rule
 dorn        Dorn et al. 2015, improved variant: Gaussian-smoothed mean,
             standard deviations propagated (:data:`DORN_STD`)
+dorn2015    Dorn et al. 2015 as published: their band-limited primitives
+            only (a baseline, not in the tuner's genome)
 <kernel>    one per kernel of :data:`mi_bandlimit.kernels.KERNELS` (gaussian,
             box, tent): mean f-hat, variance (f^2)-hat - f-hat^2
 mc          N Gaussian samples of the operands (N in :data:`MC_SAMPLES`)
@@ -22,13 +24,14 @@ from .. import primitives as P
 from .base import (Context, Family, Region, Site, families, family, register_family, rule_names,
                    unregister_family)
 from .dorn import DORN_STD, DornFamily, dorn_std
+from .dorn2015 import Dorn2015Family
 from .kernel import KernelFamily
 from .mc import MC_SAMPLES, MonteCarloFamily
 from .none import NoneFamily
 
 RHOS = ("zero", "affine", "sampled")
 
-for _f in (NoneFamily(), DornFamily(), MonteCarloFamily()):
+for _f in (NoneFamily(), DornFamily(), Dorn2015Family(), MonteCarloFamily()):
     register_family(_f)
 
 
