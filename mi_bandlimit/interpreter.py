@@ -13,7 +13,10 @@ for (mean, var); around the rule it
   (:mod:`mi_bandlimit.correlation`),
 * clamps the mean into the op's range, saturates |mean| <= BIG and
   var <= BIG^2, and replaces a NaN by the plain value, so no rule returns a
-  non-finite number for finite input.
+  non-finite number for finite input,
+
+but only the guards that the ``guards`` pass could not prove unnecessary, and
+only the variances that someone reads (the ``variance`` pass).
 
 Inputs with sigma 0 carry no variance and generate no variance code.
 """
@@ -30,13 +33,9 @@ from .correlation import covariance
 from .families import Site, family
 from .hashing import lowbias32
 from .inputs import float_type
+from .passes import BIG
 from .rv import RV, is_zero
 
-BIG = 1e9
-
-# Ops whose rules are exact at sigma 0 and NaN-free for operands within +-BIG under a
-# family with ``exact_linear``: the engine skips their NaN and sigma-0 guards.
-LINEAR = frozenset({"neg", "add", "sub", "mul"})
 
 
 class Interpreter:
@@ -156,11 +155,15 @@ class Interpreter:
             return RV(plain, 0.0)
         choice = self.sp.choices[i]
         fam = family(choice.rule)
-        if prim.singular is not None and fam.reach is not None:
+        by_plain = self.plan.plain_mean(i)
+        if prim.singular is not None and fam.reach is not None and not by_plain:
             args = self.limit_sigma(prim, node, args, fam.reach)
-        cov, rho = covariance(self, i, choice, args[0], args[1]) if prim.correlated else (0.0, None)
-        mean, var = fam.node(Site(i, node, prim, args, cov, rho, plain, choice, self))
-        return self.finish(prim, args, plain, mean, var, fam)
+        cov, rho = (0.0, None)
+        if prim.correlated and not by_plain:
+            cov, rho = covariance(self, i, choice, args[0], args[1])
+        need_var = i in self.plan.var_live
+        mean, var = fam.node(Site(i, node, prim, args, cov, rho, plain, choice, self, need_var))
+        return self.finish(i, prim, args, plain, mean, var if need_var else None)
 
     def region(self, i: int) -> RV:
         region = self.plan.regions[i]
@@ -171,7 +174,7 @@ class Interpreter:
             return RV(plain, 0.0)
         fam = family(region.family)
         mean, var = fam.region(self, region, operands, self.sp.choices.get(i))
-        return self.finish(prim, operands, plain, mean, var, fam)
+        return self.finish(i, prim, operands, plain, mean, var if i in self.plan.var_live else None)
 
     def region_plain(self, region) -> Any:
         """The plain value of a region's root at its operands' means."""
@@ -195,28 +198,42 @@ class Interpreter:
         args[j] = RV(a.mean, dr.minimum(a.var, smax * smax))
         return args
 
-    def finish(self, prim, args, plain, mean, var, fam) -> RV:
+    def finish(self, i: int, prim, args, plain, mean, var) -> RV:
+        """The node's guards (those the passes did not prove unnecessary: ``plan.guards``)."""
+        g = self.plan.guards[i]
         F = self.Float
         mean = F(mean) if not dr.is_array_v(mean) else mean
-        var = F(var) if not dr.is_array_v(var) else var
-        if prim.name in LINEAR and fam.exact_linear:
-            return RV(dr.clip(mean, -BIG, BIG), dr.minimum(var, BIG * BIG))
-        plain = dr.clip(plain, -BIG, BIG)      # x^8 at 1e6, 1/0^2: the plain op may overflow
-        if prim.bounds is not None:
-            lo, hi = prim.bounds
-            mean = dr.clip(mean, lo, hi)
-            var = dr.minimum(var, (0.5 * (hi - lo)) ** 2)
-        mean = dr.select(dr.isnan(mean), plain, dr.clip(mean, -BIG, BIG))
-        # a NaN variance comes from inf - inf (overflowing squares): saturate it
-        var = dr.select(dr.isnan(var), BIG * BIG, dr.clip(var, 0.0, BIG * BIG))
-        zero = None
-        for a in args:
-            if not a.exact:
-                z = a.var == 0.0
-                zero = z if zero is None else zero & z
-        if zero is not None:
-            mean = dr.select(zero, plain, mean)
-            var = dr.select(zero, 0.0, var)
+        if var is not None:
+            var = F(var) if not dr.is_array_v(var) else var
+        if g.linear:
+            return RV(dr.clip(mean, -BIG, BIG), None if var is None else dr.minimum(var, BIG * BIG))
+        if g.clip_plain:
+            plain = dr.clip(plain, -BIG, BIG)      # x^8 at 1e6, 1/0^2: the plain op may overflow
+            if not g.clip_mean:                    # the mean is the plain op: saturate it too
+                mean = dr.clip(mean, -BIG, BIG)
+        lo_hi = prim.bounds
+        if g.bounds:
+            mean = dr.clip(mean, lo_hi[0], lo_hi[1])
+        if var is not None and lo_hi is not None:
+            var = dr.minimum(var, (0.5 * (lo_hi[1] - lo_hi[0])) ** 2)
+        if g.clip_mean:
+            mean = dr.clip(mean, -BIG, BIG)
+        if g.nan_mean:      # (after the clip: where mean is plain, the clip is the plain's clip)
+            mean = dr.select(dr.isnan(mean), plain, mean)
+        if g.var and var is not None:
+            # a NaN variance comes from inf - inf (overflowing squares): saturate it
+            var = dr.select(dr.isnan(var), BIG * BIG, dr.clip(var, 0.0, BIG * BIG))
+        if g.zero_mean or (g.zero_var and var is not None):
+            zero = None
+            for a in args:
+                if not a.exact:
+                    z = a.var == 0.0
+                    zero = z if zero is None else zero & z
+            if zero is not None:
+                if g.zero_mean:
+                    mean = dr.select(zero, plain, mean)
+                if g.zero_var and var is not None:
+                    var = dr.select(zero, 0.0, var)
         return RV(mean, var)
 
     def run(self) -> list[tuple[Any, Any]]:

@@ -1,6 +1,7 @@
 """Passes: from a traced program and its rule choices to an evaluation plan.
 
-    trace(fn) -> Program --regions--> --demand--> Plan --interpreter--> Dr.Jit code
+    trace(fn) -> Program --regions--> --demand--> --ranges--> --variance--> --guards--> Plan
+                 Plan --interpreter--> Dr.Jit code
 
 A pass is a function ``Plan -> Plan`` named in :data:`PASSES`; each may be run
 and printed alone (``str(plan)``). A :class:`Plan` is the program plus what
@@ -9,7 +10,13 @@ the passes found:
 * ``regions`` (root -> Region): sub-DAGs that one rule family smooths as a
   whole (:meth:`mi_bandlimit.families.Family.regions`);
 * ``evaluated``: the live nodes the interpreter evaluates, in topological
-  order (the members of a region that nothing outside it reads are left out).
+  order (the members of a region that nothing outside it reads are left out);
+* ``ranges`` (node -> interval): bounds of the plain value and of the mean
+  each node passes on (:mod:`mi_bandlimit.ranges`);
+* ``var_live``: the nodes whose variance some consumer's rule (or the caller,
+  at the outputs) reads; the others' variance code is not emitted;
+* ``guards`` (node -> :class:`Guards`): the interpreter's guards that the
+  ranges and the rule cannot prove unnecessary.
 """
 
 from __future__ import annotations
@@ -17,8 +24,38 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
-from .families import Region, families
+from .families import Region, families, family
 from .ir import Program
+from .primitives import get as primitive
+from .ranges import ANY, interval, within
+
+BIG = 1e9            # the interpreter saturates |mean| <= BIG and var <= BIG^2
+LINEAR = frozenset({"neg", "add", "sub", "mul"})
+
+
+@dataclass(frozen=True)
+class Guards:
+    """Which of the interpreter's guards one node needs (True: emitted).
+
+    clip_plain: saturate the plain op's value at +-BIG; bounds: clamp the mean into the
+    op's range; nan_mean: a NaN mean becomes the plain value; clip_mean: saturate the mean;
+    zero_mean / zero_var: where every operand's variance is 0, the plain value / 0;
+    var: saturate a NaN or too large variance; linear: an exact linear rule (only the
+    saturation of mean and variance).
+    """
+
+    clip_plain: bool = True
+    bounds: bool = True
+    nan_mean: bool = True
+    clip_mean: bool = True
+    zero_mean: bool = True
+    zero_var: bool = True
+    var: bool = True
+    linear: bool = False
+
+    def names(self) -> str:
+        on = [k for k, v in self.__dict__.items() if v]
+        return ",".join(on) or "-"
 
 
 @dataclass(frozen=True)
@@ -29,7 +66,23 @@ class Plan:
     choices: dict                                  # node index -> Choice
     regions: dict = field(default_factory=dict)   # root index -> Region
     evaluated: tuple[int, ...] = ()
+    ranges: dict = field(default_factory=dict)     # node index -> (lo, hi) of its mean
+    var_live: frozenset = frozenset()
+    guards: dict = field(default_factory=dict)     # node index -> Guards
     log: tuple[str, ...] = ()
+
+    def family_of(self, i: int):
+        """The rule family of node ``i`` (None for a leaf or an exact node)."""
+        c = self.choices.get(i)
+        return None if c is None else family(c.rule)
+
+    def plain_mean(self, i: int) -> bool:
+        """Whether node ``i``'s mean is its plain op at the operands' means."""
+        if i in self.regions:
+            return False
+        fam = self.family_of(i)
+        n = self.program.nodes[i]
+        return fam is None or fam.plain_mean(n.op, n.params)
 
     def reads(self, i: int) -> tuple[int, ...]:
         """The nodes that evaluating node ``i`` reads (a region root: its boundary)."""
@@ -72,9 +125,104 @@ def demand(plan: Plan) -> Plan:
                    log=plan.log + (f"demand: {skipped} region member(s) not evaluated",))
 
 
+def ranges(plan: Plan) -> Plan:
+    """Interval of every evaluated node's mean: the plain image where the mean is the plain
+    op (or the node may be exact at run time), the op's range or +-BIG after the guards."""
+    prog = plan.program
+    out: dict[int, tuple[float, float]] = {}
+    for i in plan.evaluated:
+        n = prog.nodes[i]
+        if n.op == "const":
+            out[i] = (n.value, n.value)
+        elif n.is_leaf:
+            out[i] = ANY
+        else:
+            plain = interval(n.op, [out.get(a, ANY) for a in n.args], n.params) \
+                if i not in plan.regions else _region_interval(plan, i, out)
+            if not n.deps or plan.plain_mean(i):
+                out[i] = plain
+            else:
+                b = primitive(n.op).bounds or (-BIG, BIG)
+                out[i] = (min(plain[0], b[0]), max(plain[1], b[1]))  # exact at run time: plain
+    return replace(plan, ranges=out)
+
+
+def _region_interval(plan: Plan, root: int, known: dict) -> tuple[float, float]:
+    prog, r = plan.program, plan.regions[root]
+    vals = dict(known)
+    for j in sorted(r.members):
+        n = prog.nodes[j]
+        vals[j] = (n.value, n.value) if n.op == "const" else ANY if n.is_leaf else \
+            interval(n.op, [vals.get(a, ANY) for a in n.args], n.params)
+    return vals[root]
+
+
+def variance(plan: Plan) -> Plan:
+    """Mark the nodes whose variance is read: at the outputs, by a rule whose mean reads its
+    operands' variances, by a node whose own variance is read, and every ancestor of a node
+    that needs affine gradients (the op partials read the variances)."""
+    prog = plan.program
+    live = set(prog.outputs)
+    grads = set()
+    for i in reversed(plan.evaluated):
+        n = prog.nodes[i]
+        if n.is_leaf or not n.deps:
+            continue
+        reads_var = i in live or not plan.plain_mean(i)
+        if reads_var:
+            live.update(plan.reads(i))
+        c = plan.choices.get(i)
+        if i in plan.regions or (c is not None and c.rho == "affine" and not plan.plain_mean(i)):
+            grads.update(plan.reads(i))
+    seen: set[int] = set()
+    stack = list(grads)
+    while stack:                         # the gradients' chains read every ancestor's variance
+        j = stack.pop()
+        if j in seen:
+            continue
+        seen.add(j)
+        live.add(j)
+        stack.extend(prog.nodes[j].args)
+    live = frozenset(i for i in live if prog.nodes[i].deps)
+    n_var = sum(1 for i in plan.evaluated if prog.nodes[i].deps and not prog.nodes[i].is_leaf)
+    return replace(plan, var_live=live, log=plan.log + (
+        f"variance: {sum(1 for i in live if not prog.nodes[i].is_leaf)} of {n_var} op nodes' "
+        "variances read",))
+
+
+def guards(plan: Plan) -> Plan:
+    """Per node the guards that its rule and the operands' ranges do not make unnecessary."""
+    prog = plan.program
+    out: dict[int, Guards] = {}
+    dropped = 0
+    for i in plan.evaluated:
+        n = prog.nodes[i]
+        if n.is_leaf or not n.deps:
+            continue
+        prim = primitive(n.op)
+        fam = family(plan.regions[i].family) if i in plan.regions else plan.family_of(i)
+        var_live = i in plan.var_live
+        if n.op in LINEAR and fam.exact_linear and i not in plan.regions:
+            g = Guards(False, False, False, True, False, False, var_live, linear=True)
+        else:
+            plain = interval(n.op, [plan.ranges.get(a, ANY) for a in n.args], n.params) \
+                if i not in plan.regions else plan.ranges[i]
+            by_plain = plan.plain_mean(i)
+            clip = not within(plain, -BIG, BIG)
+            g = Guards(clip_plain=clip, bounds=prim.bounds is not None and not by_plain,
+                       nan_mean=not by_plain, clip_mean=not by_plain, zero_mean=not by_plain,
+                       zero_var=var_live and not fam.var_exact_at_zero, var=var_live)
+        dropped += sum(1 for v in Guards().__dict__.values() if v) - sum(1 for v in g.__dict__.values() if v)
+        out[i] = g
+    return replace(plan, guards=out, log=plan.log + (f"guards: {dropped} guard(s) proved unnecessary",))
+
+
 PASSES: list[tuple[str, Callable[[Plan], Plan]]] = [
     ("regions", find_regions),
     ("demand", demand),
+    ("ranges", ranges),
+    ("variance", variance),
+    ("guards", guards),
 ]
 
 

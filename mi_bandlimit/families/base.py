@@ -11,7 +11,8 @@ Grammar::
                node(site)   -> (mean, var)       -- one node (Site below)
                regions(program, choices) -> [Region]     -- optional: a pass
                region(ctx, region, operands, choice) -> (mean, var)
-    site    := Site(index, node, prim, args: [RV], cov, rho, plain, choice, ctx)
+               plain_mean(op, params) -> bool    -- mean = plain op? (reads no variance)
+    site    := Site(index, node, prim, args: [RV], cov, rho, plain, choice, ctx, need_var)
     region  := Region(family, root, members, boundary, data)
 
 *Node rules.* ``site.args`` are the operands' RVs after the sigma limit of
@@ -21,7 +22,10 @@ half the distance to the singularity, in units of the kernel's reach).
 ``site.rho`` their correlation where the rho rule gives it directly (None:
 derive it from cov and the variances if needed). ``site.ctx`` is the running
 interpreter (:class:`Context`): affine gradients, Monte Carlo normals, the
-Float type.
+Float type. ``site.need_var`` is False where no consumer reads the node's
+variance (the ``variance`` pass): a rule may then return None for it, and an
+operand's var may be None where the rule's mean does not read it (a family
+whose ``plain_mean`` is True).
 
 *Sub-DAG rules.* A family may cover several nodes with one rule (e.g. every
 node between a phase x and an output that depends on the inputs only through
@@ -83,6 +87,7 @@ class Site:
     plain: Any
     choice: Any
     ctx: Context
+    need_var: bool = True
 
 
 @dataclass(frozen=True)
@@ -107,6 +112,8 @@ class Family:
         reach: kernel reach in sigma for the sec. 4.4 sigma limit; None: no limit.
         exact_linear: its rules for neg/add/sub/mul are exact at sigma 0 and NaN-free,
             so those nodes need no NaN and sigma-0 guards.
+        var_exact_at_zero: its variance is exactly 0 where every operand's is (no sigma-0
+            select for the variance).
     """
 
     name: str = ""
@@ -115,9 +122,14 @@ class Family:
     selectable: bool = True
     reach: float | None = None
     exact_linear: bool = False
+    var_exact_at_zero: bool = False
 
     def has_rule(self, op: str) -> bool:
         raise NotImplementedError
+
+    def plain_mean(self, op: str, params: tuple) -> bool:
+        """Whether its mean of ``op`` is the plain op at the operands' means (reads no variance)."""
+        return False
 
     def node(self, site: Site) -> tuple[Any, Any]:
         raise NotImplementedError(f"rule family {self.name!r} has no node rule")

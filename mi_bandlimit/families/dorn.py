@@ -61,6 +61,8 @@ class DornFamily(Family):
 
     name = "dorn"
     order = 1.0
+    var_exact_at_zero = True
+    exact_linear = True        # the Gaussian means of neg/add/sub/mul are exact, Dorn's var finite
 
     @property
     def reach(self) -> float:
@@ -72,4 +74,4 @@ class DornFamily(Family):
     def node(self, site: Site):
         mean, _ = kernel_rule(site.node.op, "gaussian")(KERNELS["gaussian"], site.args, site.cov,
                                                         site.node.params)
-        return mean, dorn_var(site)
+        return mean, dorn_var(site) if site.need_var else None

@@ -48,8 +48,12 @@ class Dorn2015Family(Family):
     """Band-limited primitives where Dorn et al. 2015 have one, the plain op elsewhere."""
 
     name = "dorn2015"
-    order = 1.5
+    order = 4.0
     tunable = False        # a baseline for the charts, not a gene of the tuner
+    var_exact_at_zero = True
+
+    def plain_mean(self, op: str, params: tuple) -> bool:
+        return not (op in BANDLIMITED or op == "fract_step" or (op == "pow" and params == (2.0,)))
 
     def has_rule(self, op: str) -> bool:
         from .. import primitives as P
@@ -57,8 +61,8 @@ class Dorn2015Family(Family):
 
     def node(self, site: Site):
         op, args, params = site.node.op, site.args, site.node.params
-        if op in BANDLIMITED or (op == "pow" and params == (2.0,)):
-            mean = _gaussian_mean(op, args, params)
+        if self.plain_mean(op, params):
+            mean = site.plain
         elif op == "fract_step":
             c, above = params
             (x,) = args
@@ -66,5 +70,5 @@ class Dorn2015Family(Family):
             step = _gaussian_mean("heaviside", [RV(blf - c, x.var)])
             mean = step if above else 1.0 - step
         else:
-            mean = site.plain
-        return mean, dorn_var(site)
+            mean = _gaussian_mean(op, args, params)
+        return mean, dorn_var(site) if site.need_var else None

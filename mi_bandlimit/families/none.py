@@ -16,9 +16,13 @@ class NoneFamily(Family):
 
     name = "none"
     order = 0.0
+    var_exact_at_zero = True
+
+    def plain_mean(self, op: str, params: tuple) -> bool:
+        return True
 
     def has_rule(self, op: str) -> bool:
         return op in P.PRIMITIVES
 
     def node(self, site: Site):
-        return site.plain, dorn_var(site)
+        return site.plain, dorn_var(site) if site.need_var else None
