@@ -41,10 +41,11 @@ from .rv import RV, is_zero
 class Interpreter:
     """One evaluation of a SmoothedProgram; the :class:`mi_bandlimit.families.Context` of its rules."""
 
-    def __init__(self, sp: Any, means: Sequence, factor: Sequence | None, uniforms: dict | None) -> None:
+    def __init__(self, sp: Any, means: Sequence, factor: Sequence | None, uniforms: dict | None,
+                 plan: Any = None) -> None:
         self.sp = sp
         self.prog = sp.program
-        self.plan = sp.plan
+        self.plan = plan or sp.plan
         n = len(self.prog.inputs)
         if len(means) != n:
             raise TypeError(f"shader {self.prog.name!r} needs {n} input means "
@@ -236,12 +237,34 @@ class Interpreter:
                     var = dr.select(zero, 0.0, var)
         return RV(mean, var)
 
-    def run(self) -> list[tuple[Any, Any]]:
+    def run(self, costs: dict | None = None) -> list[tuple[Any, Any]]:
+        """(mean, var) per output. ``costs``: fill it with each node's kernel op count, each
+        node evaluated alone (its operands already evaluated): for :meth:`SmoothedProgram.explain`."""
         for i in self.plan.evaluated:
-            self.rv[i] = self.node(i)
+            if costs is None:
+                self.rv[i] = self.node(i)
+            else:
+                self.rv[i], costs[i] = kernel_ops(lambda: self.node(i), lambda r: (r.mean, r.var))
         out = []
         for o in self.prog.outputs:
             r = self.rv[o]
             mean = r.mean if dr.is_array_v(r.mean) else self.Float(r.mean)
-            out.append((mean, r.var))
+            out.append((mean, r.var if r.var is not None else 0.0))
         return out
+
+
+def kernel_ops(fn, values=lambda r: r) -> tuple[Any, int]:
+    """(fn()'s result r, the Dr.Jit kernel operation count of evaluating ``values(r)``)."""
+    flag = dr.flag(dr.JitFlag.KernelHistory)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()                     # clear
+        r = fn()
+        vals = [x for x in values(r) if dr.is_array_v(x)]
+        if vals:
+            dr.eval(*vals)
+        dr.sync_thread()
+        ops = int(sum(k.get("operation_count", 0) for k in dr.kernel_history()))
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, flag)
+    return r, ops

@@ -70,6 +70,7 @@ class Plan:
     var_live: frozenset = frozenset()
     guards: dict = field(default_factory=dict)     # node index -> Guards
     log: tuple[str, ...] = ()
+    output_var: bool = True                        # the caller reads the outputs' variances
 
     def family_of(self, i: int):
         """The rule family of node ``i`` (None for a leaf or an exact node)."""
@@ -162,7 +163,7 @@ def variance(plan: Plan) -> Plan:
     operands' variances, by a node whose own variance is read, and every ancestor of a node
     that needs affine gradients (the op partials read the variances)."""
     prog = plan.program
-    live = set(prog.outputs)
+    live = set(prog.outputs) if plan.output_var else set()
     grads = set()
     for i in reversed(plan.evaluated):
         n = prog.nodes[i]
@@ -226,9 +227,10 @@ PASSES: list[tuple[str, Callable[[Plan], Plan]]] = [
 ]
 
 
-def make_plan(program: Program, choices: dict) -> Plan:
-    """Run every pass of :data:`PASSES` in order."""
-    plan = Plan(program, choices)
+def make_plan(program: Program, choices: dict, output_var: bool = True) -> Plan:
+    """Run every pass of :data:`PASSES` in order (``output_var``: the caller reads the outputs'
+    variances)."""
+    plan = Plan(program, choices, output_var=output_var)
     for _, p in PASSES:
         plan = p(plan)
     return plan

@@ -15,6 +15,8 @@ import os
 from dataclasses import asdict
 from typing import Any, Callable, Sequence
 
+import drjit as dr
+
 from .calibration import sampled_rhos
 from .choices import Choice, parse_choices
 from .families import choices_for, has_rule
@@ -82,6 +84,7 @@ class SmoothedProgram:
             self.choices[int(nid[1:])] = c
         self.rho_values = {int(k[1:]): v for k, v in (rho_values or {}).items()}
         self.plan: Plan = make_plan(program, self.choices)
+        self._mean_plan: Plan | None = None
 
     # ---- public API -----------------------------------------------------------------------------
     @property
@@ -110,7 +113,8 @@ class SmoothedProgram:
         Checking that Dr.Jit sigma arrays are >= 0 evaluates them (a sync); inside a
         texture or any symbolic computation use :meth:`evaluate`, which checks nothing.
         """
-        return self.stats(*means, sigma=sigma, cov=cov, uniforms=uniforms)[0]
+        flat, factor = normalise(self.program, means, sigma, cov)
+        return pack([m for m, _ in self.evaluate(flat, factor, uniforms, want_var=False)])
 
     def stats(self, *means, sigma=None, cov=None, uniforms=None):
         """(mean, variance) of the shader's output (3-vectors for a colour shader)."""
@@ -119,15 +123,67 @@ class SmoothedProgram:
         return pack([m for m, _ in out]), pack([v for _, v in out])
 
     def evaluate(self, means: Sequence, factor: Sequence | None = None,
-                 uniforms: dict | None = None) -> list[tuple[Any, Any]]:
+                 uniforms: dict | None = None, want_var: bool = True) -> list[tuple[Any, Any]]:
         """(mean, var) per output channel.
 
         Args:
             means: one value per flattened input (``program.inputs``).
             factor: per input a row of k values (or None: exact) with Sigma = F F^T.
             uniforms: shader constants by name (defaults from the signature).
+            want_var: False: the caller reads only the means; the variances no rule reads
+                are not computed (the returned var is then 0.0 where nobody needs it).
         """
-        return Interpreter(self, means, factor, uniforms).run()
+        return Interpreter(self, means, factor, uniforms, None if want_var else self.mean_plan).run()
+
+    @property
+    def mean_plan(self) -> Plan:
+        """The plan for a caller that reads only the output means."""
+        if self._mean_plan is None:
+            self._mean_plan = make_plan(self.program, self.choices, output_var=False)
+        return self._mean_plan
+
+    def explain(self, sigma: float = 0.1) -> str:
+        """Per node: op, rule, whether its variance is read, the guards emitted and its cost
+        (for a caller that reads the output means, as a texture does).
+
+        The cost is the Dr.Jit kernel operation count of the node alone (its mean, and its
+        variance where read), measured by evaluating the program node by node on two lanes
+        with every input's sigma = ``sigma``; the total is one fused evaluation's count.
+        """
+        from drjit.llvm.ad import Float
+        n = len(self.program.inputs)
+        means = [Float([0.3 + 0.1 * k, 0.7 + 0.1 * k]) for k in range(n)]
+        factor = [[Float([sigma, sigma]) if j == k else 0.0 for j in range(n)] for k in range(n)]
+        costs: dict[int, int] = {}
+        plan = self.mean_plan
+        Interpreter(self, means, factor, None, plan).run(costs)
+        prog = self.program
+        lines = [str(plan), f"  {'node':6s} {'op':12s} {'rule':9s} {'var':4s} {'ops':>5s}  guards"]
+        for i in plan.evaluated:
+            node = prog.nodes[i]
+            if node.is_leaf or not node.deps:
+                continue
+            c = self.choices.get(i)
+            rule = plan.regions[i].family if i in plan.regions else c.rule
+            g = plan.guards.get(i)
+            lines.append(f"  n{i:<5d} {node.op:12s} {rule:9s} {'yes' if i in plan.var_live else 'no':4s} "
+                         f"{costs.get(i, 0):5d}  {g.names() if g else '-'}")
+        lines.append(f"  total (fused): {self.kernel_ops(sigma)} ops")
+        return "\n".join(lines)
+
+    def kernel_ops(self, sigma: float = 0.1, width: int = 2) -> int:
+        """Dr.Jit kernel operation count of the program's output means (one fused evaluation)."""
+        from drjit.llvm.ad import Float
+        from .interpreter import kernel_ops
+        n = len(self.program.inputs)
+        means = [Float([0.3 + 0.1 * k + 0.01 * j for j in range(width)]) for k in range(n)]
+        for m in means:
+            dr.eval(m)
+        factor = [[Float([sigma] * width) if j == k else 0.0 for j in range(n)] for k in range(n)]
+        for row in factor:
+            dr.eval(*[x for x in row if dr.is_array_v(x)])
+
+        return kernel_ops(lambda: [m for m, _ in self.evaluate(means, factor, want_var=False)])[1]
 
     def needs_calibration(self) -> list[str]:
         """Ids of the ``sampled``-rho nodes that have no calibrated rho yet."""

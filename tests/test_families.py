@@ -164,3 +164,64 @@ def test_dorn2015_hand_computed_small_program():
     np.testing.assert_allclose(var, (3 * s) ** 2, rtol=1e-5)
     dorn = np.array(mb.smooth(f, rule="dorn")(Float(mu), sigma=s))
     np.testing.assert_allclose(dorn, 2 * np.exp(-s * s / 2) * np.sin(mu) + np.exp(mu + s * s / 2), rtol=1e-5)
+
+
+# ---- cost: a node pays for what it smooths ---------------------------------------------------------
+def _mixed(u, v):
+    r = o.sqrt(u * u + v * v)
+    return o.step(0.5, o.fract(u + 0.3 * o.sin(v))) * o.pow(0.5 + 0.5 * o.cos(3.0 * r), 4) + o.abs(o.sin(u - v))
+
+
+def _plain_ops(fn) -> int:
+    from mi_bandlimit.interpreter import kernel_ops
+    u, v = Float([0.3, 0.31]), Float([0.3, 0.31])
+    dr.eval(u, v)
+    return kernel_ops(lambda: [fn(u, v)])[1]
+
+
+def test_switching_nodes_to_none_lowers_the_op_count_each_time():
+    """From the outputs back, each node switched from gaussian to none emits fewer Dr.Jit ops
+    (a linear node's gaussian rule is already its plain op: no more); all-none is the plain
+    shader's kernel but for the +-BIG saturation of the unbounded nodes."""
+    from mi_bandlimit.passes import LINEAR
+    prog = mb.trace(_mixed)
+    nodes = prog.approximable()
+    rules: dict = {}
+    before = mb.smooth(_mixed, rule="gaussian").kernel_ops()
+    fell = 0
+    for c in reversed(nodes):
+        rules[c.id] = "none"
+        now = mb.smooth(_mixed, rule=dict(rules), default="gaussian").kernel_ops()
+        assert now <= before, f"switching {c.id} ({c.op}) to none raised the op count {before} -> {now}"
+        if c.op not in LINEAR:
+            assert now < before, f"switching {c.id} ({c.op}) to none did not lower the op count ({now})"
+            fell += 1
+        before = now
+    assert fell >= 8
+    unbounded = [i for i, g in mb.smooth(_mixed, rule="none").plan.guards.items() if g.clip_plain]
+    assert before <= _plain_ops(_mixed) + 3 * len(unbounded)
+
+
+def test_explain_lists_rule_variance_and_cost():
+    sp = mb.smooth(_mixed, rule={"n3": "none"}, default="gaussian")
+    text = sp.explain()
+    row = next(line for line in text.splitlines() if line.strip().startswith("n3 "))
+    assert " none " in row and row.split()[3] in ("yes", "no") and int(row.split()[4]) > 0
+    assert "variance:" in text and "guards:" in text and "total (fused):" in text
+    # the cost column is what one node emits: a gaussian sqrt costs more than a none square
+    costs = {line.split()[0]: int(line.split()[4]) for line in text.splitlines()
+             if line.strip().startswith("n") and len(line.split()) > 4 and line.split()[4].isdigit()}
+    sqrt = next(f"n{i}" for i in sp.plan.evaluated if sp.program.nodes[i].op == "sqrt")
+    assert costs[sqrt] > costs["n3"]
+
+
+def test_variance_only_where_read():
+    sp = mb.smooth(_mixed, rule="none")
+    assert not sp.mean_plan.var_live                         # nobody reads a variance
+    assert set(sp.program.outputs) <= sp.plan.var_live       # stats() reads the outputs'
+    g = mb.smooth(_mixed, rule={"n3": "gaussian"}, default="none")
+    # the gaussian n3 reads its operand's variance; no one reads n3's (its consumer is none)
+    assert set(g.program.nodes[3].args) <= g.mean_plan.var_live and 3 not in g.mean_plan.var_live
+    m1, _ = g.stats(Float([0.3, 1.7]), Float([0.2, 0.9]), sigma=(0.05, 0.1))
+    m2 = g(Float([0.3, 1.7]), Float([0.2, 0.9]), sigma=(0.05, 0.1))
+    np.testing.assert_array_equal(np.array(m1), np.array(m2))
