@@ -135,10 +135,10 @@ class Interpreter:
 
     # ---- nodes --------------------------------------------------------------------------------
     def leaf(self, node) -> RV:
-        if node.op == "input":
+        if node.op == "input":      # saturated at +-BIG: the ranges pass starts from there
             row = self.row(node.name)
             var = 0.0 if row is None else sum(x * x for x in row)
-            return RV(self.means[self._input_index[node.name]], var)
+            return RV(dr.clip(self.means[self._input_index[node.name]], -BIG, BIG), var)
         if node.op == "uniform":
             return RV(self.uniforms[node.name], 0.0)
         return RV(node.value, 0.0)
@@ -152,6 +152,8 @@ class Interpreter:
         prim = P.get(node.op)
         args = [self.rv[a] for a in node.args]
         plain = prim.plain(*[a.mean for a in args], *node.params)
+        if i in self.plan.clipped:      # x^8 at 1e6, 1/0^2: the plain op may overflow
+            plain = dr.clip(plain, -BIG, BIG)
         if all(a.exact for a in args):
             return RV(plain, 0.0)
         choice = self.sp.choices[i]
@@ -171,6 +173,8 @@ class Interpreter:
         operands = [self.rv[b] for b in region.boundary]
         prim = P.get(self.prog.nodes[i].op)
         plain = self.region_plain(region)
+        if i in self.plan.clipped:
+            plain = dr.clip(plain, -BIG, BIG)
         if all(a.exact for a in operands):
             return RV(plain, 0.0)
         fam = family(region.family)
@@ -208,10 +212,6 @@ class Interpreter:
             var = F(var) if not dr.is_array_v(var) else var
         if g.linear:
             return RV(dr.clip(mean, -BIG, BIG), None if var is None else dr.minimum(var, BIG * BIG))
-        if g.clip_plain:
-            plain = dr.clip(plain, -BIG, BIG)      # x^8 at 1e6, 1/0^2: the plain op may overflow
-            if not g.clip_mean:                    # the mean is the plain op: saturate it too
-                mean = dr.clip(mean, -BIG, BIG)
         lo_hi = prim.bounds
         if g.bounds:
             mean = dr.clip(mean, lo_hi[0], lo_hi[1])

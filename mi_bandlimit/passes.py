@@ -30,6 +30,7 @@ from .primitives import get as primitive
 from .ranges import ANY, interval, within
 
 BIG = 1e9            # the interpreter saturates |mean| <= BIG and var <= BIG^2
+LIMIT = 1e36         # a plain value within +-LIMIT is finite in float32 (max 3.4e38)
 LINEAR = frozenset({"neg", "add", "sub", "mul"})
 
 
@@ -67,6 +68,7 @@ class Plan:
     regions: dict = field(default_factory=dict)   # root index -> Region
     evaluated: tuple[int, ...] = ()
     ranges: dict = field(default_factory=dict)     # node index -> (lo, hi) of its mean
+    clipped: frozenset = frozenset()               # nodes whose plain value is saturated
     var_live: frozenset = frozenset()
     guards: dict = field(default_factory=dict)     # node index -> Guards
     log: tuple[str, ...] = ()
@@ -127,25 +129,45 @@ def demand(plan: Plan) -> Plan:
 
 
 def ranges(plan: Plan) -> Plan:
-    """Interval of every evaluated node's mean: the plain image where the mean is the plain
-    op (or the node may be exact at run time), the op's range or +-BIG after the guards."""
+    """Interval of every evaluated node's mean, and which plain values must be saturated.
+
+    Inputs enter saturated at +-BIG. A node whose mean is its plain op saturates it only
+    where its interval may leave +-LIMIT (float32 overflow ahead) or, at an output, +-BIG;
+    any other node saturates a plain value that may leave +-BIG (its guards fall back to it).
+    The mean's interval is the plain image (the node may be exact at run time) joined with
+    the op's range or +-BIG after the guards."""
     prog = plan.program
     out: dict[int, tuple[float, float]] = {}
+    clipped = set()
+    outputs = set(prog.outputs)
     for i in plan.evaluated:
         n = prog.nodes[i]
         if n.op == "const":
             out[i] = (n.value, n.value)
+        elif n.op == "input":
+            out[i] = (-BIG, BIG)
         elif n.is_leaf:
             out[i] = ANY
         else:
             plain = interval(n.op, [out.get(a, ANY) for a in n.args], n.params) \
                 if i not in plan.regions else _region_interval(plan, i, out)
-            if not n.deps or plan.plain_mean(i):
+            if not n.deps:
+                out[i] = plain
+                continue
+            by_plain = plan.plain_mean(i)
+            if by_plain:
+                clip = not within(plain, -LIMIT, LIMIT) or (i in outputs and not within(plain, -BIG, BIG))
+            else:
+                clip = not within(plain, -BIG, BIG)
+            if clip:
+                clipped.add(i)
+                plain = (min(max(plain[0], -BIG), BIG), max(min(plain[1], BIG), -BIG))
+            if by_plain:
                 out[i] = plain
             else:
                 b = primitive(n.op).bounds or (-BIG, BIG)
-                out[i] = (min(plain[0], b[0]), max(plain[1], b[1]))  # exact at run time: plain
-    return replace(plan, ranges=out)
+                out[i] = (min(plain[0], b[0]), max(plain[1], b[1]))
+    return replace(plan, ranges=out, clipped=frozenset(clipped))
 
 
 def _region_interval(plan: Plan, root: int, known: dict) -> tuple[float, float]:
@@ -204,13 +226,10 @@ def guards(plan: Plan) -> Plan:
         fam = family(plan.regions[i].family) if i in plan.regions else plan.family_of(i)
         var_live = i in plan.var_live
         if n.op in LINEAR and fam.exact_linear and i not in plan.regions:
-            g = Guards(False, False, False, True, False, False, var_live, linear=True)
+            g = Guards(i in plan.clipped, False, False, True, False, False, var_live, linear=True)
         else:
-            plain = interval(n.op, [plan.ranges.get(a, ANY) for a in n.args], n.params) \
-                if i not in plan.regions else plan.ranges[i]
             by_plain = plan.plain_mean(i)
-            clip = not within(plain, -BIG, BIG)
-            g = Guards(clip_plain=clip, bounds=prim.bounds is not None and not by_plain,
+            g = Guards(clip_plain=i in plan.clipped, bounds=prim.bounds is not None and not by_plain,
                        nan_mean=not by_plain, clip_mean=not by_plain, zero_mean=not by_plain,
                        zero_var=var_live and not fam.var_exact_at_zero, var=var_live)
         dropped += sum(1 for v in Guards().__dict__.values() if v) - sum(1 for v in g.__dict__.values() if v)

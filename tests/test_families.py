@@ -182,7 +182,7 @@ def _plain_ops(fn) -> int:
 def test_switching_nodes_to_none_lowers_the_op_count_each_time():
     """From the outputs back, each node switched from gaussian to none emits fewer Dr.Jit ops
     (a linear node's gaussian rule is already its plain op: no more); all-none is the plain
-    shader's kernel but for the +-BIG saturation of the unbounded nodes."""
+    shader's kernel but for the +-BIG saturation of the inputs and of the nodes that may overflow."""
     from mi_bandlimit.passes import LINEAR
     prog = mb.trace(_mixed)
     nodes = prog.approximable()
@@ -198,8 +198,8 @@ def test_switching_nodes_to_none_lowers_the_op_count_each_time():
             fell += 1
         before = now
     assert fell >= 8
-    unbounded = [i for i, g in mb.smooth(_mixed, rule="none").plan.guards.items() if g.clip_plain]
-    assert before <= _plain_ops(_mixed) + 3 * len(unbounded)
+    saturated = len(mb.smooth(_mixed, rule="none").plan.clipped) + len(prog.inputs)
+    assert before <= _plain_ops(_mixed) + 3 * saturated
 
 
 def test_explain_lists_rule_variance_and_cost():

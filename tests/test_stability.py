@@ -24,7 +24,7 @@ from mi_bandlimit.smooth import BIG
 
 from conftest import Float  # noqa: E402
 
-RULES = ("none", "dorn", "gaussian", "box", "tent", "mc")
+RULES = mb.RULES          # every tuner rule, from the family registry
 SIGMAS = (0.0, 1e-30, 1e-6, 1.0, 1e3, 1e6)
 _around = [0.0, 1e-7, -1e-7, 1e-3, -1e-3, 0.5, -0.5, 1.0, -1.0, 1.0 + 1e-6, 1.0 - 1e-6,
            -1.0 + 1e-6, -1.0 - 1e-6, 2.0, -2.0, 37.0, math.pi / 2, -math.pi / 2,
