@@ -39,7 +39,7 @@ from .smooth import Choice, SmoothedProgram, smooth  # noqa: E402
 from .families import RHOS, MC_SAMPLES, choices_for, missing_rules, register_op, rule_names  # noqa: E402
 
 __all__ = ["ops", "primitives", "trace", "Program", "TraceError", "smooth", "SmoothedProgram",
-           "Choice", "RULES", "RHOS", "MC_SAMPLES", "choices_for", "missing_rules", "register_op"]
+           "Choice", "RULES", "ALL_RULES", "RHOS", "MC_SAMPLES", "choices_for", "missing_rules", "register_op"]
 
 __version__ = "0.1.0"
 
@@ -48,6 +48,8 @@ def __getattr__(name: str):
     # the rule names are read from the family registry when asked for (a kernel added later counts)
     if name == "RULES":
         return rule_names()
+    if name == "ALL_RULES":
+        return rule_names(tunable_only=False)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

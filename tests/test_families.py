@@ -22,6 +22,8 @@ from conftest import Float  # noqa: E402
 def test_rule_lists_come_from_the_registry():
     names = [f.name for f in FAM.families()]
     assert mb.RULES == R.RULES == FAM.rule_names()
+    assert mb.ALL_RULES == R.ALL_RULES == FAM.rule_names(tunable_only=False)
+    assert set(mb.RULES) < set(mb.ALL_RULES)
     assert set(FAM.rule_names()) <= set(names)
     assert set(K.KERNELS) <= set(FAM.kernel_names()) and set(FAM.kernel_names()) <= set(names)
     for r in FAM.rule_names(tunable_only=False):

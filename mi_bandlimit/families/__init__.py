@@ -13,7 +13,9 @@ mc          N Gaussian samples of the operands (N in :data:`MC_SAMPLES`)
 
 The interface (node rules and sub-DAG region rules) is documented in
 :mod:`.base`. ``RULES`` (the tuner's rules, in order) is derived from the
-registry when read, so a kernel added to KERNELS later is listed too.
+registry when read, so a kernel added to KERNELS later is listed too;
+``ALL_RULES`` adds the baselines outside the genome (``dorn2015``): every name a
+node may choose.
 """
 
 from __future__ import annotations
@@ -88,11 +90,13 @@ def register_op(prim: P.Primitive, rules: dict[str, Callable],
 def __getattr__(name: str):
     if name == "RULES":
         return rule_names()
+    if name == "ALL_RULES":
+        return rule_names(tunable_only=False)
     if name == "KERNEL_RULES":
         return kernel_names()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = ["Family", "Region", "Site", "Context", "register_family", "unregister_family", "family", "families",
-           "rule_names", "kernel_names", "RULES", "KERNEL_RULES", "RHOS", "MC_SAMPLES",
+           "rule_names", "kernel_names", "RULES", "ALL_RULES", "KERNEL_RULES", "RHOS", "MC_SAMPLES",
            "DORN_STD", "dorn_std", "has_rule", "choices_for", "missing_rules", "register_op"]

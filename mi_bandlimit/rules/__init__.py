@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from .kernel_table import APPROXIMATE, TABLE, std
 
-_FAMILY_NAMES = ("RULES", "KERNEL_RULES", "RHOS", "MC_SAMPLES", "DORN_STD", "dorn_std", "has_rule",
+_FAMILY_NAMES = ("RULES", "ALL_RULES", "KERNEL_RULES", "RHOS", "MC_SAMPLES", "DORN_STD", "dorn_std", "has_rule",
                  "choices_for", "missing_rules", "register_op")
 
 
