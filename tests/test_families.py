@@ -53,7 +53,9 @@ class _SinOfFract(Family):
                 continue
             f = program.nodes[m.args[1]]
             if f.op == "fract" and program.nodes[m.args[0]].value == 2 * math.pi:
-                out.append(Region(self.name, i, frozenset({i, n.args[0], m.args[1]}), (f.args[0],)))
+                r = FAM.region_of(program, self.name, i, {n.args[0], m.args[1]})
+                assert r == Region(self.name, i, frozenset({i, n.args[0], m.args[1]}), (f.args[0],))
+                out.append(r)
         return out
 
     def region(self, ctx, region, operands, choice):

@@ -23,8 +23,8 @@ from __future__ import annotations
 from typing import Callable
 
 from .. import primitives as P
-from .base import (Context, Family, Region, Site, families, family, register_family, rule_names,
-                   unregister_family)
+from .base import (Context, Family, Region, Site, families, family, region_of, register_family,
+                   rule_names, unregister_family)
 from .dorn import DORN_STD, DornFamily, dorn_std
 from .dorn2015 import Dorn2015Family
 from .kernel import KernelFamily
@@ -97,6 +97,6 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["Family", "Region", "Site", "Context", "register_family", "unregister_family", "family", "families",
+__all__ = ["Family", "Region", "region_of", "Site", "Context", "register_family", "unregister_family", "family", "families",
            "rule_names", "kernel_names", "RULES", "ALL_RULES", "KERNEL_RULES", "RHOS", "MC_SAMPLES",
            "DORN_STD", "dorn_std", "has_rule", "choices_for", "missing_rules", "register_op"]

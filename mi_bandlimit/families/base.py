@@ -14,6 +14,7 @@ Grammar::
                plain_mean(op, params) -> bool    -- mean = plain op? (reads no variance)
     site    := Site(index, node, prim, args: [RV], cov, rho, plain, choice, ctx, need_var)
     region  := Region(family, root, members, boundary, data)
+               | region_of(program, family, root, members)   -- boundary derived
 
 *Node rules.* ``site.args`` are the operands' RVs after the sigma limit of
 Yang & Barnes 2018, sec. 4.4 (applied where ``reach`` is not None: sigma <=
@@ -99,6 +100,18 @@ class Region:
     members: frozenset
     boundary: tuple[int, ...]
     data: Any = None
+
+
+def region_of(program: "Program", family: str, root: int, members, data: Any = None) -> Region:
+    """The Region of ``members`` (root included) with its boundary derived: the varying nodes
+    outside the members that they read, in the order first read."""
+    members = frozenset(members) | {root}
+    boundary: list[int] = []
+    for j in sorted(members):
+        for a in program.nodes[j].args:
+            if a not in members and a not in boundary and program.nodes[a].deps:
+                boundary.append(a)
+    return Region(family, root, members, tuple(boundary), data)
 
 
 class Family:
