@@ -4,7 +4,7 @@ One representation of the inputs' covariance reaches the interpreter: per
 flattened input a row of F (None for an exact input). ``sigma=`` gives a
 diagonal F, ``cov=`` a full matrix factored per lane by Cholesky, and the
 texture passes F itself (``sigma_pixel * J``, J the screen-space Jacobian of
-the features; Yang & Barnes 2018, sec. 6).
+the features).
 """
 
 from __future__ import annotations

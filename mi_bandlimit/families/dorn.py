@@ -3,7 +3,7 @@
 The mean is the op's exact Gaussian-smoothed value (the ``gaussian`` kernel
 rule, square-wave primitive included); the variance is Dorn's propagated
 standard deviation squared (:data:`DORN_STD`). Rule ``none`` and ``dorn2015``
-propagate the same std-devs. Yang & Barnes 2018, sec. 5 ("Dorn et al.").
+propagate the same std-devs (the "Dorn et al." rule of Yang & Barnes 2018).
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ every other op is applied to its operands' (band-limited) means as it is.
 The std-devs are propagated by the rule of :data:`mi_bandlimit.families.dorn.DORN_STD`
 (std-devs add for + and -, scale with the other operand for * and /, other
 ops pass on their child's or the mean of their children's). Yang & Barnes
-2018, sec. 5 and 8, compare against exactly this.
+2018 compare their method against this.
 
 Unlike ``dorn`` (whose means are this project's exact Gaussian rules), no
 rewrite beyond the paper is used: the traced ``fract_step`` (a step of an

@@ -1,7 +1,7 @@
 """Kernel rules: one family per kernel of :data:`mi_bandlimit.kernels.KERNELS`.
 
 Mean f-hat = E[f(mu + sigma W)] and variance (f^2)-hat - f-hat^2 with W drawn
-from the kernel (Yang & Barnes 2018, sec. 4; supplement sec. 12 for box and
+from the kernel (Yang & Barnes 2018; supplement section 12 for box and
 tent), from the op table :data:`mi_bandlimit.rules.kernel_table.TABLE`.
 """
 

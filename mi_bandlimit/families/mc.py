@@ -2,7 +2,7 @@
 
 For N draws x_s = mu + sigma z_s (the second operand correlated by rho:
 z_1 = rho z_0 + sqrt(1 - rho^2) z_1'), mean = sum f(x_s) / N and
-var = (sum f(x_s)^2 - N mean^2) / (N - 1). Yang & Barnes 2018, sec. 4.5.
+var = (sum f(x_s)^2 - N mean^2) / (N - 1): the Monte Carlo rule of Yang & Barnes 2018.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Rule ``none``: the plain op at the operands' means, Dorn's variance passed on.
 
-Yang & Barnes 2018, sec. 5: a node left unsmoothed still propagates a
+Yang & Barnes 2018: a node left unsmoothed still propagates a
 standard deviation (Dorn et al.'s rule, :mod:`.dorn`) to its consumers.
 """
 
