@@ -223,7 +223,9 @@ class Interpreter:
             mean = dr.select(dr.isnan(mean), plain, mean)
         if g.var and var is not None:
             # a NaN variance comes from inf - inf (overflowing squares): saturate it
-            var = dr.select(dr.isnan(var), BIG * BIG, dr.clip(var, 0.0, BIG * BIG))
+            top = BIG * BIG if lo_hi is None else min(BIG * BIG, (0.5 * (lo_hi[1] - lo_hi[0])) ** 2)
+            var = dr.maximum(var, 0.0) if top < BIG * BIG else dr.clip(var, 0.0, BIG * BIG)
+            var = dr.select(dr.isnan(var), top, var)
         if g.zero_mean or (g.zero_var and var is not None):
             zero = None
             for a in args:

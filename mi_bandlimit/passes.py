@@ -229,8 +229,10 @@ def guards(plan: Plan) -> Plan:
             g = Guards(i in plan.clipped, False, False, True, False, False, var_live, linear=True)
         else:
             by_plain = plan.plain_mean(i)
-            g = Guards(clip_plain=i in plan.clipped, bounds=prim.bounds is not None and not by_plain,
-                       nan_mean=not by_plain, clip_mean=not by_plain, zero_mean=not by_plain,
+            bounds = prim.bounds is not None and not by_plain
+            inside = bounds and within(prim.bounds, -BIG, BIG)     # the range clamp saturates too
+            g = Guards(clip_plain=i in plan.clipped, bounds=bounds,
+                       nan_mean=not by_plain, clip_mean=not by_plain and not inside, zero_mean=not by_plain,
                        zero_var=var_live and not fam.var_exact_at_zero, var=var_live)
         dropped += sum(1 for v in Guards().__dict__.values() if v) - sum(1 for v in g.__dict__.values() if v)
         out[i] = g
