@@ -32,7 +32,10 @@ class MonteCarloFamily(Family):
         rho = site.rho
         if rho is None and len(args) == 2 and not is_zero(site.cov):
             rho = dr.clip(site.cov / dr.maximum(sds[0] * sds[1], 1e-30), -1.0, 1.0)
-        rho = 0.0 if rho is None else rho
+        elif rho is not None and len(args) == 2 and not is_zero(site.cov):
+            rho = dr.select(sds[0] * sds[1] > 1e-30, rho, 0.0)     # an operand without spread
+        else:
+            rho = 0.0
         total = 0.0
         total2 = 0.0
         for s in range(n):
