@@ -220,6 +220,10 @@ _PRIMS = [
 
 PRIMITIVES: dict[str, Primitive] = {p.name: p for p in _PRIMS}
 
+#: Ops linear in each operand (neg, add, sub, mul): with one varying operand their moments are
+#: exact, and their rules are exact at sigma 0 and NaN-free.
+LINEAR = frozenset({"neg", "add", "sub", "mul"})
+
 
 def get(name: str) -> Primitive:
     """The primitive called ``name``; a KeyError listing the known ops otherwise."""

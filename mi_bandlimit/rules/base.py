@@ -25,13 +25,10 @@ from typing import Callable, Iterator
 import drjit as dr
 
 from ..kernels import KERNELS, Kernel
+from ..rv import std
 
 Rule = Callable
 
-
-def std(var):
-    """sqrt(max(var, 0))."""
-    return dr.sqrt(dr.maximum(var, 0.0))
 
 
 def var_from_square(mean, square):
