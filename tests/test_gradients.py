@@ -1,7 +1,7 @@
 """Gradients through every smoothing rule: Dr.Jit AD against finite differences.
 
 For every primitive of :data:`mi_bandlimit.primitives.PRIMITIVES` (the core's and those the
-shader modules register) and every rule of :data:`mi_bandlimit.rules.RULES` it has, a one-op
+shader modules register) and every rule of :data:`mi_bandlimit.rules.ALL_RULES` it has (the baseline ``dorn2015`` too), a one-op
 shader ``op(a x + b, y, z)`` (``a``, ``b`` uniforms, x, y, z varying inputs with sigma > 0) is
 smoothed with the public API, and the derivative of the smoothed mean
 
@@ -34,7 +34,7 @@ import mi_bandlimit.shaders  # noqa: F401  (registers the shader library's ops: 
 from mi_bandlimit import ops as o
 from mi_bandlimit import primitives as P
 from mi_bandlimit.kernels import KERNELS
-from mi_bandlimit.rules import KERNEL_RULES, RULES, has_rule
+from mi_bandlimit.rules import ALL_RULES, has_rule
 
 from conftest import KERNEL_NAMES, Float, expect1  # noqa: E402
 from test_rules import UNARY, Unary  # noqa: E402  (the float64 oracles of the exact rules)
@@ -49,7 +49,7 @@ GENERIC2 = (0.57, -1.12, 0.23)    # the same for the second and third argument
 # near the op's singularities and jumps. An op not listed takes no params and GENERIC points.
 PARAMS: dict[str, list[tuple]] = {
     "pow": [(2.0,), (5.0,), (0.5,), (1.5,), (-0.5,), (-1.0,), (-2.0,)],
-    "clamp": [(-0.3, 0.8)],
+    "clamp": [(-0.3, 0.8)], "smoothstep": [(-0.3, 0.8)],
     "fract_step": [(0.3, True), (0.8, False)],
     "cospow": [(8.0,), (60.0,)],
     "gabor": [(1.0, 0.05, 0.05, 0.0, 64.0, 256.0, 0.0)],
@@ -119,7 +119,7 @@ def _cases() -> list[Case]:
     for op in sorted(P.PRIMITIVES):
         prim = P.PRIMITIVES[op]
         for params in PARAMS.get(op, [()]):
-            for rule in RULES:
+            for rule in ALL_RULES:
                 if not has_rule(op, rule):
                     continue
                 out.append(Case(op, params, rule))
@@ -166,7 +166,7 @@ def _grad_check(case: Case):
     # FD steps: a fraction of the argument's length scale (sigma, or the singular distance)
     arg_sig = [A0 * sig] + [0.7 * sig] * (n - 1)
     scales = [_length_scale(op, params, m_arg[:, j], arg_sig[j], j) for j in range(n)]
-    if case.rule in ("none", "mc"):     # plain-op values: the op's own length scale, not sigma
+    if case.rule in ("none", "mc", "dorn2015"):   # plain-op values: the op's length scale, not sigma
         scales = [np.minimum(sc, 0.01) for sc in scales]
     h_in = [STEP * scales[0] / A0] + [STEP * scales[j] for j in range(1, n)]
     if corr:                     # x moves argument 1 too (by x / 2)
@@ -224,17 +224,11 @@ def _grad_check(case: Case):
 
 
 # Known gradient bugs, outside this test's files (strict: remove the entry once fixed).
-# * the safe plain ops sqrt(max(x, 0)), asin / acos(clip(x, -1, 1)) give d/dx = 0 * inf = NaN
-#   outside the domain (primitives.py): a select that keeps the clamped-away lanes off the
-#   singular derivative fixes it. mc evaluates the plain op at samples outside the domain.
 # * the noise ops' dr.while_loop has no max_iterations hint (shaders/noise.py), so reverse-mode
 #   AD refuses it; max_iterations=-1 (the loop is a sum) fixes it.
 KNOWN_BUGS = {
-    ("sqrt", "mc"): "NaN gradient of sqrt(max(x, 0)) at x < 0",
-    ("asin", "mc"): "NaN gradient of asin(clip(x, -1, 1)) at |x| > 1",
-    ("acos", "mc"): "NaN gradient of acos(clip(x, -1, 1)) at |x| > 1",
     **{(op, r): "the noise loop has no max_iterations hint for reverse-mode AD"
-       for op in ("gabor", "vnoise") for r in RULES},
+       for op in ("gabor", "vnoise") for r in ALL_RULES},
 }
 
 
@@ -274,7 +268,8 @@ def test_gradient_matches_the_convolution_oracle(case: Unary, kernel: str):
     """d/dx and d/da of E[f(a X + b)], X ~ N(mu, s^2) (the kernel's law): the oracle's
     derivatives by central differences in float64, d/dmu = a E_m, d/da = mu E_m + s E_s."""
     mus = _off_the_jumps(case)
-    sigmas = sorted({case.sigmas[0], case.sigmas[len(case.sigmas) // 2]})   # of the op's argument
+    pos = [sa for sa in case.sigmas if sa > 0]
+    sigmas = sorted({pos[0], pos[len(pos) // 2]})              # of the op's argument
     pts = [(float(m), float(sa) / A0) for m in mus for sa in sigmas]
     mu = np.array([(m - B0) / A0 for m, _ in pts], dtype=np.float32)
     sx = np.array([sx for _, sx in pts], dtype=np.float32)
@@ -300,12 +295,12 @@ def test_gradient_matches_the_convolution_oracle(case: Unary, kernel: str):
                 f"sigma {s:.3g}"
 
 
-EDGE_BUG = ("Phi(w) and the tent CDF are built on |w| and sign(w), whose AD derivative at 0 is 0 "
-            "(kernels.py): d/dmu is wrong where the mean sits exactly on a jump")
+EDGE_BUG = ("the Gaussian Phi(w) is built on |w| (kernels.normal_pdf_cdf), whose AD derivative at "
+            "0 is 0: d/dmu is wrong where the mean sits exactly on a jump")
 
 
 @pytest.mark.parametrize("kernel", [pytest.param(k, marks=[pytest.mark.xfail(strict=True, reason=EDGE_BUG)]
-                                                 if k != "box" else []) for k in KERNEL_NAMES])
+                                                 if k == "gaussian" else []) for k in KERNEL_NAMES])
 def test_mean_on_a_jump(kernel: str):
     """d/dmu of smoothed heaviside, sign, fract, floor and a square wave at a mean exactly on
     their jump equals the float64 oracle's (the kernel's density there, times the jump)."""
@@ -325,3 +320,33 @@ def test_mean_on_a_jump(kernel: str):
         want = slope - jump_down * density                  # d/dmu E = f' + (jump up) k(0) / s
         got = float(np.array(dr.grad(x))[0])
         assert abs(got - want) <= 1e-3 * abs(want), f"{name} [{kernel}]: d/dmu {got:.6g}, want {want:.6g}"
+
+
+# the safe plain ops clamp into the domain; outside it d/dx must be 0, not 0 * inf = NaN
+OUTSIDE = [("sqrt", (), -0.5), ("log", (), -0.5), ("pow", (0.5,), -0.5), ("pow", (-0.5,), -0.5),
+           ("asin", (), 1.5), ("acos", (), -1.5), ("div", (), 0.0)]
+NAN_BUG = ("sqrt(max(x, 0)), max(x, 0, tiny)^p (p < 0) and asin / acos(clip(x, -1, 1)) (primitives.py) "
+           "differentiate the clamped value at the singularity: 0 * inf = NaN; a select that keeps "
+           "the clamped lanes off it fixes it")
+
+
+@pytest.mark.parametrize("op,params,x", [
+    pytest.param(op, p, x, id=f"{op}{p or ''}", marks=[pytest.mark.xfail(strict=True, reason=NAN_BUG)]
+                 if op in ("sqrt", "asin", "acos") or p == (-0.5,) else []) for op, p, x in OUTSIDE])
+def test_plain_shader_gradient_is_finite_outside_the_domain(op, params, x):
+    """The plain shader (what a render runs with rule none or without a footprint) and the
+    smoothed one under rule none, at a point outside the op's domain: the gradient w.r.t. the
+    input and a uniform is finite."""
+    n = P.get(op).arity
+    shader = _shader(op, params, n, False)
+    g = mb.smooth(shader, rule="none")
+    pts = [(x - B0) / A0] + [x] * (n - 1)   # div: the divisor (argument 1) at 0
+    if op == "div":
+        pts = [GENERIC[0], 0.0]
+    xs = [Float([v, v]) for v in pts]      # two lanes: width-1 literals fold the zero weights away
+    a = Float([A0, A0])
+    dr.enable_grad(*xs, a)
+    mean, _ = g.stats(*xs, sigma=tuple([0.1] * n), uniforms={"a": a})
+    dr.backward(dr.sum(mean + shader(*xs, a=a)), flags=dr.ADFlag.Default | dr.ADFlag.AllowNoGrad)
+    grads = [float(np.array(dr.grad(v))[0]) for v in (*xs, a)]
+    assert all(math.isfinite(v) for v in grads), f"{op}{params}: gradients {grads} at {pts}"
