@@ -194,8 +194,8 @@ def basin(ref, offsets: Sequence[float], steps: int = 100, variants=("smoothed",
 def backward_cost(width: int = 320, height: int = 240, repeats: int = 7) -> dict[str, float]:
     """Median warm times (s) of the smoothed render alone, and of render + loss + dr.backward
     with gradients on (freq, phase), interleaved pairs; ``ratio`` = the second over the first."""
-    ref = mi.TensorXf(np.zeros((height, width, 3), dtype=np.float32))
     sc = scene("gaussian", 0.5, width, height, params=start_point(0.1))
+    ref = mi.TensorXf(np.zeros((height, width, 3), dtype=np.float32))
     params = mi.traverse(sc)
     plain, grad = [], []
     for r in range(repeats + 1):
