@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import drjit as dr
 import numpy as np
@@ -111,19 +110,30 @@ def test_a_member_read_outside_its_region_is_still_evaluated(region_family):
 
 def test_a_kernel_added_later_is_a_rule_at_once():
     name = "gaussian_copy"
-    K.KERNELS[name] = replace(K.KERNELS["gaussian"], name=name)
-    R.TABLE["sin"][name] = R.TABLE["sin"]["gaussian"]
+    K.register_kernel(K.GaussianKernel(name=name))
     try:
-        assert name in mb.RULES and FAM.has_rule("sin", name) and not FAM.has_rule("fract", name)
+        assert name in mb.RULES and FAM.has_rule("sin", name) and FAM.has_rule("floor", name)
         assert name in mb.choices_for("sin")[0]
         x = Float([0.2, 1.3])
         a = mb.smooth(lambda x: o.sin(x), rule=name)(x, sigma=0.4)
         b = mb.smooth(lambda x: o.sin(x), rule="gaussian")(x, sigma=0.4)
         assert np.allclose(np.array(a), np.array(b)) and not np.allclose(np.array(a), np.sin([0.2, 1.3]))
     finally:
-        del R.TABLE["sin"][name]
         del K.KERNELS[name]
     assert name not in mb.RULES
+
+
+def test_a_kernel_without_an_ops_exact_form_lacks_that_rule():
+    """floor's table entry has one rule per exact form: a kernel of another form has none."""
+    name = "other_form"
+    kernel = K.GaussianKernel(name=name)
+    kernel.exact_form = "other"
+    K.register_kernel(kernel)
+    try:
+        assert FAM.has_rule("sin", name) and not FAM.has_rule("floor", name)
+        assert ("floor", name) in mb.missing_rules() and ("sin", name) not in mb.missing_rules()
+    finally:
+        del K.KERNELS[name]
 
 
 # ---- dorn2015: Dorn et al. 2015 as published ---------------------------------------------------------

@@ -71,6 +71,7 @@ class SearchSpace:
         self.subtrees = [tuple(sorted(set(s))) for s in subtrees] if subtrees else [(i,) for i in range(n)]
         if len(self.subtrees) != n or any(not 0 <= j < n for s in self.subtrees for j in s):
             raise ValueError("subtrees must give one list of gene indices per gene")
+        self.fingerprint: str | None = None     # of the program the genes come from (from_program)
 
     @classmethod
     def from_program(cls, program: Any, samples: Sequence[int] = DEFAULT_SAMPLES,
@@ -91,7 +92,10 @@ class SearchSpace:
             return memo[i]
 
         subtrees = [sorted(feeding(int(g.id[1:]))) for g in genes]
-        return cls(genes, subtrees, samples, exclude_rhos, mc_budget)
+        space = cls(genes, subtrees, samples, exclude_rhos, mc_budget)
+        if hasattr(program, "fingerprint"):
+            space.fingerprint = program.fingerprint()
+        return space
 
     def __len__(self) -> int:
         return len(self.genes)
@@ -169,7 +173,10 @@ class SearchSpace:
             counts[g] = counts.get(g, 0) + 1
         default = max(counts, key=lambda g: (counts[g], g == genome[0]))
         nodes = {self.genes[i].id: _gene_dict(g) for i, g in enumerate(genome) if g != default}
-        return {"default": _gene_dict(default), "nodes": nodes}
+        out = {"default": _gene_dict(default), "nodes": nodes}
+        if self.fingerprint is not None:
+            out["fingerprint"] = self.fingerprint       # choice files are refused for other programs
+        return out
 
     def from_choices(self, choices: dict) -> Genome:
         """Inverse of :meth:`to_choices` (nodes not listed take the default)."""
