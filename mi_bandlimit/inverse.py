@@ -56,12 +56,19 @@ def _ensure_variant() -> None:
 
 
 def scene(rule: str = "gaussian", sigma: float = 0.5, width: int = 64, height: int = 48,
-          spp: int = 1, jitter: bool = False, params: dict | None = None):
-    """The plane z = 0 (uv = [0, 1]^2 over x, y in [-1, 1]) seen head-on, stripes on it."""
+          spp: int = 1, jitter: bool = False, params: dict | None = None,
+          shader=None, uv_scale: float = 1.0):
+    """The plane z = 0 (uv = [0, 1]^2 over x, y in [-1, 1], times ``uv_scale``) seen head-on,
+    with ``shader`` (a function or a built-in name; default :func:`stripes`, with ``params``
+    defaulting to :data:`TRUE`) on it."""
     _ensure_variant()
     from mi_bandlimit.plugins.bandlimited import Shader
-    tex = {"type": "bandlimited", "shader": Shader(stripes), "rule": rule,
-           "sigma_pixel": float(sigma), **{k: float(v) for k, v in (params or TRUE).items()}}
+    if shader is None:
+        shader, params = stripes, params or TRUE
+    tex = {"type": "bandlimited", "shader": shader if isinstance(shader, str) else Shader(shader),
+           "rule": rule, "sigma_pixel": float(sigma),
+           "to_uv": mi.ScalarTransform4f().scale([uv_scale, uv_scale, 1.0]),
+           **{k: float(v) for k, v in (params or {}).items()}}
     return mi.load_dict({
         "type": "scene",
         "integrator": {"type": "footprint"},
