@@ -1,0 +1,207 @@
+"""Detection of periodic sub-programs: sub-DAGs that are a function of one periodic phase.
+
+A *phase leaf* is a node ``fract(a)``, ``fract_step(a; ...)`` (period 1 in ``a``) or
+``sin(a)`` / ``cos(a)`` (period 2 pi) whose operand is an affine function of one node z,
+``a = alpha z + beta`` (constant scalings and shifts only; ``mod(a, c)`` traces to
+``c fract(a / c)``). Its *frequency* in z is ``alpha`` (fract) or ``alpha / 2 pi`` (trig): the
+leaf is periodic in z with period 1 / frequency. A node all of whose varying operands are phase
+leaves or such nodes, of the same z with frequencies that are integer multiples (at most
+:data:`MAX_MULTIPLE`) of one fundamental, is a function h(x) of period 1 of the *boundary*
+variable ``x = f z + c`` (f the fundamental).
+
+A :class:`Region` is a maximal such sub-DAG: its root is a node of that kind some consumer of
+which (or the program's output list) is not. Members depend on constants only besides the
+phase: a node that depends on a uniform ends a region (the region's coefficients are computed
+on the host when the program is built). Regions that the per-node rules already smooth exactly
+(one phase leaf, or affine functions of one phase leaf) are not reported.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..ir import Program
+
+MAX_MULTIPLE = 16           # no fract of a multiple above 16 of the fundamental inside a region
+PHASE_OPS = ("fract", "fract_step", "sin", "cos")
+AFFINE_OPS = ("add", "sub", "mul", "neg", "div")
+
+
+@dataclass(frozen=True)
+class Leaf:
+    """A phase leaf: node ``node`` = op(alpha z + beta), frequency ``freq`` in z."""
+
+    node: int
+    alpha: float
+    beta: float
+    freq: float
+
+
+@dataclass(frozen=True)
+class Region:
+    """A periodic sub-DAG: ``root`` = h(x), x = (value of node ``arg``) * ``scale``.
+
+    ``members`` are the region's op nodes in topological order (the leaves among them);
+    ``leaves`` map each leaf to its operand as a function of x: ``a = slope x + offset``.
+    """
+
+    root: int
+    z: int
+    freq: float
+    arg: int
+    scale: float
+    members: tuple[int, ...]
+    leaves: dict
+
+
+
+def affine_of(program: Program, i: int) -> tuple[float, float, int]:
+    """(alpha, beta, base) with node i = alpha * base + beta through constant scalings/shifts."""
+    nodes = program.nodes
+    alpha, beta = 1.0, 0.0
+    while True:
+        n = nodes[i]
+        if n.op == "neg":
+            alpha, i = -alpha, n.args[0]
+            continue
+        if n.op in ("add", "sub", "mul", "div"):
+            a, b = (nodes[j] for j in n.args)
+            if b.op == "const" and (n.op != "div" or b.value != 0.0):
+                c = b.value
+                if n.op == "mul":
+                    alpha *= c
+                elif n.op == "div":
+                    alpha /= c
+                else:
+                    beta += alpha * (c if n.op == "add" else -c)
+                i = n.args[0]
+                continue
+            if a.op == "const" and n.op in ("add", "mul", "sub"):
+                c = a.value
+                if n.op == "mul":
+                    alpha *= c
+                elif n.op == "add":
+                    beta += alpha * c
+                else:
+                    beta, alpha = beta + alpha * c, -alpha
+                i = n.args[1]
+                continue
+        return alpha, beta, i
+
+
+def _leaf(program: Program, i: int) -> Leaf | None:
+    n = program.nodes[i]
+    if n.op not in PHASE_OPS or not n.deps:
+        return None
+    alpha, beta, z = affine_of(program, n.args[0])
+    if alpha == 0.0:
+        return None
+    freq = alpha if n.op in ("fract", "fract_step") else alpha / (2.0 * math.pi)
+    return Leaf(i, alpha, beta, freq)
+
+
+def _is_multiple(big: float, small: float) -> bool:
+    r = big / small
+    return abs(r) <= MAX_MULTIPLE + 1e-9 and abs(r - round(r)) < 1e-9 * max(1.0, abs(r))
+
+
+def _merge(a, b):
+    """Combine two phase labels (z, fundamental, largest frequency); None if incompatible."""
+    if a is None or b is None or a[0] != b[0]:
+        return None
+    lo = a[1] if abs(a[1]) <= abs(b[1]) else b[1]
+    hi = a[2] if abs(a[2]) >= abs(b[2]) else b[2]
+    if not (_is_multiple(a[1], lo) and _is_multiple(b[1], lo) and _is_multiple(hi, lo)):
+        return None
+    return (a[0], abs(lo), abs(hi))
+
+
+def _labels(program: Program) -> tuple[dict, dict]:
+    """Per live node: 'const' (constants only), a phase label (z, fundamental, max) or None."""
+    labels: dict[int, object] = {}
+    leaves: dict[int, Leaf] = {}
+    for i in program.live:
+        n = program.nodes[i]
+        if n.op == "const":
+            labels[i] = "const"
+            continue
+        if n.is_leaf:
+            labels[i] = None
+            continue
+        leaf = _leaf(program, i)
+        if leaf is not None:
+            z = affine_of(program, n.args[0])[2]
+            if not isinstance(labels.get(z), tuple):      # else: a function of a phase already
+                leaves[i] = leaf
+                labels[i] = (z, abs(leaf.freq), abs(leaf.freq))
+                continue
+        lab: object = "const"
+        for a in n.args:
+            la = labels.get(a)
+            if la == "const":
+                continue
+            if not isinstance(la, tuple):
+                lab = None
+            else:
+                lab = la if lab == "const" else _merge(lab, la)
+            if lab is None:
+                break
+        # constants only were folded by the tracer: reaching here without a phase means a uniform
+        labels[i] = lab if isinstance(lab, tuple) else None
+    return labels, leaves
+
+
+def _worth_collapsing(program: Program, members: list[int], leaves: dict) -> bool:
+    """False where the per-node rules are already exact: one phase leaf and affine ops after it."""
+    if sum(1 for m in members if m in leaves) > 1:
+        return True
+    return any(program.nodes[m].op not in AFFINE_OPS for m in members if m not in leaves)
+
+
+def _members(program: Program, root: int, labels: dict, leaves: dict) -> list[int]:
+    """Op nodes of the region under ``root``: nodes with a phase label of z, down to the leaves."""
+    z = labels[root][0]
+    seen, stack = set(), [root]
+    while stack:
+        i = stack.pop()
+        if i in seen:
+            continue
+        seen.add(i)
+        if i in leaves:
+            continue
+        for a in program.nodes[i].args:
+            if isinstance(labels.get(a), tuple) and labels[a][0] == z:
+                stack.append(a)
+    return sorted(seen)
+
+
+def find_regions(program: Program) -> list[Region]:
+    """The maximal periodic sub-DAGs of ``program`` worth collapsing (see the module docstring)."""
+    labels, leaves = _labels(program)
+    consumers: dict[int, list[int]] = {i: [] for i in program.live}
+    for i in program.live:
+        for a in program.nodes[i].args:
+            consumers[a].append(i)
+    outputs = set(program.outputs)
+    regions = []
+    for i in program.live:
+        lab = labels[i]
+        if not isinstance(lab, tuple):
+            continue
+        if i not in outputs and all(isinstance(labels[c], tuple) and labels[c][0] == lab[0]
+                                    for c in consumers[i]):
+            continue            # not a root: every consumer is a function of the same phase
+        members = _members(program, i, labels, leaves)
+        if not _worth_collapsing(program, members, leaves):
+            continue
+        z, fund, _ = lab
+        base = next(leaves[m] for m in members if m in leaves and abs(leaves[m].freq) == fund)
+        # boundary x = scale * (base operand) = fund z + c
+        scale = fund / base.alpha
+        c = base.beta * scale
+        operands = {m: (leaves[m].alpha / fund, leaves[m].beta - leaves[m].alpha * c / fund)
+                    for m in members if m in leaves}
+        regions.append(Region(i, z, fund, program.nodes[base.node].args[0], scale,
+                              tuple(members), operands))
+    return regions
