@@ -44,16 +44,18 @@ class Plan:
 
 
 def find_regions(plan: Plan) -> Plan:
-    """Ask every family for its regions; keep those that overlap no earlier one."""
-    taken: set[int] = set()
+    """Ask every family for its regions; keep those that overlap no earlier one of another
+    family (regions of one family may share members: each gives its own root)."""
+    taken: dict[int, str] = {}
     regions: dict[int, Region] = {}
     log = []
     for fam in families():
         for r in fam.regions(plan.program, plan.choices):
-            if r.root not in r.members or taken & r.members:
+            if r.root not in r.members or r.root in regions or any(
+                    taken.get(m, r.family) != r.family for m in r.members):
                 continue
             regions[r.root] = r
-            taken |= r.members
+            taken.update((m, r.family) for m in r.members)
             log.append(f"region {r.family} at n{r.root}: members "
                        f"{', '.join(f'n{m}' for m in sorted(r.members))}; "
                        f"operands {', '.join(f'n{b}' for b in r.boundary)}")

@@ -87,9 +87,15 @@ def test_a_region_rule_replaces_its_sub_dag(region_family):
     want = np.exp(-2 * math.pi ** 2 * s * s) * np.sin(2 * math.pi * x) + x
     assert np.allclose(np.array(m), want, atol=1e-5)
     assert _SinOfFract.evaluated == [(root, "gaussian")]
-    # without the region, the node-by-node rules smooth fract's jump differently
+    # without the region (and without the periodic regions, which are exact here too), the
+    # node-by-node rules smooth fract's jump differently
     FAM.unregister_family(region_family.name)
-    m2, _ = mb.smooth(f, rule="gaussian").stats(Float(x), sigma=s)
+    periodic = FAM.family("periodic")
+    FAM.unregister_family("periodic")
+    try:
+        m2, _ = mb.smooth(f, rule="gaussian").stats(Float(x), sigma=s)
+    finally:
+        FAM.register_family(periodic)
     assert not np.allclose(np.array(m2), want, atol=1e-3)
 
 

@@ -31,6 +31,10 @@ RHOS = ("zero", "affine", "sampled")
 for _f in (NoneFamily(), DornFamily(), MonteCarloFamily()):
     register_family(_f)
 
+from ..periodic.family import PeriodicFamily  # noqa: E402  (its regions are part of the kernel rules)
+
+register_family(PeriodicFamily())
+
 
 def has_rule(op: str, rule: str) -> bool:
     """Whether ``op`` can be smoothed with ``rule``."""

@@ -27,7 +27,7 @@ Float type.
 node between a phase x and an output that depends on the inputs only through
 ``fract(x)``). Its ``regions(program, choices)`` is run as a pass over the
 program before evaluation (``choices``: node index -> Choice) and returns
-non-overlapping regions: ``root`` (the node whose value the rule gives),
+regions (overlapping only regions of the same family): ``root`` (the node whose value the rule gives),
 ``members`` (the nodes the rule replaces, root included) and ``boundary`` (the
 varying nodes outside the region that the members read: the rule's operands,
 one or more; constants and uniforms the members read need not be listed). At evaluation the interpreter gives ``region(ctx, region, operands,

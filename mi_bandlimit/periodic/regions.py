@@ -152,8 +152,12 @@ def _labels(program: Program) -> tuple[dict, dict]:
     return labels, leaves
 
 
-def _worth_collapsing(program: Program, members: list[int], leaves: dict) -> bool:
-    """False where the per-node rules are already exact: one phase leaf and affine ops after it."""
+def _worth_collapsing(program: Program, members: list[int], leaves: dict, trig_only: bool) -> bool:
+    """False where the per-node rules are already exact (one phase leaf and affine ops after
+    it) and, unless ``trig_only``, where no leaf is a fract (smooth functions of sin / cos: the
+    per-node rules' error shrinks like sigma^4 there)."""
+    if not trig_only and all(program.nodes[m].op in ("sin", "cos") for m in members if m in leaves):
+        return False
     if sum(1 for m in members if m in leaves) > 1:
         return True
     return any(program.nodes[m].op not in AFFINE_OPS for m in members if m not in leaves)
@@ -176,8 +180,10 @@ def _members(program: Program, root: int, labels: dict, leaves: dict) -> list[in
     return sorted(seen)
 
 
-def find_regions(program: Program) -> list[Region]:
-    """The maximal periodic sub-DAGs of ``program`` worth collapsing (see the module docstring)."""
+def find_regions(program: Program, trig_only: bool = False) -> list[Region]:
+    """The maximal periodic sub-DAGs of ``program`` worth collapsing (see the module docstring).
+
+    ``trig_only``: also regions whose phase leaves are all sin / cos (off by default)."""
     labels, leaves = _labels(program)
     consumers: dict[int, list[int]] = {i: [] for i in program.live}
     for i in program.live:
@@ -193,7 +199,7 @@ def find_regions(program: Program) -> list[Region]:
                                     for c in consumers[i]):
             continue            # not a root: every consumer is a function of the same phase
         members = _members(program, i, labels, leaves)
-        if not _worth_collapsing(program, members, leaves):
+        if not _worth_collapsing(program, members, leaves, trig_only):
             continue
         z, fund, _ = lab
         base = next(leaves[m] for m in members if m in leaves and abs(leaves[m].freq) == fund)

@@ -1,0 +1,73 @@
+"""The periodic-region rule: part of the kernel rules ``gaussian``, ``box`` and ``tent``.
+
+Every region found by :func:`.regions.find_regions` whose members all chose the same kernel
+rule is smoothed as one function h of its phase (:mod:`.series`), instead of node by node
+(where the Gaussian model of ``fract``'s output fails: Yang & Barnes 2018, supplement,
+periodic functions). The fit is made once per distinct sub-DAG when the program is built;
+regions that need too many polynomial pieces stay with the per-node rules.
+"""
+
+from __future__ import annotations
+
+from ..families.base import Family, Region
+from ..ir import Program
+from ..kernels import KERNELS
+from . import fit, series
+from .regions import find_regions
+
+
+class PeriodicFamily(Family):
+    """Region-only family: not selectable; a region's kernel is its root's chosen rule."""
+
+    name = "periodic"
+    order = 200.0           # after any family registered explicitly (those take precedence)
+    tunable = False
+    selectable = False
+
+    def has_rule(self, op: str) -> bool:
+        return False
+
+    def regions(self, program: Program, choices: dict) -> list[Region]:
+        out = []
+        for r in find_regions(program):
+            rule = getattr(choices.get(r.root), "rule", None)
+            if rule not in KERNELS or any(getattr(choices.get(m), "rule", None) != rule
+                                          for m in r.members):
+                continue
+            pf = _fit(program, r)
+            if pf is None:
+                continue
+            out.append(Region(self.name, r.root, frozenset(r.members), (r.arg,), (r, pf)))
+        return out
+
+    def region(self, ctx, region: Region, operands, choice):
+        phase, pf = region.data
+        (a,) = operands
+        k = phase.scale
+        return series.moments(pf, KERNELS[choice.rule], a.mean * k, a.var * (k * k))
+
+
+def _key(program: Program, r) -> tuple:
+    """The region's sub-DAG as a hashable structure (equal keys: the same function h)."""
+    local = {m: j for j, m in enumerate(r.members)}
+    rows = []
+    for m in r.members:
+        n = program.nodes[m]
+        args = tuple(("m", local[a]) if a in local else ("c", program.nodes[a].value)
+                     for a in n.args) if m not in r.leaves else ("leaf", r.leaves[m])
+        rows.append((n.op, n.params, args))
+    return tuple(rows), local[r.root]
+
+
+_FITS: dict = {}
+
+
+def _fit(program: Program, r):
+    key = _key(program, r)
+    if key not in _FITS:
+        try:
+            _FITS[key] = series.build(program, r)
+        except fit.FitError:
+            _FITS[key] = None
+    return _FITS[key]
+
