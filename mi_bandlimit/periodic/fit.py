@@ -30,7 +30,7 @@ GRID = 4096
 MAX_DEGREE = 12
 FIT_TOL = 2e-7
 MIN_WIDTH = 1.0 / 512
-MAX_PIECES = 48
+MAX_PIECES = 128
 FOURIER_TOL = 1e-7
 _GL32 = np.polynomial.legendre.leggauss(32)
 
@@ -120,24 +120,29 @@ def breakpoints(program: Program, region: Region) -> list[float]:
     pts = sorted(p for p in out if 1e-12 < p < 1.0 - 1e-12)
     merged: list[float] = []
     for p in pts:
-        if not merged or p - merged[-1] > 1e-10:
+        if not merged or p - merged[-1] > 1e-7:     # one break found by two events
             merged.append(p)
     return [float(p) for p in merged]
 
 
 @dataclass(frozen=True)
 class Piece:
-    """h on [a, b): sum_n coef[n] (x - centre)^n (monomials, float64)."""
+    """h on [a, b): sum_n coef[n] t^n, t = x - centre (monomials) = sum_n cheb[n] T_n(t / half)."""
 
     a: float
     b: float
     centre: float
     coef: tuple[float, ...]
+    cheb: tuple[float, ...] = ()
+
+    @property
+    def half(self) -> float:
+        return 0.5 * (self.b - self.a)
 
 
 def _cheb_fit(h, a: float, b: float) -> tuple | None:
-    """Monomial coefficients (in x - centre) of the lowest-degree Chebyshev interpolant within
-    FIT_TOL of h on [a, b], or None."""
+    """(monomials in x - centre, Chebyshev coefficients in (x - centre) / half) of the
+    lowest-degree Chebyshev interpolant within FIT_TOL of h on [a, b], or None."""
     c = 0.5 * (a + b)
     half = 0.5 * (b - a)
     check = c + half * np.cos(np.linspace(0.02, math.pi - 0.02, 97))
@@ -151,7 +156,7 @@ def _cheb_fit(h, a: float, b: float) -> tuple | None:
         mono = np.polynomial.chebyshev.cheb2poly(cheb)
         mono = mono / half ** np.arange(deg + 1)     # in t = x - c instead of (x - c) / half
         if np.max(np.abs(npoly.polyval(check - c, mono) - hc)) <= FIT_TOL * scale:
-            return tuple(float(v) for v in mono)
+            return tuple(float(v) for v in mono), tuple(float(v) for v in cheb)
     return None
 
 
@@ -161,14 +166,19 @@ def pieces(h, edges: list[float]) -> list[Piece]:
     todo = [(a, b) for a, b in zip(edges[:-1], edges[1:]) for a, b in _halves(a, b)]
     while todo:
         a, b = todo.pop(0)
-        coef = _cheb_fit(h, a, b)
-        if coef is None:
+        fitted = _cheb_fit(h, a, b)
+        if fitted is None:
             if b - a < 2 * MIN_WIDTH:
                 raise FitError(f"no polynomial of degree <= {MAX_DEGREE} fits h on [{a:.4g}, {b:.4g})")
             m = 0.5 * (a + b)
             todo[:0] = [(a, m), (m, b)]
             continue
-        out.append(Piece(float(a), float(b), float(0.5 * (a + b)), coef))
+        prev = out[-1] if out else None
+        if (prev is not None and len(prev.coef) == 1 and len(fitted[0]) == 1
+                and abs(prev.coef[0] - fitted[0][0]) <= FIT_TOL and prev.b == a):
+            out[-1] = Piece(prev.a, float(b), 0.5 * (prev.a + float(b)), prev.coef, prev.cheb)
+            continue                       # one constant across a break that h does not see
+        out.append(Piece(float(a), float(b), float(0.5 * (a + b)), *fitted))
         if len(out) > MAX_PIECES:
             raise FitError(f"h needs more than {MAX_PIECES} polynomial pieces")
     return out
@@ -207,21 +217,23 @@ def truncation(c: np.ndarray, s0: float, charfn) -> int:
 
 def square(ps: list[Piece]) -> list[Piece]:
     """The pieces of h^2."""
-    return [Piece(p.a, p.b, p.centre, tuple(npoly.polymul(p.coef, p.coef))) for p in ps]
+    cheb = np.polynomial.chebyshev
+    return [Piece(p.a, p.b, p.centre, tuple(npoly.polymul(p.coef, p.coef)),
+                  tuple(cheb.chebmul(p.cheb, p.cheb))) for p in ps]
 
 
 def antiderivatives(ps: list[Piece]) -> tuple[list[Piece], list[Piece], float, float]:
     """(Q, Q2, C0, C1): Q(y) = int_0^y h, Q2(y) = int_0^y Q as pieces; C0 = Q(1), C1 = int_0^1 t h."""
+    C = np.polynomial.chebyshev
+
     def integrate(src: list[Piece]) -> list[Piece]:
         out, acc = [], 0.0
-        for p in src:
-            q = npoly.polyint(p.coef)
-            q[0] += acc - npoly.polyval(p.a - p.centre, q)
-            out.append(Piece(p.a, p.b, p.centre, tuple(q)))
-            acc = float(npoly.polyval(p.b - p.centre, q))
+        for p in src:                     # in tau = (x - centre) / half: dx = half dtau
+            q = C.chebint(p.cheb, lbnd=-1.0, k=acc, scl=p.half)
+            out.append(Piece(p.a, p.b, p.centre, (), tuple(float(v) for v in q)))
+            acc = float(C.chebval(1.0, q))
         return out
     Q = integrate(ps)
     Q2 = integrate(Q)
-    C0 = float(npoly.polyval(Q[-1].b - Q[-1].centre, Q[-1].coef))
-    Q2_1 = float(npoly.polyval(Q2[-1].b - Q2[-1].centre, Q2[-1].coef))
-    return Q, Q2, C0, C0 - Q2_1
+    C0 = float(C.chebval(1.0, Q[-1].cheb))
+    return Q, Q2, C0, C0 - float(C.chebval(1.0, Q2[-1].cheb))

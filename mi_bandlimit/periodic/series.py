@@ -30,11 +30,14 @@ import drjit as dr
 import numpy as np
 
 from ..ir import Program
-from ..kernels import SQRT3, SQRT6, Kernel, normal_pdf_cdf
+from ..kernels import INV_SQRT2PI, SQRT3, SQRT6, Kernel, normal_pdf_cdf
 from . import fit
 from .regions import Region
 
 S0_GAUSS = 0.08            # Gaussian: local moments below, Fourier series above
+WINDOW = 6.5               # Gaussian local quadrature: the window r +- 6.5 sigma
+GL_BASE = 10               # ... with 10 + degree Gauss-Legendre nodes per piece and half window
+RECURSION_TOL = 2e-6       # moment recursion kept for a piece where float32 stays this close
 HALF_WIDTH_MAX = 0.5       # box / tent: local quadrature while the window is within two wraps
 TWO_PI = 2.0 * math.pi
 
@@ -49,6 +52,7 @@ class PeriodicFit:
     coef_sq: np.ndarray       # of h^2
     Q: tuple                  # (pieces of Q, pieces of Q2, C0, C1) for h
     Q_sq: tuple               # the same for h^2
+    quadrature: frozenset = frozenset()   # pieces whose Gaussian moments use quadrature
 
 
 def build(program: Program, region: Region) -> PeriodicFit:
@@ -62,7 +66,9 @@ def build(program: Program, region: Region) -> PeriodicFit:
     c2 = fit.fourier(lambda x: h(x) ** 2, edges, 40)
     c = c[:fit.truncation(c, S0_GAUSS, gauss) + 1]
     c2 = c2[:fit.truncation(c2, S0_GAUSS, gauss) + 1]
-    return PeriodicFit(ps, sq, c, c2, fit.antiderivatives(ps), fit.antiderivatives(sq))
+    pf = PeriodicFit(ps, sq, c, c2, fit.antiderivatives(ps), fit.antiderivatives(sq))
+    pf.quadrature = frozenset(j for j in range(len(ps)) if _recursion_error(pf, j) > RECURSION_TOL)
+    return pf
 
 
 # ---- Gaussian ---------------------------------------------------------------------------------
@@ -85,8 +91,74 @@ def _fourier(c: np.ndarray, r, s):
     return out
 
 
+def _piece_moments(p, q, m, s, ends):
+    """(int p(t) N(t; m, s^2), int q(t) N) over the piece's t-range [lo, hi] (t = x - centre).
+
+    ``ends`` = (phi, Phi) at both ends in standard units. Truncated-Gaussian moments by the
+    recursion I_n = m I_{n-1} + (n-1) s^2 I_{n-2} - s (hi^{n-1} phi(b) - lo^{n-1} phi(a));
+    plain arithmetic only (runs on Dr.Jit arrays and on numpy arrays for the build-time check).
+    """
+    (pa, Pa), (pb, Pb) = ends
+    lo, hi = p.a - p.centre, p.b - p.centre
+    I_prev, I = 0.0, Pb - Pa
+    acc1, acc2 = p.coef[0] * I, q.coef[0] * I
+    for n in range(1, len(q.coef)):
+        I_next = m * I - s * (hi ** (n - 1) * pb - lo ** (n - 1) * pa)
+        if n >= 2:
+            I_next = I_next + (n - 1) * s * s * I_prev
+        I_prev, I = I, I_next
+        if n < len(p.coef) and p.coef[n] != 0.0:
+            acc1 = acc1 + p.coef[n] * I
+        if q.coef[n] != 0.0:
+            acc2 = acc2 + q.coef[n] * I
+    return acc1, acc2
+
+
+def _recursion_error(pf: PeriodicFit, j: int) -> float:
+    """Largest float32 error of piece j's moment recursion over r in [-1/2, 1/2], sigma < S0."""
+    from scipy.special import ndtr
+    p, q = pf.pieces[j], pf.pieces_sq[j]
+    r = np.linspace(-0.5, 0.5, 41)[:, None]
+    s = np.geomspace(1e-4, S0_GAUSS, 14)[None, :]
+    err = 0.0
+    for k in (-1.0, 0.0):
+        out = []
+        for dtype in (np.float32, np.float64):
+            rr, ss = r.astype(dtype), s.astype(dtype)
+            ends = []
+            for x in (k + p.a, k + p.b):
+                z = ((x - r) / s)
+                ends.append(((np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)).astype(dtype),
+                             ndtr(z).astype(dtype)))
+            out.append(_piece_moments(p, q, (rr - dtype(k + p.centre)).astype(dtype), ss, ends))
+        err = max(err, *(float(np.max(np.abs(np.asarray(a, np.float64) - b)))
+                         for a, b in zip(*out)))
+    return err
+
+
+def _piece_quadrature(p, m, s, lo_u, hi_u):
+    """(E h 1_piece, E h^2 1_piece): Gauss-Legendre on the piece within r +- WINDOW s, split at r.
+
+    ``lo_u``, ``hi_u``: the piece relative to the mean r; ``m`` = r - (k + centre)."""
+    xi, wi = np.polynomial.legendre.leggauss(GL_BASE + len(p.coef) - 1)
+    inv_s = 1.0 / s
+    m1 = m2 = 0.0
+    for ha, hb in ((-WINDOW, 0.0), (0.0, WINDOW)):
+        L = dr.maximum(lo_u, ha * s)
+        U = dr.minimum(hi_u, hb * s)
+        half_len = 0.5 * dr.maximum(U - L, 0.0)
+        mid = 0.5 * (L + U)
+        for x_i, w_i in zip(xi, wi):
+            u = mid + half_len * float(x_i)
+            z = u * inv_s
+            wt = float(w_i) * half_len * inv_s * (INV_SQRT2PI * dr.exp(-0.5 * z * z))
+            hv = _clenshaw(p.cheb, (u + m) * (1.0 / p.half))
+            m1, m2 = m1 + wt * hv, m2 + wt * hv * hv
+    return m1, m2
+
+
 def _gauss_local(pf: PeriodicFit, r, s):
-    """(E h, E h^2) by truncated-Gaussian moments over pieces and the wraps k = -1, 0."""
+    """(E h, E h^2) over the pieces and the wraps k = -1, 0 (sigma < S0, r in [-1/2, 1/2])."""
     inv = 1.0 / dr.maximum(s, 1e-30)
     cache: dict = {}
 
@@ -97,36 +169,30 @@ def _gauss_local(pf: PeriodicFit, r, s):
         return cache[key]
 
     m1 = m2 = 0.0
+    sq = dr.maximum(s, 1e-30)
     for k in (-1.0, 0.0):
-        for p, q in zip(pf.pieces, pf.pieces_sq):
-            (pa, Pa), (pb, Pb) = at(k + p.a), at(k + p.b)
+        for j, (p, q) in enumerate(zip(pf.pieces, pf.pieces_sq)):
             m = r - (k + p.centre)
-            lo, hi = p.a - p.centre, p.b - p.centre
-            deg = len(q.coef) - 1
-            I_prev, I = 0.0, Pb - Pa                 # I_{-1} (unused), I_0
-            acc1 = p.coef[0] * I
-            acc2 = q.coef[0] * I
-            for n in range(1, deg + 1):
-                I_next = m * I - s * (hi ** (n - 1) * pb - lo ** (n - 1) * pa)
-                if n >= 2:
-                    I_next = I_next + (n - 1) * s * s * I_prev
-                I_prev, I = I, I_next
-                if n < len(p.coef) and p.coef[n] != 0.0:
-                    acc1 = acc1 + p.coef[n] * I
-                if q.coef[n] != 0.0:
-                    acc2 = acc2 + q.coef[n] * I
-            m1, m2 = m1 + acc1, m2 + acc2
+            if j in pf.quadrature:
+                a1, a2 = _piece_quadrature(p, m, sq, (k + p.a) - r, (k + p.b) - r)
+            else:
+                a1, a2 = _piece_moments(p, q, m, s, (at(k + p.a), at(k + p.b)))
+            m1, m2 = m1 + a1, m2 + a2
     return m1, m2
 
 
+def _clenshaw(cheb, tau):
+    """sum_n cheb[n] T_n(tau) (Clenshaw's recurrence)."""
+    if len(cheb) == 1:
+        return float(cheb[0]) + 0.0 * tau
+    b1, b2 = 0.0, 0.0
+    two_tau = 2.0 * tau
+    for c in reversed(cheb[1:]):
+        b1, b2 = two_tau * b1 - b2 + float(c), b1
+    return tau * b1 - b2 + float(cheb[0])
+
+
 # ---- box / tent -------------------------------------------------------------------------------
-def _horner(coef, t):
-    out = float(coef[-1]) + 0.0 * t
-    for c in reversed(coef[:-1]):
-        out = out * t + float(c)
-    return out
-
-
 def _compact_local(pf: PeriodicFit, kernel: Kernel, r, s):
     """(E h, E h^2) for a box / tent window within [-1, 1): Gauss-Legendre per piece and half."""
     w = (SQRT3 if kernel.name == "box" else SQRT6) * s
@@ -147,7 +213,7 @@ def _compact_local(pf: PeriodicFit, kernel: Kernel, r, s):
                     u = mid + half_len * float(x_i)
                     dens = 0.5 * inv_w if kernel.name == "box" else (w - dr.abs(u)) * inv_w * inv_w
                     wt = float(w_i) * half_len * dens
-                    hv = _horner(p.coef, u + (r - k - p.centre))
+                    hv = _clenshaw(p.cheb, (u + (r - k - p.centre)) * (1.0 / p.half))
                     m1 = m1 + wt * hv
                     m2 = m2 + wt * hv * hv
     return m1, m2
@@ -160,7 +226,7 @@ def _piecewise(ps: list, y):
         inside = (y >= p.a) if j > 0 else True
         if j < len(ps) - 1:
             inside = (y < p.b) if j == 0 else inside & (y < p.b)
-        val = _horner(p.coef, y - p.centre)
+        val = _clenshaw(p.cheb, (y - p.centre) * (1.0 / p.half))
         out = dr.select(inside, val, out) if not isinstance(inside, bool) else val
     return out
 
