@@ -136,25 +136,35 @@ def _recursion_error(pf: PeriodicFit, j: int) -> float:
     return err
 
 
-def _piece_quadrature(p, m, s, lo_u, hi_u):
-    """(E h 1_piece, E h^2 1_piece): Gauss-Legendre on the piece within r +- WINDOW s, split at r.
+def _quadrature(p, m, lo_u, hi_u, windows, n_gl: int, density):
+    """(int h p, int h^2 p) over the piece within each window [wa, wb] (offsets from the mean r):
+    Gauss-Legendre with ``n_gl`` nodes; ``density(u)`` the kernel's density at offset u.
 
-    ``lo_u``, ``hi_u``: the piece relative to the mean r; ``m`` = r - (k + centre)."""
-    xi, wi = np.polynomial.legendre.leggauss(GL_BASE + len(p.coef) - 1)
-    inv_s = 1.0 / s
+    ``lo_u``, ``hi_u``: the piece relative to r; ``m`` = r - (k + centre)."""
+    xi, wi = np.polynomial.legendre.leggauss(n_gl)
     m1 = m2 = 0.0
-    for ha, hb in ((-WINDOW, 0.0), (0.0, WINDOW)):
-        L = dr.maximum(lo_u, ha * s)
-        U = dr.minimum(hi_u, hb * s)
+    for wa, wb in windows:
+        L = dr.maximum(lo_u, wa)
+        U = dr.minimum(hi_u, wb)
         half_len = 0.5 * dr.maximum(U - L, 0.0)
         mid = 0.5 * (L + U)
         for x_i, w_i in zip(xi, wi):
             u = mid + half_len * float(x_i)
-            z = u * inv_s
-            wt = float(w_i) * half_len * inv_s * (INV_SQRT2PI * dr.exp(-0.5 * z * z))
+            wt = float(w_i) * half_len * density(u)
             hv = _clenshaw(p.cheb, (u + m) * (1.0 / p.half))
             m1, m2 = m1 + wt * hv, m2 + wt * hv * hv
     return m1, m2
+
+
+def _piece_quadrature(p, m, s, lo_u, hi_u):
+    """Gaussian moments of one piece by quadrature within r +- WINDOW s, split at r."""
+    inv_s = 1.0 / s
+
+    def density(u):
+        z = u * inv_s
+        return inv_s * (INV_SQRT2PI * dr.exp(-0.5 * z * z))
+    return _quadrature(p, m, lo_u, hi_u, ((-WINDOW * s, 0.0), (0.0, WINDOW * s)),
+                       GL_BASE + len(p.coef) - 1, density)
 
 
 def _gauss_local(pf: PeriodicFit, r, s):
@@ -194,28 +204,22 @@ def _clenshaw(cheb, tau):
 
 # ---- box / tent -------------------------------------------------------------------------------
 def _compact_local(pf: PeriodicFit, kernel: Kernel, r, s):
-    """(E h, E h^2) for a box / tent window within [-1, 1): Gauss-Legendre per piece and half."""
+    """(E h, E h^2) for a box / tent window within [-1, 1): Gauss-Legendre with d + 1 nodes per
+    piece and kernel half (exact for the polynomial pieces and their squares)."""
     w = (SQRT3 if kernel.name == "box" else SQRT6) * s
-    halves = [(-1.0, 1.0)] if kernel.name == "box" else [(-1.0, 0.0), (0.0, 1.0)]
     inv_w = 1.0 / dr.maximum(w, 1e-30)
+    if kernel.name == "box":
+        windows = ((-w, w),)
+        density = lambda u: 0.5 * inv_w                             # noqa: E731
+    else:
+        windows = ((-w, 0.0), (0.0, w))
+        density = lambda u: (w - dr.abs(u)) * inv_w * inv_w         # noqa: E731
     m1 = m2 = 0.0
     for k in (-1.0, 0.0):
         for p in pf.pieces:
-            n_gl = len(p.coef)
-            xi, wi = np.polynomial.legendre.leggauss(n_gl)
-            lo_u, hi_u = (k + p.a) - r, (k + p.b) - r          # the piece, relative to r
-            for ha, hb in halves:
-                L = dr.maximum(lo_u, ha * w)
-                U = dr.minimum(hi_u, hb * w)
-                half_len = 0.5 * dr.maximum(U - L, 0.0)
-                mid = 0.5 * (L + U)
-                for x_i, w_i in zip(xi, wi):
-                    u = mid + half_len * float(x_i)
-                    dens = 0.5 * inv_w if kernel.name == "box" else (w - dr.abs(u)) * inv_w * inv_w
-                    wt = float(w_i) * half_len * dens
-                    hv = _clenshaw(p.cheb, (u + (r - k - p.centre)) * (1.0 / p.half))
-                    m1 = m1 + wt * hv
-                    m2 = m2 + wt * hv * hv
+            a1, a2 = _quadrature(p, r - (k + p.centre), (k + p.a) - r, (k + p.b) - r, windows,
+                                 len(p.coef), density)
+            m1, m2 = m1 + a1, m2 + a2
     return m1, m2
 
 
