@@ -31,6 +31,7 @@ MAX_DEGREE = 12
 FIT_TOL = 2e-7
 MIN_WIDTH = 1.0 / 512
 MAX_PIECES = 128
+HALVE_DEGREE = 6            # pieces wider than 1/2 that need a higher degree are halved
 FOURIER_TOL = 1e-7
 _GL32 = np.polynomial.legendre.leggauss(32)
 
@@ -156,17 +157,20 @@ def _cheb_fit(h, a: float, b: float) -> tuple | None:
         mono = np.polynomial.chebyshev.cheb2poly(cheb)
         mono = mono / half ** np.arange(deg + 1)     # in t = x - c instead of (x - c) / half
         if np.max(np.abs(npoly.polyval(check - c, mono) - hc)) <= FIT_TOL * scale:
-            return tuple(float(v) for v in mono), tuple(float(v) for v in cheb)
+            return _clean(mono, half), _clean(cheb, 1.0)
     return None
 
 
 def pieces(h, edges: list[float]) -> list[Piece]:
-    """Polynomial pieces of h between consecutive edges (halving pieces that fit badly)."""
+    """Polynomial pieces of h between consecutive edges (halving pieces that fit badly, and
+    wide pieces of high degree)."""
     out: list[Piece] = []
-    todo = [(a, b) for a, b in zip(edges[:-1], edges[1:]) for a, b in _halves(a, b)]
+    todo = list(zip(edges[:-1], edges[1:]))
     while todo:
         a, b = todo.pop(0)
         fitted = _cheb_fit(h, a, b)
+        if fitted is not None and len(fitted[0]) > HALVE_DEGREE and b - a > 0.5:
+            fitted = None                  # high degree on a wide piece: halve (conditioning)
         if fitted is None:
             if b - a < 2 * MIN_WIDTH:
                 raise FitError(f"no polynomial of degree <= {MAX_DEGREE} fits h on [{a:.4g}, {b:.4g})")
@@ -218,8 +222,16 @@ def truncation(c: np.ndarray, s0: float, charfn) -> int:
 def square(ps: list[Piece]) -> list[Piece]:
     """The pieces of h^2."""
     cheb = np.polynomial.chebyshev
-    return [Piece(p.a, p.b, p.centre, tuple(npoly.polymul(p.coef, p.coef)),
-                  tuple(cheb.chebmul(p.cheb, p.cheb))) for p in ps]
+    return [Piece(p.a, p.b, p.centre, _clean(npoly.polymul(p.coef, p.coef), p.half),
+                  _clean(cheb.chebmul(p.cheb, p.cheb), 1.0)) for p in ps]
+
+
+def _clean(coef, half: float) -> tuple[float, ...]:
+    """Python floats, with terms below 1e-13 of the largest term on the piece set to 0."""
+    c = np.asarray(coef, dtype=np.float64)
+    size = np.abs(c) * half ** np.arange(len(c))
+    c = np.where(size < 1e-13 * max(float(size.max()), 1e-300), 0.0, c)
+    return tuple(float(v) for v in c)
 
 
 def antiderivatives(ps: list[Piece]) -> tuple[list[Piece], list[Piece], float, float]:

@@ -37,7 +37,7 @@ from .regions import Region
 S0_GAUSS = 0.08            # Gaussian: local moments below, Fourier series above
 WINDOW = 6.5               # Gaussian local quadrature: the window r +- 6.5 sigma
 GL_BASE = 10               # ... with 10 + degree Gauss-Legendre nodes per piece and half window
-RECURSION_TOL = 2e-6       # moment recursion kept for a piece where float32 stays this close
+RECURSION_TOL = 2e-6       # moment recursion kept where float32 stays this close (x max h^2)
 HALF_WIDTH_MAX = 0.5       # box / tent: local quadrature while the window is within two wraps
 TWO_PI = 2.0 * math.pi
 
@@ -67,7 +67,9 @@ def build(program: Program, region: Region) -> PeriodicFit:
     c = c[:fit.truncation(c, S0_GAUSS, gauss) + 1]
     c2 = c2[:fit.truncation(c2, S0_GAUSS, gauss) + 1]
     pf = PeriodicFit(ps, sq, c, c2, fit.antiderivatives(ps), fit.antiderivatives(sq))
-    pf.quadrature = frozenset(j for j in range(len(ps)) if _recursion_error(pf, j) > RECURSION_TOL)
+    size = max(1.0, max(float(np.max(np.abs(p.cheb))) * len(p.cheb) for p in ps)) ** 2
+    pf.quadrature = frozenset(j for j in range(len(ps))
+                              if _recursion_error(pf, j) > RECURSION_TOL * size)
     return pf
 
 
@@ -116,23 +118,25 @@ def _piece_moments(p, q, m, s, ends):
 
 def _recursion_error(pf: PeriodicFit, j: int) -> float:
     """Largest float32 error of piece j's moment recursion over r in [-1/2, 1/2], sigma < S0."""
-    from scipy.special import ndtr
+    erf = np.vectorize(math.erf)
     p, q = pf.pieces[j], pf.pieces_sq[j]
     r = np.linspace(-0.5, 0.5, 41)[:, None]
     s = np.geomspace(1e-4, S0_GAUSS, 14)[None, :]
     err = 0.0
     for k in (-1.0, 0.0):
         out = []
-        for dtype in (np.float32, np.float64):
-            rr, ss = r.astype(dtype), s.astype(dtype)
-            ends = []
-            for x in (k + p.a, k + p.b):
-                z = ((x - r) / s)
-                ends.append(((np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)).astype(dtype),
-                             ndtr(z).astype(dtype)))
-            out.append(_piece_moments(p, q, (rr - dtype(k + p.centre)).astype(dtype), ss, ends))
-        err = max(err, *(float(np.max(np.abs(np.asarray(a, np.float64) - b)))
-                         for a, b in zip(*out)))
+        with np.errstate(all="ignore"):       # float32 overflow: that piece takes quadrature
+            for dtype in (np.float32, np.float64):
+                rr, ss = r.astype(dtype), s.astype(dtype)
+                ends = []
+                for x in (k + p.a, k + p.b):
+                    z = ((x - r) / s)
+                    ends.append(((np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)).astype(dtype),
+                                 (0.5 + 0.5 * erf(z / math.sqrt(2.0))).astype(dtype)))
+                out.append(_piece_moments(p, q, (rr - dtype(k + p.centre)).astype(dtype), ss, ends))
+        for a, b in zip(*out):
+            d = np.abs(np.asarray(a, np.float64) - b)
+            err = max(err, float(np.max(d)) if np.all(np.isfinite(d)) else math.inf)
     return err
 
 
