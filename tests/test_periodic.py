@@ -25,29 +25,34 @@ def _smoothstep(e0, e1, x):
     return t * t * (3.0 - 2.0 * t)
 
 
-# the table: (traced function, numpy function, break points within a period)
+# the table and more: (traced function, numpy function, break points within a period
+# in units of the period, period)
 TABLE = {
-    "triangle": (lambda x: o.abs(o.fract(x) - 0.5), lambda x: np.abs(_fr(x) - 0.5), (0.0, 0.5)),
+    "triangle": (lambda x: o.abs(o.fract(x) - 0.5), lambda x: np.abs(_fr(x) - 0.5), (0.0, 0.5), 1.0),
     "smoothstep": (lambda x: o.smoothstep(0.3, 0.7, o.fract(x)),
-                   lambda x: _smoothstep(0.3, 0.7, _fr(x)), (0.0, 0.3, 0.7)),
-    "sine": (lambda x: o.sin(2 * math.pi * o.fract(x)), lambda x: np.sin(2 * math.pi * x), (0.0,)),
+                   lambda x: _smoothstep(0.3, 0.7, _fr(x)), (0.0, 0.3, 0.7), 1.0),
+    "sine": (lambda x: o.sin(2 * math.pi * o.fract(x)), lambda x: np.sin(2 * math.pi * x), (0.0,),
+             1.0),
     "mod_square": (lambda x: o.mod(3.0 * x + 0.2, 1.5) ** 2,
-                   lambda x: (1.5 * _fr((3.0 * x + 0.2) / 1.5)) ** 2, (13.0 / 15.0,)),
+                   lambda x: (1.5 * _fr((3.0 * x + 0.2) / 1.5)) ** 2, (13.0 / 15.0,), 0.5),
+    "sine_square_wave": (lambda x: o.step(0.0, o.sin(9.0 * x)), lambda x: (np.sin(9.0 * x) >= 0) * 1.0,
+                         (0.0, 0.5), 2 * math.pi / 9.0),
 }
 
 
 def test_regions_of_the_table_functions():
-    for name, (f, _, _) in TABLE.items():
+    for name, (f, _, _, _) in TABLE.items():
         p = mb.trace(f)
         (r,) = find_regions(p)
         assert r.root == p.outputs[0], name
         assert p.nodes[r.arg].deps == {"x"}
-        assert any(p.nodes[m].op == "fract" for m in r.members)
+        assert any(p.nodes[m].op in ("fract", "sin") for m in r.members)
 
 
 def test_no_region_where_the_node_rules_are_exact_or_a_uniform_is_inside():
     for f in (lambda x: o.fract(x), lambda x: o.step(0.5, o.fract(x)),
               lambda x: 2.0 * o.fract(x / 3.0) + 1.0, lambda x: o.sin(x) + x,
+              lambda x: o.exp(o.sin(x)) * o.cos(2.0 * x),
               lambda x, e=0.3: o.smoothstep(e, 0.7, o.fract(x))):
         assert find_regions(mb.trace(f)) == []
 
@@ -80,8 +85,7 @@ SIGMAS = (0.0, 1e-3, 0.01, 0.05, 0.079, 0.081, 0.15, 0.3, 0.6, 1.0, 3.0, 10.0)
 @pytest.mark.parametrize("kernel", KERNEL_NAMES)
 @pytest.mark.parametrize("name", list(TABLE))
 def test_table_functions_within_1e4_of_quadrature_for_every_sigma(name, kernel):
-    f, fnp, bb = TABLE[name]
-    period = 0.5 if name == "mod_square" else 1.0
+    f, fnp, bb, period = TABLE[name]
     sp = mb.smooth(f, rule=kernel)
     assert len(sp.plan.regions) == 1
     mus = np.linspace(0.0, 1.0, 21)

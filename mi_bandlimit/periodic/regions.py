@@ -152,11 +152,16 @@ def _labels(program: Program) -> tuple[dict, dict]:
     return labels, leaves
 
 
+PIECEWISE_OPS = frozenset({"heaviside", "sign", "abs", "clamp", "min", "max", "floor", "fract",
+                           "fract_step", "select"})
+
+
 def _worth_collapsing(program: Program, members: list[int], leaves: dict, trig_only: bool) -> bool:
     """False where the per-node rules are already exact (one phase leaf and affine ops after
-    it) and, unless ``trig_only``, where no leaf is a fract (smooth functions of sin / cos: the
-    per-node rules' error shrinks like sigma^4 there)."""
-    if not trig_only and all(program.nodes[m].op in ("sin", "cos") for m in members if m in leaves):
+    it) and, unless ``trig_only``, for smooth functions of sin / cos (no fract leaf and no
+    piecewise op: there the per-node rules' error already shrinks like sigma^4)."""
+    if not trig_only and all(program.nodes[m].op in ("sin", "cos") for m in members if m in leaves) \
+            and not any(program.nodes[m].op in PIECEWISE_OPS for m in members):
         return False
     if sum(1 for m in members if m in leaves) > 1:
         return True
@@ -183,7 +188,7 @@ def _members(program: Program, root: int, labels: dict, leaves: dict) -> list[in
 def find_regions(program: Program, trig_only: bool = False) -> list[Region]:
     """The maximal periodic sub-DAGs of ``program`` worth collapsing (see the module docstring).
 
-    ``trig_only``: also regions whose phase leaves are all sin / cos (off by default)."""
+    ``trig_only``: also smooth functions of sin / cos alone (off by default)."""
     labels, leaves = _labels(program)
     consumers: dict[int, list[int]] = {i: [] for i in program.live}
     for i in program.live:
