@@ -85,7 +85,7 @@ def _events(program: Program, region: Region, vals: dict, x) -> list[np.ndarray]
             ev.append(np.sign(a[1]))
         elif op == "tan":
             ev.append(np.floor(a[0] / math.pi + 0.5))
-        elif op == "clamp":
+        elif op in ("clamp", "smoothstep"):
             ev.append(np.sign(a[0] - n.params[0]) + 3.0 * np.sign(a[0] - n.params[1]))
         elif op in ("min", "max"):
             ev.append(np.sign(a[0] - a[1]))

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..ir import Program
+from ..ir import Program, _affine_of
 
 MAX_MULTIPLE = 16           # no fract of a multiple above 16 of the fundamental inside a region
 PHASE_OPS = ("fract", "fract_step", "sin", "cos")
@@ -55,39 +55,10 @@ class Region:
     leaves: dict
 
 
-
 def affine_of(program: Program, i: int) -> tuple[float, float, int]:
-    """(alpha, beta, base) with node i = alpha * base + beta through constant scalings/shifts."""
-    nodes = program.nodes
-    alpha, beta = 1.0, 0.0
-    while True:
-        n = nodes[i]
-        if n.op == "neg":
-            alpha, i = -alpha, n.args[0]
-            continue
-        if n.op in ("add", "sub", "mul", "div"):
-            a, b = (nodes[j] for j in n.args)
-            if b.op == "const" and (n.op != "div" or b.value != 0.0):
-                c = b.value
-                if n.op == "mul":
-                    alpha *= c
-                elif n.op == "div":
-                    alpha /= c
-                else:
-                    beta += alpha * (c if n.op == "add" else -c)
-                i = n.args[0]
-                continue
-            if a.op == "const" and n.op in ("add", "mul", "sub"):
-                c = a.value
-                if n.op == "mul":
-                    alpha *= c
-                elif n.op == "add":
-                    beta += alpha * c
-                else:
-                    beta, alpha = beta + alpha * c, -alpha
-                i = n.args[1]
-                continue
-        return alpha, beta, i
+    """(alpha, beta, base) with node i = alpha * base + beta through constant scalings/shifts
+    (the tracer's own analysis, :func:`mi_bandlimit.ir._affine_of`, on the program's nodes)."""
+    return _affine_of(program, i)
 
 
 def _leaf(program: Program, i: int) -> Leaf | None:
