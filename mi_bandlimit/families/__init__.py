@@ -4,6 +4,8 @@
 none        the plain op at the mean; variance passed on by Dorn's rule
 dorn        Dorn et al. 2015, improved variant: Gaussian-smoothed mean,
             standard deviations propagated (:data:`DORN_STD`)
+dorn2015    Dorn et al. 2015 as published: their band-limited primitives
+            only (a baseline, not in the tuner's genome)
 <kernel>    one per kernel of :data:`mi_bandlimit.kernels.KERNELS` (gaussian,
             box, tent): mean f-hat, variance (f^2)-hat - f-hat^2
 mc          N Gaussian samples of the operands (N in :data:`MC_SAMPLES`)
@@ -11,7 +13,9 @@ mc          N Gaussian samples of the operands (N in :data:`MC_SAMPLES`)
 
 The interface (node rules and sub-DAG region rules) is documented in
 :mod:`.base`. ``RULES`` (the tuner's rules, in order) is derived from the
-registry when read, so a kernel added to KERNELS later is listed too.
+registry when read, so a kernel added to KERNELS later is listed too;
+``ALL_RULES`` adds the baselines outside the genome (``dorn2015``): every name a
+node may choose.
 """
 
 from __future__ import annotations
@@ -19,16 +23,17 @@ from __future__ import annotations
 from typing import Callable
 
 from .. import primitives as P
-from .base import (Context, Family, Region, Site, families, family, register_family, rule_names,
-                   unregister_family)
+from .base import (Context, Family, Region, Site, families, family, region_of, register_family,
+                   rule_names, unregister_family)
 from .dorn import DORN_STD, DornFamily, dorn_std
+from .dorn2015 import Dorn2015Family
 from .kernel import KernelFamily
 from .mc import MC_SAMPLES, MonteCarloFamily
 from .none import NoneFamily
 
 RHOS = ("zero", "affine", "sampled")
 
-for _f in (NoneFamily(), DornFamily(), MonteCarloFamily()):
+for _f in (NoneFamily(), DornFamily(), Dorn2015Family(), MonteCarloFamily()):
     register_family(_f)
 
 from ..periodic.family import PeriodicFamily  # noqa: E402  (its regions are part of the kernel rules)
@@ -89,11 +94,13 @@ def register_op(prim: P.Primitive, rules: dict[str, Callable],
 def __getattr__(name: str):
     if name == "RULES":
         return rule_names()
+    if name == "ALL_RULES":
+        return rule_names(tunable_only=False)
     if name == "KERNEL_RULES":
         return kernel_names()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["Family", "Region", "Site", "Context", "register_family", "unregister_family", "family", "families",
-           "rule_names", "kernel_names", "RULES", "KERNEL_RULES", "RHOS", "MC_SAMPLES",
+__all__ = ["Family", "Region", "region_of", "Site", "Context", "register_family", "unregister_family", "family", "families",
+           "rule_names", "kernel_names", "RULES", "ALL_RULES", "KERNEL_RULES", "RHOS", "MC_SAMPLES",
            "DORN_STD", "dorn_std", "has_rule", "choices_for", "missing_rules", "register_op"]

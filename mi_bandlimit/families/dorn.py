@@ -3,7 +3,7 @@
 The mean is the op's exact Gaussian-smoothed value (the ``gaussian`` kernel
 rule, square-wave primitive included); the variance is Dorn's propagated
 standard deviation squared (:data:`DORN_STD`). Rule ``none`` and ``dorn2015``
-propagate the same std-devs. Yang & Barnes 2018, sec. 5 ("Dorn et al.").
+propagate the same std-devs (the "Dorn et al." rule of Yang & Barnes 2018).
 """
 
 from __future__ import annotations
@@ -61,6 +61,8 @@ class DornFamily(Family):
 
     name = "dorn"
     order = 1.0
+    var_exact_at_zero = True
+    exact_linear = True        # the Gaussian means of neg/add/sub/mul are exact, Dorn's var finite
 
     @property
     def reach(self) -> float:
@@ -72,4 +74,4 @@ class DornFamily(Family):
     def node(self, site: Site):
         mean, _ = kernel_rule(site.node.op, "gaussian")(KERNELS["gaussian"], site.args, site.cov,
                                                         site.node.params)
-        return mean, dorn_var(site)
+        return mean, dorn_var(site) if site.need_var else None

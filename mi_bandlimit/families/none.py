@@ -1,6 +1,6 @@
 """Rule ``none``: the plain op at the operands' means, Dorn's variance passed on.
 
-Yang & Barnes 2018, sec. 5: a node left unsmoothed still propagates a
+Yang & Barnes 2018: a node left unsmoothed still propagates a
 standard deviation (Dorn et al.'s rule, :mod:`.dorn`) to its consumers.
 """
 
@@ -16,9 +16,13 @@ class NoneFamily(Family):
 
     name = "none"
     order = 0.0
+    var_exact_at_zero = True
+
+    def plain_mean(self, op: str, params: tuple) -> bool:
+        return True
 
     def has_rule(self, op: str) -> bool:
         return op in P.PRIMITIVES
 
     def node(self, site: Site):
-        return site.plain, dorn_var(site)
+        return site.plain, dorn_var(site) if site.need_var else None
