@@ -15,6 +15,7 @@ from mi_bandlimit import kernels as K
 from mi_bandlimit import ops as o
 from mi_bandlimit import rules as R
 from mi_bandlimit.families import Family, Region
+from mi_bandlimit.periodic.family import node_rules_only
 
 from conftest import Float  # noqa: E402
 
@@ -94,12 +95,8 @@ def test_a_region_rule_replaces_its_sub_dag(region_family):
     # without the region (and without the periodic regions, which are exact here too), the
     # node-by-node rules smooth fract's jump differently
     FAM.unregister_family(region_family.name)
-    periodic = FAM.family("periodic")
-    FAM.unregister_family("periodic")
-    try:
+    with node_rules_only():
         m2, _ = mb.smooth(f, rule="gaussian").stats(Float(x), sigma=s)
-    finally:
-        FAM.register_family(periodic)
     assert not np.allclose(np.array(m2), want, atol=1e-3)
 
 

@@ -12,6 +12,7 @@ import mi_bandlimit as mb
 from mi_bandlimit import ops as o
 from mi_bandlimit import passes as PS
 from mi_bandlimit import primitives as P
+from mi_bandlimit.periodic.family import node_rules_only
 from mi_bandlimit.ranges import ANY, INTERVALS, interval
 
 
@@ -57,7 +58,8 @@ def test_guards_follow_the_rule_and_the_ranges():
     big = mb.smooth(lambda u: o.pow(u, 5) * 1e-9, rule="none")
     # u^5 may reach 1e45 (overflow): saturated at +-1e9, after which 1e-9 u^5 is within +-1
     assert {big.program.nodes[i].op for i in big.plan.clipped} == {"pow"}
-    sg = mb.smooth(lambda u: o.pow(o.fract(u * 3.0), 8), rule="gaussian")
+    with node_rules_only():      # per node: pow(fract) is one periodic region otherwise
+        sg = mb.smooth(lambda u: o.pow(o.fract(u * 3.0), 8), rule="gaussian")
     gg = {sg.program.nodes[i].op: sg.plan.guards[i] for i in sg.plan.guards}
     assert gg["pow"].nan_mean and gg["pow"].zero_mean and gg["fract"].bounds
 

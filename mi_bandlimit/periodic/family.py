@@ -9,7 +9,10 @@ regions that need too many polynomial pieces stay with the per-node rules.
 
 from __future__ import annotations
 
-from ..families.base import Family, Region
+from contextlib import contextmanager
+from typing import Iterator
+
+from ..families.base import Family, Region, family, register_family, unregister_family
 from ..ir import Program
 from ..kernels import KERNELS
 from . import fit, series
@@ -71,3 +74,15 @@ def _fit(program: Program, r):
             _FITS[key] = None
     return _FITS[key]
 
+
+
+@contextmanager
+def node_rules_only() -> Iterator[None]:
+    """Within the block, programs smoothed anew use the per-node rules everywhere (no periodic
+    regions): for comparisons with the node-by-node smoothing."""
+    fam = family(PeriodicFamily.name)
+    unregister_family(fam.name)
+    try:
+        yield
+    finally:
+        register_family(fam)
