@@ -34,8 +34,8 @@ class PeriodicFamily(Family):
         out = []
         for r in find_regions(program):
             rule = getattr(choices.get(r.root), "rule", None)
-            if rule not in KERNELS or any(getattr(choices.get(m), "rule", None) != rule
-                                          for m in r.members):
+            if rule not in series.KERNEL_NAMES or rule not in KERNELS or any(
+                    getattr(choices.get(m), "rule", None) != rule for m in r.members):
                 continue
             pf = _fit(program, r)
             if pf is None:

@@ -40,6 +40,7 @@ GL_BASE = 10               # ... with 10 + degree Gauss-Legendre nodes per piece
 RECURSION_TOL = 2e-6       # moment recursion kept where float32 stays this close (x max h^2)
 HALF_WIDTH_MAX = 0.5       # box / tent: local quadrature while the window is within two wraps
 TWO_PI = 2.0 * math.pi
+KERNEL_NAMES = ("gaussian", "box", "tent")     # the kernels these formulas are written for
 
 
 @dataclass
