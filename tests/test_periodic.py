@@ -183,3 +183,35 @@ def test_moments_give_the_plain_value_at_sigma_0_and_reject_other_kernels():
         name = "odd"
     with pytest.raises(ValueError, match="kernels gaussian, box, tent; got 'odd'"):
         series.moments(pf, Odd(), Float(x), Float(x))
+
+
+def test_three_channels_of_one_palette_share_their_members():
+    from mi_bandlimit.shaders.paper import _palette
+
+    def f(s):
+        return o.vec3(*_palette(s))
+    sp = mb.smooth(f)
+    roots = set(sp.plan.regions)
+    assert roots == set(sp.program.outputs)
+    shared = set.intersection(*[set(r.members) for r in sp.plan.regions.values()])
+    assert any(sp.program.nodes[m].op == "fract" for m in shared)
+    mus = np.linspace(0.0, 6.0, 13)
+    for s in (0.02, 0.2, 2.0):
+        m, _ = sp.stats(Float(mus), sigma=s)
+        for c in range(3):
+            ref = [_dense_reference(lambda x: f(x)[c], float(mu), s, "gaussian")[0] for mu in mus]
+            assert np.max(np.abs(np.array(m[c]) - ref)) < 1e-3, (s, c)
+
+
+def test_gradients_reach_the_input_mean():
+    import drjit as dr
+    sp = mb.smooth(TABLE["smoothstep"][0])
+    x = np.array([0.13, 0.31, 0.52, 0.71, 0.9])
+    for s in (0.01, 0.05, 0.2):
+        mu = Float(x)
+        dr.enable_grad(mu)
+        m, _ = sp.stats(mu, sigma=s)
+        dr.backward(dr.sum(m))
+        eps = 1e-3
+        fd = (np.array(sp(Float(x + eps), sigma=s)) - np.array(sp(Float(x - eps), sigma=s))) / (2 * eps)
+        assert np.allclose(np.array(dr.grad(mu)), fd, atol=2e-2 * max(1.0, np.max(np.abs(fd)))), s
