@@ -64,38 +64,44 @@ def evaluator(program: Program, region: Region):
     return h, values
 
 
+def _sign0(a, p):
+    return np.sign(a[0])
+
+
+# op -> (operand values, params) -> a piecewise-constant "event" whose changes are the op's
+# jumps, kinks or singularities (roots of the operand at the op's thresholds)
+EVENTS = {
+    "heaviside": _sign0, "sign": _sign0, "abs": _sign0, "sqrt": _sign0, "log": _sign0,
+    "pow": lambda a, p: (np.zeros_like(a[0]) if float(p[0]).is_integer() and p[0] >= 0
+                         else np.sign(a[0])),
+    "div": lambda a, p: np.sign(a[1]),
+    "tan": lambda a, p: np.floor(a[0] / math.pi + 0.5),
+    "clamp": lambda a, p: np.sign(a[0] - p[0]) + 3.0 * np.sign(a[0] - p[1]),
+    "smoothstep": lambda a, p: np.sign(a[0] - p[0]) + 3.0 * np.sign(a[0] - p[1]),
+    "min": lambda a, p: np.sign(a[0] - a[1]),
+    "max": lambda a, p: np.sign(a[0] - a[1]),
+    "floor": lambda a, p: np.floor(a[0]),
+    "fract": lambda a, p: np.floor(a[0]),
+    "fract_step": lambda a, p: np.floor(a[0]) + 0.5 * np.floor(a[0] - p[0]),
+    "select": lambda a, p: np.sign(a[0] - 0.5),
+}
+
+
 def _events(program: Program, region: Region, vals: dict, x) -> list[np.ndarray]:
-    """Piecewise-constant event values per piecewise / singular member: breaks where they change."""
-    from drjit.llvm import Float64
+    """The :data:`EVENTS` of every piecewise / singular member on the points x."""
     ev = []
     for m in region.members:
         n = program.nodes[m]
+        rule = EVENTS.get(n.op)
+        if rule is None:
+            continue
         if m in region.leaves:
             slope, offset = region.leaves[m]
             a = [np.asarray(x, dtype=np.float64) * slope + offset]
         else:
             a = [np.asarray(vals[j], dtype=np.float64) * np.ones(len(x)) if j in vals
                  else np.full(len(x), program.nodes[j].value) for j in n.args]
-        op = n.op
-        if op in ("heaviside", "sign", "abs", "sqrt", "log"):
-            ev.append(np.sign(a[0]))
-        elif op == "pow" and not (float(n.params[0]).is_integer() and n.params[0] >= 0):
-            ev.append(np.sign(a[0]))
-        elif op == "div":
-            ev.append(np.sign(a[1]))
-        elif op == "tan":
-            ev.append(np.floor(a[0] / math.pi + 0.5))
-        elif op in ("clamp", "smoothstep"):
-            ev.append(np.sign(a[0] - n.params[0]) + 3.0 * np.sign(a[0] - n.params[1]))
-        elif op in ("min", "max"):
-            ev.append(np.sign(a[0] - a[1]))
-        elif op in ("floor", "fract"):
-            ev.append(np.floor(a[0]))
-        elif op == "fract_step":
-            ev.append(np.floor(a[0]) + 0.5 * np.floor(a[0] - n.params[0]))
-        elif op == "select":
-            ev.append(np.sign(a[0] - 0.5))
-    _ = Float64
+        ev.append(rule(a, n.params))
     return ev
 
 
