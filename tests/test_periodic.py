@@ -215,3 +215,17 @@ def test_gradients_reach_the_input_mean():
         eps = 1e-3
         fd = (np.array(sp(Float(x + eps), sigma=s)) - np.array(sp(Float(x - eps), sigma=s))) / (2 * eps)
         assert np.allclose(np.array(dr.grad(mu)), fd, atol=2e-2 * max(1.0, np.max(np.abs(fd)))), s
+
+
+def test_clamped_and_branch_cut_ops_have_break_points():
+    p = mb.trace(lambda x: o.asin(1.5 * o.sin(2 * math.pi * o.fract(x))))
+    (r,) = find_regions(p)
+    want = sorted(t for t in (math.asin(1 / 1.5) / (2 * math.pi),
+                              0.5 - math.asin(1 / 1.5) / (2 * math.pi),
+                              0.5 + math.asin(1 / 1.5) / (2 * math.pi),
+                              1.0 - math.asin(1 / 1.5) / (2 * math.pi)))
+    assert breakpoints(p, r) == pytest.approx(want, abs=1e-9)
+    p = mb.trace(lambda x: o.atan2(o.sin(2 * math.pi * o.fract(x)), o.cos(2 * math.pi * o.fract(x))))
+    (r,) = find_regions(p)
+    # the jump of the branch cut at 1/2 (extra edges where h is smooth cost a piece, no accuracy)
+    assert min(abs(b - 0.5) for b in breakpoints(p, r)) < 1e-9

@@ -84,6 +84,9 @@ EVENTS = {
     "fract": lambda a, p: np.floor(a[0]),
     "fract_step": lambda a, p: np.floor(a[0]) + 0.5 * np.floor(a[0] - p[0]),
     "select": lambda a, p: np.sign(a[0] - 0.5),
+    "asin": lambda a, p: np.sign(a[0] - 1.0) + 3.0 * np.sign(a[0] + 1.0),   # argument clamped
+    "acos": lambda a, p: np.sign(a[0] - 1.0) + 3.0 * np.sign(a[0] + 1.0),
+    "atan2": lambda a, p: np.sign(a[0]) * (a[1] < 0.0),                     # the branch cut
 }
 
 

@@ -124,7 +124,7 @@ def _labels(program: Program) -> tuple[dict, dict]:
 
 
 PIECEWISE_OPS = frozenset({"heaviside", "sign", "abs", "clamp", "min", "max", "floor", "fract",
-                           "fract_step", "select"})
+                           "fract_step", "select", "smoothstep"})
 
 
 def _worth_collapsing(program: Program, members: list[int], leaves: dict, trig_only: bool) -> bool:
