@@ -9,7 +9,9 @@ every sigma >= 0, from the host-side fit of :mod:`.fit`:
 * Gaussian, sigma < S0: in the local frame r = mu - round(mu) the phase wraps at most once
   within 6 sigma, so E h = sum over the pieces of the fit and the wraps k = -1, 0 of
   int poly(x - k) N(x; r, sigma^2) dx, each an exact truncated-Gaussian moment sum
-  (I_n = m I_{n-1} + (n-1) s^2 I_{n-2} - s [t^{n-1} phi]); not the composed per-op rules.
+  (I_n = m I_{n-1} + (n-1) s^2 I_{n-2} - s [t^{n-1} phi]); not the composed per-op rules. Where
+  that recursion loses float32 accuracy (narrow pieces of high degree; checked when the fit is
+  built), Gauss-Legendre on the piece within r +- 6.5 sigma, split at r, instead.
 * Box / tent, window within two wraps (half-width <= 1/2): Gauss-Legendre with d + 1 nodes per
   piece and kernel half, exact for the piecewise polynomial (and its square).
 * Box / tent, wider windows: the periodic-function formulas of the supplement (eqs. 17-21,
