@@ -29,7 +29,7 @@ from .regions import Region
 GRID = 4096
 MAX_DEGREE = 12
 FIT_TOL = 2e-7
-MIN_WIDTH = 1.0 / 512
+MIN_WIDTH = 1.0 / 8192
 MAX_PIECES = 128
 HALVE_DEGREE = 6            # pieces wider than 1/2 that need a higher degree are halved
 FOURIER_TOL = 1e-7
@@ -108,10 +108,13 @@ def _events(program: Program, region: Region, vals: dict, x) -> list[np.ndarray]
     return ev
 
 
-def breakpoints(program: Program, region: Region) -> list[float]:
-    """Sorted x in (0, 1) where a member op of the region jumps, has a kink or is singular."""
+def breakpoints(program: Program, region: Region, x_lo: float = 0.0,
+                x_hi: float = 1.0) -> list[float]:
+    """Sorted x in (x_lo, x_hi) where a member op of the region jumps, has a kink or is singular
+    (events changing between the GRID + 1 points of [x_lo, x_hi]: two changes in one cell are missed,
+    which :func:`pieces` catches by searching a piece that fits badly again, on a finer grid)."""
     _, values = evaluator(program, region)
-    x = np.linspace(0.0, 1.0, GRID + 1)
+    x = np.linspace(x_lo, x_hi, GRID + 1)
     ev = _events(program, region, values(x), x)
     out = []
     for k, e in enumerate(ev):
@@ -127,7 +130,7 @@ def breakpoints(program: Program, region: Region) -> list[float]:
             lo = np.where(same, mid, lo)
             hi = np.where(same, hi, mid)
         out.extend(0.5 * (lo + hi))
-    pts = sorted(p for p in out if 1e-12 < p < 1.0 - 1e-12)
+    pts = sorted(p for p in out if x_lo + 1e-12 < p < x_hi - 1e-12)
     merged: list[float] = []
     for p in pts:
         if not merged or p - merged[-1] > 1e-7:     # one break found by two events
@@ -170,17 +173,28 @@ def _cheb_fit(h, a: float, b: float) -> tuple | None:
     return None
 
 
-def pieces(h, edges: list[float]) -> list[Piece]:
+def pieces(h, edges: list[float], find_breaks=None) -> list[Piece]:
     """Polynomial pieces of h between consecutive edges (halving pieces that fit badly, and
-    wide pieces of high degree)."""
+    wide pieces of high degree). ``find_breaks(a, b)``: break points inside a narrow piece that
+    fits badly (a finer search), split at before it is halved."""
     out: list[Piece] = []
     todo = list(zip(edges[:-1], edges[1:]))
+    searched: set = set()
     while todo:
         a, b = todo.pop(0)
         fitted = _cheb_fit(h, a, b)
         if fitted is not None and len(fitted[0]) > HALVE_DEGREE and b - a > 0.5:
             fitted = None                  # high degree on a wide piece: halve (conditioning)
         if fitted is None:
+            inner = []
+            if find_breaks is not None and b - a < 1.0 / 64 and (a, b) not in searched:
+                searched.add((a, b))
+                inner = [t for t in find_breaks(a, b) if a + 1e-9 < t < b - 1e-9]
+            if inner:
+                e = [a, *inner, b]
+                todo[:0] = list(zip(e[:-1], e[1:]))
+                searched.update(zip(e[:-1], e[1:]))
+                continue
             if b - a < 2 * MIN_WIDTH:
                 raise FitError(f"no polynomial of degree <= {MAX_DEGREE} fits h on [{a:.4g}, {b:.4g})")
             m = 0.5 * (a + b)

@@ -62,7 +62,7 @@ def build(program: Program, region: Region) -> PeriodicFit:
     """Fit region ``region`` of ``program`` (raises fit.FitError if it has too many pieces)."""
     h, _ = fit.evaluator(program, region)
     edges = [0.0, *fit.breakpoints(program, region), 1.0]
-    ps = fit.pieces(h, edges)
+    ps = fit.pieces(h, edges, lambda a, b: fit.breakpoints(program, region, a, b))
     sq = fit.square(ps)
     gauss = lambda t: np.exp(-0.5 * t * t)         # noqa: E731
     c = fit.fourier(h, edges, 40)
