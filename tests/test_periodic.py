@@ -229,3 +229,26 @@ def test_clamped_and_branch_cut_ops_have_break_points():
     (r,) = find_regions(p)
     # the jump of the branch cut at 1/2 (extra edges where h is smooth cost a piece, no accuracy)
     assert min(abs(b - 0.5) for b in breakpoints(p, r)) < 1e-9
+
+
+def _kernel_ops(sp, n: int = 997) -> int:
+    """Dr.Jit operations of one evaluation (means and variances) of a one-input program."""
+    import drjit as dr
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    dr.kernel_history()
+    out = sp.evaluate([Float(np.linspace(0.0, 40.0, n))], [[Float(np.full(n, 0.3))]])
+    dr.eval(*[m for m, _ in out], *[v for _, v in out])
+    dr.sync_thread()
+    return sum(k.get("operation_count", 0) for k in dr.kernel_history()
+               if k.get("type") == dr.KernelType.JIT)
+
+
+@pytest.mark.parametrize("name", ["triangle", "smoothstep", "sine"])
+def test_a_region_costs_at_most_three_times_the_node_rules(name):
+    from mi_bandlimit.periodic.family import node_rules_only
+    f = TABLE[name][0]
+    sp = mb.smooth(f)
+    assert sp.plan.regions
+    with node_rules_only():
+        per_node = mb.smooth(f)
+    assert _kernel_ops(sp) <= 3 * _kernel_ops(per_node)
