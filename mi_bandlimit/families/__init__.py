@@ -36,6 +36,10 @@ RHOS = ("zero", "affine", "sampled")
 for _f in (NoneFamily(), DornFamily(), Dorn2015Family(), MonteCarloFamily()):
     register_family(_f)
 
+from ..periodic.family import PeriodicFamily  # noqa: E402  (its regions are part of the kernel rules)
+
+register_family(PeriodicFamily())
+
 
 def has_rule(op: str, rule: str) -> bool:
     """Whether ``op`` can be smoothed with ``rule``."""
