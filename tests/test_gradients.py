@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import drjit as dr
 import numpy as np
@@ -107,9 +108,12 @@ class Case:
     params: tuple
     rule: str
     rho: str = "zero"
+    region: Callable | None = None    # a function of one phase (a periodic region), else op
 
     @property
     def id(self) -> str:
+        if self.region is not None:
+            return f"{self.op}[{self.rule}]"
         p = ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in self.params[:2])
         return f"{self.op}{'(' + p + ')' if p else ''}[{self.rule}{'' if self.rho == 'zero' else ',' + self.rho}]"
 
@@ -149,10 +153,13 @@ def _length_scale(op: str, params: tuple, arg_means: np.ndarray, arg_sigma: np.n
 
 def _grad_check(case: Case):
     op, params = case.op, case.params
-    prim = P.get(op)
     corr = case.rho == "affine"
-    pts = _points(op, params)
-    n = prim.arity
+    if case.region is not None:
+        pts, n = (REGION_POINTS,), 1
+        shader = (lambda fn: lambda x, a=A0, b=B0: fn(a * x + b))(case.region)
+    else:
+        pts, n = _points(op, params), P.get(op).arity
+        shader = _shader(op, params, n, corr)
     # base lanes: every combination of point index and sigma (the args' points zipped)
     k = max(len(p) for p in pts)
     m_arg = np.array([[p[i % len(p)] for p in pts] for i in range(k) for _ in SIGMAS])   # (N, n)
@@ -165,7 +172,8 @@ def _grad_check(case: Case):
     N = len(sig)
     # FD steps: a fraction of the argument's length scale (sigma, or the singular distance)
     arg_sig = [A0 * sig] + [0.7 * sig] * (n - 1)
-    scales = [_length_scale(op, params, m_arg[:, j], arg_sig[j], j) for j in range(n)]
+    scales = [arg_sig[0]] if case.region is not None else [
+        _length_scale(op, params, m_arg[:, j], arg_sig[j], j) for j in range(n)]
     if case.rule in ("none", "mc", "dorn2015"):   # plain-op values: the op's length scale, not sigma
         scales = [np.minimum(sc, 0.01) for sc in scales]
     h_in = [STEP * scales[0] / A0] + [STEP * scales[j] for j in range(1, n)]
@@ -181,7 +189,7 @@ def _grad_check(case: Case):
              for j in range(n)]
     a_lanes = np.concatenate([A0 + (f * h_a if var == "a" else np.zeros(N)) for var, f in groups])
     sig_lanes = [np.tile(s, len(groups)) for s in sigmas]
-    g = mb.smooth(_shader(op, params, n, corr), rule=case.rule, rho=case.rho)
+    g = mb.smooth(shader, rule=case.rule, rho=case.rho)
     xs = [Float(m.astype(np.float32)) for m in means]
     a = Float(a_lanes.astype(np.float32))
     dr.enable_grad(*xs, a)
@@ -208,7 +216,9 @@ def _grad_check(case: Case):
         # FD truncation ~ STEP^2 |f'''| l^3 and rounding ~ eps |f| / (STEP l): both below 1e-3 |f| / l
         tol = 2e-2 * np.abs(fd) + 2e-3 * (1.0 + np.abs(vals[0])) / length
         smooth_lane = np.abs(fd - fd2) <= tol      # no jump (an mc sample, a plain step) inside
-        if case.rule in ("mc", "none"):
+        # mc / none: a sample or the mean crossing a jump; a box-smoothed region with jumps:
+        # its derivative jumps where a box edge crosses one (both are properties, not bugs)
+        if case.rule in ("mc", "none") or (case.region is not None and case.rule == "box"):
             assert smooth_lane.mean() >= 0.5, f"{case.id}: d/d{var}: FD inconsistent on most lanes"
         else:
             assert smooth_lane.all(), \
@@ -320,6 +330,25 @@ def test_mean_on_a_jump(kernel: str):
         want = slope - jump_down * density                  # d/dmu E = f' + (jump up) k(0) / s
         got = float(np.array(dr.grad(x))[0])
         assert abs(got - want) <= 1e-3 * abs(want), f"{name} [{kernel}]: d/dmu {got:.6g}, want {want:.6g}"
+
+
+# ---- periodic regions (sub-programs of one phase smoothed as one function) ---------------------
+REGION_POINTS = (-1.37, 0.11, 0.46, 0.83, 2.29)
+
+
+def _region_cases() -> list[Case]:
+    from test_periodic import TABLE
+    return [Case(f"region:{name}", (), k, region=fn) for name, (fn, *_r) in TABLE.items()
+            for k in KERNEL_NAMES]
+
+
+@pytest.mark.parametrize("case", _region_cases(), ids=lambda c: c.id)
+def test_gradient_through_a_periodic_region(case: Case):
+    """fn(a x + b) for the periodic-region table functions: the region is found (its coefficients
+    are fixed on the host; a and b move its phase and width) and AD matches FD."""
+    from mi_bandlimit.periodic import find_regions
+    assert find_regions(mb.trace(lambda x, a=A0, b=B0: case.region(a * x + b))), case.id
+    _grad_check(case)
 
 
 # the safe plain ops clamp into the domain; outside it d/dx must be 0, not 0 * inf = NaN
