@@ -198,36 +198,58 @@ def basin(ref, offsets: Sequence[float], steps: int = 100, variants=("smoothed",
     return out
 
 
+def _jit_ops() -> tuple[int, int]:
+    """(kernels, operations) launched since the last call (Dr.Jit's kernel history)."""
+    ks = [k for k in dr.kernel_history() if k.get("type") == dr.KernelType.JIT]
+    return len(ks), int(sum(k.get("operation_count", 0) for k in ks))
+
+
+def _done(*values) -> float:
+    """Evaluate ``values``, wait for the kernels, return the clock."""
+    dr.eval(*values)
+    dr.sync_thread()
+    return time.perf_counter()
+
+
+def _track(params, on: bool) -> None:
+    """Enable (or disable) gradients on the fitted uniforms."""
+    for key in KEYS.values():
+        (dr.enable_grad if on else dr.disable_grad)(params[key])
+    params.update()
+
+
 def backward_cost(width: int = 320, height: int = 240, repeats: int = 7) -> dict[str, float]:
     """Median warm times (s) of the smoothed render alone, and of render + loss + dr.backward
-    with gradients on (freq, phase), interleaved pairs; ``ratio`` = the second over the first."""
+    with gradients on (freq, phase), interleaved pairs; ``ratio`` = the second over the first.
+    ``ops_ratio``: the same ratio of Dr.Jit operation counts (the launched kernels' sizes,
+    noise-free), with ``render_ops`` / ``render_backward_ops`` and their kernel counts."""
     sc = scene("gaussian", 0.5, width, height, params=start_point(0.1))
     ref = mi.TensorXf(np.zeros((height, width, 3), dtype=np.float32))
     params = mi.traverse(sc)
     plain, grad = [], []
-    for r in range(repeats + 1):
-        t0 = time.perf_counter()
-        img = mi.render(sc, params, spp=1, seed=r)
-        dr.eval(img)
-        dr.sync_thread()
-        t1 = time.perf_counter()
-        for key in KEYS.values():
-            dr.enable_grad(params[key])
-        params.update()
-        img = mi.render(sc, params, spp=1, seed=r)
-        dr.backward(loss(img, ref))
-        g = [dr.grad(params[k]) for k in KEYS.values()]
-        dr.eval(*g)
-        dr.sync_thread()
-        t2 = time.perf_counter()
-        for key in KEYS.values():
-            dr.disable_grad(params[key])
-        params.update()
-        if r:                                   # the first pair compiles
-            plain.append(t1 - t0)
-            grad.append(t2 - t1)
+    flag = dr.flag(dr.JitFlag.KernelHistory)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        for r in range(repeats + 1):
+            dr.kernel_history()
+            t0 = time.perf_counter()
+            t1 = _done(mi.render(sc, params, spp=1, seed=r))
+            ops_render = _jit_ops()
+            _track(params, True)
+            dr.backward(loss(mi.render(sc, params, spp=1, seed=r), ref))
+            t2 = _done(*[dr.grad(params[k]) for k in KEYS.values()])
+            ops_grad = _jit_ops()
+            _track(params, False)
+            if r:                                   # the first pair compiles
+                plain.append(t1 - t0)
+                grad.append(t2 - t1)
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, flag)
     p, g = float(np.median(plain)), float(np.median(grad))
-    return {"render_s": p, "render_backward_s": g, "ratio": g / p, "width": width, "height": height}
+    return {"render_s": p, "render_backward_s": g, "ratio": g / p, "width": width, "height": height,
+            "render_kernels": ops_render[0], "render_ops": ops_render[1],
+            "render_backward_kernels": ops_grad[0], "render_backward_ops": ops_grad[1],
+            "ops_ratio": ops_grad[1] / max(ops_render[1], 1)}
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -240,7 +262,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         c = backward_cost(a.width, a.height)
         print(f"stripes on a plane, {c['width']}x{c['height']}, 1 spp, rule gaussian: render "
               f"{c['render_s'] * 1e3:.1f} ms, render + loss + backward {c['render_backward_s'] * 1e3:.1f} ms, "
-              f"ratio {c['ratio']:.2f} (medians of interleaved pairs; a shared machine is noisy)")
+              f"ratio {c['ratio']:.2f} (medians of interleaved pairs; a shared machine is noisy); "
+              f"Dr.Jit ops {c['render_ops']} in {c['render_kernels']} kernel(s) vs "
+              f"{c['render_backward_ops']} in {c['render_backward_kernels']}: ratio {c['ops_ratio']:.2f}")
     else:
         ap.print_help()
 

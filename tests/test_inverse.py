@@ -58,3 +58,6 @@ def test_backward_cost_measures_both_passes():
     c = I.backward_cost(32, 24, repeats=2)
     assert c["render_s"] > 0 and c["render_backward_s"] > 0
     assert math.isfinite(c["ratio"]) and c["ratio"] == pytest.approx(c["render_backward_s"] / c["render_s"])
+    # the backward pass launches the forward's work again plus the adjoint kernels
+    assert c["render_backward_kernels"] > c["render_kernels"] >= 1
+    assert c["render_backward_ops"] > c["render_ops"] > 0
