@@ -12,7 +12,11 @@ shader         string      (required)              a built-in shader name
                                                    also a :class:`Shader` object wrapping a
                                                    function
 rule           string      ``gaussian``            ``none | dorn | gaussian | box | tent | mc``,
-                                                   or the path of a tuned choice file (.json)
+                                                   or the path of a tuned choice file (.json),
+                                                   or ``footprint_exact``: the plain shader
+                                                   averaged over its inputs' Gaussian (what a
+                                                   perfect rule returns; :mod:`.reference`)
+reference_samples integer  4096                    samples of ``footprint_exact`` (>= 1)
 rho            string      ``zero``                correlation rule: ``zero | affine | sampled``
 samples        integer     8                       Monte Carlo samples of the ``mc`` rule (2..32)
 choices        string      (none)                  path of a tuned per-node choice file;
@@ -108,11 +112,12 @@ from mi_bandlimit.signature import features_of, name_of, uniforms_of
 
 from .footprint import EXACT_FEATURES, FEATURES, VECTOR_FEATURES, camera_hit, features, has_footprint
 from .properties import PluginError, Reader
+from .reference import DEFAULT_SAMPLES, RULE as FOOTPRINT_EXACT, check_samples, footprint_exact
 
 VARIANT = mi.variant()   # the variant these classes were built for
 
 PROPERTIES = ("shader", "rule", "rho", "samples", "choices", "parallax", "time", "light",
-              "sigma_pixel", "to_uv")
+              "sigma_pixel", "to_uv", "reference_samples")
 _n = math.sqrt(0.3 ** 2 + 0.8 ** 2 + 1.0)
 DEFAULT_LIGHT = (0.3 / _n, 0.8 / _n, 1.0 / _n)
 # Mitsuba instantiates plugins on several threads; tracing a shader is Python code: one at a time
@@ -221,10 +226,19 @@ class BandlimitedTexture(mi.Texture):
         choices, choices_prop = r.string("choices", None), "choices"
         if choices is not None and not choices.strip():
             choices = None
-        if rule.endswith(".json"):
+        ref_samples = r.integer("reference_samples", DEFAULT_SAMPLES)
+        try:
+            ref_samples = check_samples(ref_samples)
+        except ValueError:
+            raise r.error("reference_samples", ref_samples, "must be an integer >= 1") from None
+        self.reference_samples = None          # footprint_exact's sample count, when it runs
+        if rule == FOOTPRINT_EXACT:
+            self.reference_samples, rule = ref_samples, "none"
+        elif rule.endswith(".json"):
             choices, rule, choices_prop = rule, "gaussian", "rule"
         elif rule not in mb.RULES:
-            raise r.error("rule", rule, f"allowed: {', '.join(mb.RULES)}, or a choice file (.json)")
+            raise r.error("rule", rule, f"allowed: {', '.join(mb.RULES)}, {FOOTPRINT_EXACT}, "
+                          "or a choice file (.json)")
         self.rule = rule
         self.rho = r.string("rho", "zero", mb.RHOS)
         self.samples = r.integer("samples", 8, tuple(mb.MC_SAMPLES))
@@ -259,8 +273,9 @@ class BandlimitedTexture(mi.Texture):
                 if self.rule != "none" or self.choices_path is not None:
                     self._smoothed = mb.smooth(fn, rule=self.rule, rho=self.rho, samples=self.samples,
                                                shapes=shapes, choices=self.choices_path)
+                    self._traced = self._smoothed.program
                 else:
-                    mb.trace(fn, shapes=shapes)
+                    self._traced = mb.trace(fn, shapes=shapes)
         except (ValueError, TypeError, FileNotFoundError) as e:
             raise PluginError(f"{r.where}: shader {self.shader_name!r} with rule={self.rule!r}"
                               + (f", choices={self.choices_path!r}" if self.choices_path else "")
@@ -312,8 +327,9 @@ class BandlimitedTexture(mi.Texture):
 
     def to_string(self) -> str:
         nodes = len(self._smoothed.program) if self._smoothed is not None else 0
+        rule = FOOTPRINT_EXACT if self.reference_samples is not None else self.rule
         return (f"BandlimitedTexture[shader={self.shader_name!r}, parallax={self.parallax!r}, "
-                f"rule={self.rule!r}, rho={self.rho!r}, choices={self.choices_path!r}, "
+                f"rule={rule!r}, rho={self.rho!r}, choices={self.choices_path!r}, "
                 f"inputs={self.features}, program_nodes={nodes}]")
 
     # ---- internals ------------------------------------------------------------------------------
@@ -325,9 +341,16 @@ class BandlimitedTexture(mi.Texture):
     @property
     def footprint_features(self) -> frozenset:
         """The varying features whose footprint this texture reads now (none for the plain shader)."""
-        if self._smoothed is None or self._sigma_zero:
+        if (self._smoothed is None and self.reference_samples is None) or self._sigma_zero:
             return frozenset()
-        return frozenset(name.partition(".")[0] for name in self._smoothed.program.inputs) - EXACT_FEATURES
+        return frozenset(name.partition(".")[0] for name in self._traced.inputs) - EXACT_FEATURES
+
+    def reference_mode(self, samples: int | None) -> tuple:
+        """Run ``footprint_exact`` with ``samples`` (None: the texture's own rule) from the next
+        render on; returns the previous setting, as the argument tuple that restores it."""
+        old = (self.reference_samples,)
+        self.reference_samples = None if samples is None else check_samples(samples)
+        return old
 
     @property
     def shader(self) -> Callable:
@@ -337,9 +360,15 @@ class BandlimitedTexture(mi.Texture):
     def _channels(self, si: mi.SurfaceInteraction3f, active) -> list:
         if SCOPE.textures is not None and id(self) not in SCOPE.textures:
             return [dr.zeros(mi.Float, dr.width(si.uv.x))] * 3   # another scene's texture: not traced
-        smooth = self._smoothed is not None and not self._sigma_zero and has_footprint(si)
+        reference = self.reference_samples is not None
+        smooth = ((self._smoothed is not None or reference) and not self._sigma_zero
+                  and has_footprint(si))
         values, jac = features(si, self.features, self._A, self._b, self.time, self.light,
                                with_jacobian=smooth)
+        if smooth and reference:
+            return footprint_exact(self._fn, values, jac, self.sigma_pixel, self.reference_samples,
+                                   self.uniforms, VECTOR_FEATURES,
+                                   lambda out: _as_channels(out, self._where))
         if not smooth:
             kwargs = {}
             for f in self.features:

@@ -67,3 +67,15 @@ def cli_echo(argv):
     """A dummy subcommand for the CLI table test."""
     print("echo", " ".join(argv))
     return 3
+
+
+def two_waves(u, v):
+    """A sum of sinusoids of u and of v: the Gaussian rule smooths it exactly."""
+    return 0.5 + 0.25 * o.sin(0.37 * u) + 0.25 * o.cos(0.29 * v + 1.0)
+
+
+def checker(u, v):
+    """An xor of two stripe patterns: steps the Gaussian rule does not smooth exactly."""
+    a = o.step(0.5, o.fract(u * 0.05))
+    b = o.step(0.5, o.fract(v * 0.05))
+    return a + b - 2.0 * a * b

@@ -1,0 +1,134 @@
+"""The footprint-exact reference: what a perfect smoothing rule would return at each pixel.
+
+A smoothed program receives, per lookup, its inputs' Gaussian ``N(m, F F^T)`` with
+``F = sigma_pixel * J`` (J the features' screen-space Jacobian, :mod:`.footprint`). A
+perfect rule returns the *plain* shader's expectation under that Gaussian. Since
+``F`` has two columns, the Gaussian is the image of a 2-D pixel offset
+``o ~ N(0, sigma_pixel^2 I)`` under the linearised footprint ``m + J o``::
+
+    E[f] ~ 1/N sum_k f(m + J o_k),   o_k = sigma_pixel * BoxMuller(frac(s + k alpha))
+
+with the additive recurrence ``alpha = (1/g, 1/g^2)`` (g the plastic number; M. Roberts,
+"The unreasonable effectiveness of quasirandom sequences", 2018) shifted by a per-pixel
+random ``s`` hashed from the pixel's input means (deterministic, as the ``mc`` rule).
+A randomly shifted sequence is unbiased; its error falls faster than 1/sqrt(N) on
+smooth integrands. The sum runs in a Dr.Jit loop inside the texture lookup, so the
+memory is that of a 1-spp render whatever N.
+
+Error split (issue tracker "accuracy"): rule error = RMS(smoothed - footprint-exact),
+footprint error = RMS(footprint-exact - ground truth).
+
+Use it as ``<string name="rule" value="footprint_exact"/>`` (with ``<integer
+name="reference_samples" value="4096"/>``) on a ``bandlimited`` texture, or
+:func:`footprint_reference` on a scene.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Callable
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from mi_bandlimit.shaders._hash import INV_2_24, lowbias32
+
+RULE = "footprint_exact"
+DEFAULT_SAMPLES = 4096
+# the plastic number g (g^3 = g + 1): the 2-D additive recurrence of lowest discrepancy
+_G = 1.32471795724474602596
+ALPHA = (1.0 / _G, 1.0 / (_G * _G))
+
+
+def check_samples(samples: int) -> int:
+    """``samples`` as an int >= 1, else ValueError saying what is allowed."""
+    if isinstance(samples, bool) or int(samples) != samples or samples < 1:
+        raise ValueError(f"reference samples must be an integer >= 1, got {samples!r}")
+    return int(samples)
+
+
+def _pixel_seed(values: dict, varying: list[str]):
+    """A per-lane UInt32 seed hashed from the bits of the varying features' values."""
+    s = mi.UInt32(0x9E3779B9)
+    for f in varying:
+        for c in values[f]:
+            s = lowbias32(s ^ dr.reinterpret_array(mi.UInt32, mi.Float(c)))
+    return s
+
+
+def footprint_exact(fn: Callable, values: dict, jac: dict, sigma, samples: int,
+                    uniforms: dict, vector_features: frozenset, as_channels: Callable) -> list:
+    """Per lane, the mean of the plain shader ``fn`` over ``samples`` points of N(m, F F^T).
+
+    ``values``/``jac`` are :func:`.footprint.features`' output (``jac[f]`` None for an
+    exact input), ``sigma`` the pixel std-dev, ``as_channels`` turns a shader result
+    into a list of Floats. Returns the list of mean channels (module docstring).
+    """
+    samples = check_samples(samples)
+    varying = [f for f in values if jac.get(f) is not None]
+    seed = _pixel_seed(values, varying)
+    h1 = lowbias32(seed ^ 0x68E31DA4)
+    shift = (mi.Float(h1 >> 8) * INV_2_24, mi.Float(lowbias32(h1) >> 8) * INV_2_24)
+
+    def shade(ox, oy):
+        kwargs = {}
+        for f, v in values.items():
+            rows = jac.get(f)
+            comps = v if rows is None else [c + dx * ox + dy * oy for c, (dx, dy) in zip(v, rows)]
+            kwargs[f] = mi.Vector3f(*comps) if f in vector_features else comps[0]
+        return as_channels(fn(**kwargs, **uniforms))
+
+    width = dr.width(seed)
+    n_chan = len(shade(mi.Float(0.0), mi.Float(0.0)))
+    zero = [dr.zeros(mi.Float, width) for _ in range(n_chan)]
+
+    def body(k, *acc):
+        kf = mi.Float(k)
+        u1 = dr.fma(kf, ALPHA[0], shift[0])
+        u2 = dr.fma(kf, ALPHA[1], shift[1])
+        u1, u2 = u1 - dr.floor(u1), u2 - dr.floor(u2)
+        r = sigma * dr.sqrt(-2.0 * dr.log(dr.maximum(1.0 - u1, INV_2_24)))
+        s, c = dr.sincos(2.0 * dr.pi * u2)
+        chans = shade(r * c, r * s)
+        return (k + 1, *[a + x for a, x in zip(acc, chans)])
+
+    state = dr.while_loop(state=(mi.UInt32(0), *zero), cond=lambda k, *acc: k < samples,
+                          body=body, label="footprint_exact")
+    return [a * (1.0 / samples) for a in state[1:]]
+
+
+def footprint_reference(scene_or_path, samples: int = DEFAULT_SAMPLES, **params) -> np.ndarray:
+    """The footprint-exact image (float32 H x W x C) of a scene (module docstring).
+
+    ``scene_or_path``: a loaded ``mi.Scene`` or a scene file; ``params`` are its ``$``
+    parameters (for a path). Every ``bandlimited`` texture of the scene returns, at each
+    lookup with a footprint, the plain shader averaged over ``samples`` points of its
+    inputs' Gaussian; the scene is rendered at 1 spp (its pixel-centre protocol). A loaded
+    scene's textures are switched back afterwards.
+    """
+    samples = check_samples(samples)
+    if isinstance(scene_or_path, (str, os.PathLike)):
+        from mi_bandlimit.measure import load_scene
+
+        scene = load_scene(scene_or_path, {**params, "rule": RULE})
+    elif params:
+        raise ValueError(f"footprint_reference: parameters {sorted(params)} need a scene file, "
+                         "not a loaded scene")
+    else:
+        scene = scene_or_path
+    from .bandlimited import scene_textures
+
+    textures = scene_textures(scene)
+    if not textures:
+        raise ValueError("footprint_reference: the scene has no bandlimited texture")
+    saved = [t.reference_mode(samples) for t in textures]
+    try:
+        img = mi.render(scene, spp=1, seed=0)
+    finally:
+        for t, old in zip(textures, saved):
+            t.reference_mode(*old)
+    return np.array(img, dtype=np.float32)
+
+
+__all__ = ["RULE", "DEFAULT_SAMPLES", "ALPHA", "check_samples", "footprint_exact", "footprint_reference"]
