@@ -8,6 +8,8 @@ name                 what
 ``saddle``           y = (z^2 - x^2) / 900 (the paper's "hyperboloid")
 ``hyperboloid``      a true hyperboloid of one sheet
 ``lit``              a textured plane under an area light (``footprint_path``)
+``eyelevel``         a ground plane (u, v = world x, y) from eye height 1.7, looking
+                     20 degrees down, 60 degree field of view: mild aliasing
 ==================== ===============================================================
 
 Every file takes ``$`` parameters (``shader``, ``rule``, ``parallax``, ...; see the file's

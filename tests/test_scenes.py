@@ -31,7 +31,7 @@ from mi_bandlimit import plugins  # noqa: E402
 plugins.register()
 
 W, H = 48, 32           # the scenes' 3:2 aspect
-GEOMETRIES = ["plane", "sphere", "saddle", "hyperboloid"]
+GEOMETRIES = ["plane", "sphere", "saddle", "hyperboloid", "eyelevel"]
 SCENE_FILES = sorted(glob.glob(os.path.join(SCENES, "*.xml")))
 TEST_SHADER = "_plugin_shaders:stripes"
 
@@ -114,6 +114,30 @@ def test_camera_is_the_references(geometry):
         # Mitsuba starts the ray on the near plane: the reference origin lies on the ray's line
         off = np.array(ray.o).ravel() - o
         assert np.linalg.norm(np.cross(off, d)) < 1e-2 and np.linalg.norm(off) < 1.0
+
+
+def test_eyelevel_camera_and_ground():
+    """1.7 above z = 0, the optical axis 20 degrees below the horizon, 60 degrees across, uv = xy."""
+    scene = measure.load_scene(os.path.join(SCENES, "eyelevel.xml"), {"shader": TEST_SHADER})
+    sensor = scene.sensors()[0]
+
+    def ray(fx, fy):
+        r, _ = sensor.sample_ray_differential(0.0, 0.5, mi.Point2f(fx, fy), mi.Point2f(0.5, 0.5))
+        return r
+
+    centre = ray(0.5, 0.5)
+    d = np.array(centre.d).ravel()
+    assert math.degrees(math.asin(-d[2])) == pytest.approx(20.0, abs=1e-3)
+    assert abs(d[0]) < 1e-6 and d[1] < 0
+    left, right = (np.array(ray(f, 0.5).d).ravel() for f in (0.0, 1.0))
+    assert math.degrees(math.acos(np.dot(left, right))) == pytest.approx(60.0, abs=1e-3)
+    o = np.array(centre.o).ravel()
+    assert o[2] - np.dot(o - [0, 0, 1.7], d) * d[2] == pytest.approx(1.7, abs=1e-4)  # the eye
+    top, bottom = ray(0.5, 0.0), ray(0.5, 1.0)
+    assert np.array(top.d).ravel()[2] > 0 > np.array(bottom.d).ravel()[2]     # horizon in view
+    si = scene.ray_intersect(bottom)
+    p, uv = np.array(si.p).ravel(), np.array(si.uv).ravel()
+    assert abs(p[2]) < 1e-4 and np.allclose(uv, p[:2], atol=1e-3)
 
 
 def _mesh_arrays(name):
