@@ -17,6 +17,10 @@ rule           string      ``gaussian``            ``none | dorn | gaussian | bo
                                                    averaged over its inputs' Gaussian (what a
                                                    perfect rule returns; :mod:`.reference`)
 reference_samples integer  4096                    samples of ``footprint_exact`` (>= 1)
+footprint_order integer    1                       1: the linearised footprint; 2: its mean
+                                                   and covariance to second order in the
+                                                   pixel offset (a pinhole camera;
+                                                   :mod:`.footprint`)
 rho            string      ``zero``                correlation rule: ``zero | affine | sampled``
 samples        integer     8                       Monte Carlo samples of the ``mc`` rule (2..32)
 choices        string      (none)                  path of a tuned per-node choice file;
@@ -110,14 +114,16 @@ import mi_bandlimit as mb
 from mi_bandlimit import shaders as library
 from mi_bandlimit.signature import features_of, name_of, uniforms_of
 
-from .footprint import EXACT_FEATURES, FEATURES, VECTOR_FEATURES, camera_hit, features, has_footprint
+from .footprint import (EXACT_FEATURES, FEATURES, FOOTPRINT_ORDERS, VECTOR_FEATURES, camera_hit,
+                        depth_rate, features, gaussian_footprint, has_footprint)
 from .properties import PluginError, Reader
 from .reference import DEFAULT_SAMPLES, RULE as FOOTPRINT_EXACT, check_samples, footprint_exact
 
 VARIANT = mi.variant()   # the variant these classes were built for
 
 PROPERTIES = ("shader", "rule", "rho", "samples", "choices", "parallax", "time", "light",
-              "sigma_pixel", "to_uv", "reference_samples")
+              "sigma_pixel", "to_uv", "reference_samples", "footprint_order")
+DEFAULT_FOOTPRINT_ORDER = 1
 _n = math.sqrt(0.3 ** 2 + 0.8 ** 2 + 1.0)
 DEFAULT_LIGHT = (0.3 / _n, 0.8 / _n, 1.0 / _n)
 # Mitsuba instantiates plugins on several threads; tracing a shader is Python code: one at a time
@@ -137,6 +143,7 @@ class _RenderScope(threading.local):
     """
 
     textures: frozenset | None = None
+    camera_axis: tuple | None = None      # a pinhole camera's optical axis (second-order footprint)
 
 
 SCOPE = _RenderScope()
@@ -255,6 +262,7 @@ class BandlimitedTexture(mi.Texture):
         self.sigma_pixel = dr.opaque(mi.Float, sigma)
         self._sigma_zero = sigma == 0.0
         (self._A, self._b) = r.transform_uv("to_uv")
+        self.footprint_order = r.integer("footprint_order", DEFAULT_FOOTPRINT_ORDER, FOOTPRINT_ORDERS)
 
         # --- shader uniforms -------------------------------------------------------------------------
         self.uniforms: dict[str, Any] = {}
@@ -330,6 +338,7 @@ class BandlimitedTexture(mi.Texture):
         rule = FOOTPRINT_EXACT if self.reference_samples is not None else self.rule
         return (f"BandlimitedTexture[shader={self.shader_name!r}, parallax={self.parallax!r}, "
                 f"rule={rule!r}, rho={self.rho!r}, choices={self.choices_path!r}, "
+                f"footprint_order={self.footprint_order}, "
                 f"inputs={self.features}, program_nodes={nodes}]")
 
     # ---- internals ------------------------------------------------------------------------------
@@ -363,12 +372,15 @@ class BandlimitedTexture(mi.Texture):
         reference = self.reference_samples is not None
         smooth = ((self._smoothed is not None or reference) and not self._sigma_zero
                   and has_footprint(si))
+        axis = SCOPE.camera_axis if smooth and self.footprint_order == 2 else None
+        tau = depth_rate(si, axis) if axis is not None else None
         values, jac = features(si, self.features, self._A, self._b, self.time, self.light,
                                with_jacobian=smooth)
+        if smooth:
+            means, rows = gaussian_footprint(values, jac, self.sigma_pixel, tau)
         if smooth and reference:
-            return footprint_exact(self._fn, values, jac, self.sigma_pixel, self.reference_samples,
-                                   self.uniforms, VECTOR_FEATURES,
-                                   lambda out: _as_channels(out, self._where))
+            return footprint_exact(self._fn, means, rows, self.reference_samples, self.uniforms,
+                                   VECTOR_FEATURES, lambda out: _as_channels(out, self._where))
         if not smooth:
             kwargs = {}
             for f in self.features:
@@ -376,21 +388,21 @@ class BandlimitedTexture(mi.Texture):
                 kwargs[f] = mi.Vector3f(*v) if f in VECTOR_FEATURES else v[0]
             kwargs.update(self.uniforms)
             return _as_channels(self._fn(**kwargs), self._where)
-        means, factor, uniforms = self._program_inputs(values, jac)
+        means, factor, uniforms = self._program_inputs(means, rows)
         out = self._smoothed.evaluate(means, factor, uniforms)
         return [m for m, _ in out]
 
-    def _program_inputs(self, values: dict, jac: dict):
-        """(means, factor, uniforms) of the smoothed program from the features and Jacobians."""
+    def _program_inputs(self, values: dict, rows: dict):
+        """(means, factor, uniforms) of the smoothed program from the features' Gaussian
+        (:func:`.footprint.gaussian_footprint`: per feature its means and factor rows)."""
         prog = self._smoothed.program
         means, factor = [], []
-        sigma = self.sigma_pixel
         for name in prog.inputs:
             feat, _, comp = name.partition(".")
             i = "xyz".index(comp) if comp else 0
             means.append(values[feat][i])
-            rows = jac.get(feat)
-            factor.append(None if rows is None else [sigma * rows[i][0], sigma * rows[i][1]])
+            r = rows.get(feat)
+            factor.append(None if r is None else list(r[i]))
         uniforms = {}
         for name, value in self.uniforms.items():
             if isinstance(value, mi.Vector3f):
@@ -412,7 +424,7 @@ class BandlimitedTexture(mi.Texture):
             return {}
         values, jac = features(si, self.features, self._A, self._b, self.time, self.light,
                                with_jacobian=True)
-        means, factor, uniforms = self._program_inputs(values, jac)
+        means, factor, uniforms = self._program_inputs(*gaussian_footprint(values, jac, self.sigma_pixel))
         return self._smoothed.calibrate_flat(means, factor, uniforms, samples)
 
     def _patch_stats(self) -> tuple[float, float]:

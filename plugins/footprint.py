@@ -43,6 +43,27 @@ The other features follow in :func:`features` by the chain rule::
     dp/dx    = dp/du du/dx + dp/dv dv/dx          (the tangent plane; d/dy alike)
     dview/dx = -(I - view view^T) dp/dx / t       (a pinhole camera: do/dx = 0)
     d(u', v')/dx = A duv/dx                       (to_uv = A uv + b)
+
+Second order (:func:`gaussian_footprint`, ``footprint_order = 2``)
+------------------------------------------------------------------
+Through a pinhole onto the tangent plane, 1/z (z the depth along the camera axis f) and
+uv/z are affine in the pixel offset o = (x, y), so uv is projective in o; with g the
+gradient (d/dx, d/dy) of u, v or p (p is affine in uv on the plane)::
+
+    feature(o) = feature + g . o / (1 - tau . o),      tau_a = (dp/da . f) / z  (= z_a / z)
+    H = g tau^T + tau g^T                              (its second derivatives)
+
+Moments under the pixel kernel o ~ N(0, s^2 I), to order s^4 (expanding
+1/(1 - w) = 1 + w + w^2 + ..., w = tau . o; the cubic term's covariance with the linear
+one is of the same order as (s^4/2) tr(H_i H_j) and is kept)::
+
+    mean_i  += (s^2/2) tr H_i = s^2 g_i . tau
+    Sigma_ij = s^2 (1 + 3 s^2 |tau|^2) g_i . g_j + 5 s^4 (g_i . tau)(g_j . tau)
+
+a factor of three columns ``[c g_x, c g_y, sqrt(5) s^2 g . tau]``,
+``c = s sqrt(1 + 3 s^2 |tau|^2)``. The other features (n, view) keep their first-order
+rows (and a zero third column). H is exact on a plane (a mesh triangle); the surface's
+curvature across triangles is not in it.
 """
 
 from __future__ import annotations
@@ -174,6 +195,55 @@ def screen_partials(si: mi.SurfaceInteraction3f):
     return si.duv_dx, si.duv_dy, si.dn_du, si.dn_dv
 
 
+def depth_rate(si: mi.SurfaceInteraction3f, forward):
+    """(tau_x, tau_y) = (dz/dx, dz/dy) / z at a pinhole camera hit, z = (p - eye) . forward.
+
+    ``forward`` is the camera's unit optical axis; z = t (d . f) with d = -wi (world).
+    Zero where the hit has no footprint or z is not positive (module docstring).
+    """
+    duv_dx, duv_dy = si.duv_dx, si.duv_dy
+    f = mi.Vector3f(forward)
+    d = -si.to_world(si.wi)
+    z = si.t * dr.dot(d, f)
+    inv_z = dr.select(z > 0, dr.rcp(z), 0.0)
+    inv_z = dr.select(dr.isfinite(inv_z), inv_z, 0.0)
+    du, dv = dr.dot(si.dp_du, f), dr.dot(si.dp_dv, f)
+    return ((du * duv_dx.x + dv * duv_dx.y) * inv_z, (du * duv_dy.x + dv * duv_dy.y) * inv_z)
+
+
+SECOND_ORDER_FEATURES = frozenset({"u", "v", "p"})   # those of the projective form H = g tau^T + tau g^T
+FOOTPRINT_ORDERS = (1, 2)
+SQRT5 = 5.0 ** 0.5
+
+
+def gaussian_footprint(values: dict, jac: dict, sigma, tau=None) -> tuple[dict, dict]:
+    """(means, factor rows) of the features' Gaussian over the pixel kernel N(0, sigma^2 I).
+
+    First order (``tau`` None): means = values, rows ``(sigma d/dx, sigma d/dy)``.
+    Second order (``tau`` = :func:`depth_rate`): u, v and p shifted and given three
+    columns, the others a zero third column (module docstring). An exact input's rows
+    are None.
+    """
+    means, rows = {}, {}
+    if tau is not None:
+        tx, ty = tau
+        s2 = sigma * sigma
+        c = sigma * dr.sqrt(1.0 + 3.0 * s2 * (tx * tx + ty * ty))
+    for f, v in values.items():
+        r = jac.get(f)
+        if r is None:
+            means[f], rows[f] = v, None
+        elif tau is None:
+            means[f], rows[f] = v, [(sigma * gx, sigma * gy) for gx, gy in r]
+        elif f in SECOND_ORDER_FEATURES:
+            gt = [gx * tx + gy * ty for gx, gy in r]
+            means[f] = [m + s2 * g for m, g in zip(v, gt)]
+            rows[f] = [(c * gx, c * gy, SQRT5 * s2 * g) for (gx, gy), g in zip(r, gt)]
+        else:
+            means[f], rows[f] = v, [(sigma * gx, sigma * gy, 0.0) for gx, gy in r]
+    return means, rows
+
+
 def features(si: mi.SurfaceInteraction3f, names: Iterable[str], A=IDENTITY, b=(0.0, 0.0),
              time=None, light=None, with_jacobian: bool = True):
     """The shader inputs ``names`` at ``si`` and (optionally) their screen-space Jacobians.
@@ -241,5 +311,6 @@ def features(si: mi.SurfaceInteraction3f, names: Iterable[str], A=IDENTITY, b=(0
     return values, jac
 
 
-__all__ = ["FEATURES", "EXACT_FEATURES", "VECTOR_FEATURES", "IDENTITY", "partials_for", "camera_hit",
-           "has_footprint", "screen_partials", "features"]
+__all__ = ["FEATURES", "EXACT_FEATURES", "VECTOR_FEATURES", "IDENTITY", "FOOTPRINT_ORDERS",
+           "partials_for", "camera_hit", "has_footprint", "screen_partials", "depth_rate",
+           "gaussian_footprint", "features"]

@@ -100,8 +100,31 @@ def _check_once(integrator, scene: mi.Scene) -> None:
         integrator._checked = key
         integrator._textures = bandlimited.scene_textures(scene)
     bandlimited.SCOPE.textures = frozenset(id(t) for t in integrator._textures)
+    bandlimited.SCOPE.camera_axis = camera_axis(getattr(integrator, "_sensor", 0), scene)
     # read per render: a traverse() edit (sigma_pixel to 0) changes what a texture smooths
     integrator._features = bandlimited.footprint_features(integrator._textures)
+
+
+def camera_axis(sensor, scene: mi.Scene):
+    """The unit optical axis (a 3-tuple) of a pinhole ``sensor`` (a Sensor or an index into
+    the scene's), for the second-order footprint; None for any other camera model."""
+    if not isinstance(sensor, mi.Sensor):
+        sensors = scene.sensors()
+        if not isinstance(sensor, int) or not 0 <= sensor < len(sensors):
+            return None
+        sensor = sensors[sensor]
+    if sensor.class_name() != "PerspectiveCamera":
+        return None
+    m = sensor.world_transform().matrix          # the camera's z column is its optical axis
+    axis = [float(m[i][2][0]) if dr.depth_v(m) > 2 else float(m[i][2]) for i in range(3)]
+    n = sum(x * x for x in axis) ** 0.5
+    return tuple(x / n for x in axis) if n > 0 else None
+
+
+def _render_remembering_sensor(self, scene, sensor=0, seed=0, spp=0, develop=True, evaluate=True):
+    """``SamplingIntegrator.render``, remembering the sensor (for :func:`camera_axis`)."""
+    self._sensor = sensor
+    return mi.SamplingIntegrator.render(self, scene, sensor, seed, spp, develop, evaluate)
 
 
 class _scoped:
@@ -115,17 +138,20 @@ class _scoped:
 
     def __exit__(self, *exc):
         bandlimited.SCOPE.textures = None
+        bandlimited.SCOPE.camera_axis = None
         return False
 
 
 class FootprintIntegrator(mi.SamplingIntegrator):
     __doc__ = __doc__
+    render = _render_remembering_sensor
 
     # ---- differentiable rendering: mi.render(scene, params) + dr.backward / dr.forward -------------
     # The image depends on the scene parameters only through the camera hit's texture lookup
     # (no sampled path): differentiating the whole 1-spp render under AD is exact, and cheap.
     # mi.render's custom op calls these two (the convention of mi.ad.common.ADIntegrator).
     def _render_with_ad(self, scene, sensor, seed, spp):
+        self._sensor = sensor
         with dr.resume_grad():
             return mi.SamplingIntegrator.render(self, scene, sensor, seed, spp, True, False)
 
@@ -189,6 +215,8 @@ def _mis_weight(pdf_a, pdf_b):
 
 class FootprintPathIntegrator(mi.SamplingIntegrator):
     """Path tracer whose camera vertex has a texture footprint (see the module docstring)."""
+
+    render = _render_remembering_sensor
 
     def render_forward(self, scene, params, sensor=0, seed=0, spp=0):
         raise NotImplementedError(_NOT_DIFFERENTIABLE)

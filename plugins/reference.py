@@ -2,20 +2,21 @@
 
 A smoothed program receives, per lookup, its inputs' Gaussian ``N(m, F F^T)`` with
 ``F = sigma_pixel * J`` (J the features' screen-space Jacobian, :mod:`.footprint`). A
-perfect rule returns the *plain* shader's expectation under that Gaussian. Since
-``F`` has two columns, the Gaussian is the image of a 2-D pixel offset
-``o ~ N(0, sigma_pixel^2 I)`` under the linearised footprint ``m + J o``::
+perfect rule returns the *plain* shader's expectation under that Gaussian, the image
+of ``z ~ N(0, I_k)`` under ``m + F z`` (k = 2 columns for the linearised footprint, 3 for
+the second-order one, :func:`.footprint.gaussian_footprint`)::
 
-    E[f] ~ 1/N sum_k f(m + J o_k),   o_k = sigma_pixel * BoxMuller(frac(s + k alpha))
+    E[f] ~ 1/N sum_n f(m + F z_n),   z_n = Box-Muller pairs of frac(s + n alpha)
 
-with the additive recurrence ``alpha = (1/g, 1/g^2)`` (g the plastic number; M. Roberts,
-"The unreasonable effectiveness of quasirandom sequences", 2018) shifted by a per-pixel
+with the additive recurrence ``alpha_j = g^-(j+1)`` in 2 ceil(k/2) dimensions (g the
+root of g^(d+1) = g + 1; M. Roberts, "The unreasonable effectiveness of quasirandom
+sequences", 2018) shifted by a per-pixel
 random ``s`` hashed from the pixel's input means (deterministic, as the ``mc`` rule).
 A randomly shifted sequence is unbiased; its error falls faster than 1/sqrt(N) on
 smooth integrands. The sum runs in a Dr.Jit loop inside the texture lookup, so the
 memory is that of a 1-spp render whatever N.
 
-Error split (issue tracker "accuracy"): rule error = RMS(smoothed - footprint-exact),
+The error of a smoothed render splits in two: rule error = RMS(smoothed - footprint-exact),
 footprint error = RMS(footprint-exact - ground truth).
 
 Use it as ``<string name="rule" value="footprint_exact"/>`` (with ``<integer
@@ -36,9 +37,14 @@ from mi_bandlimit.shaders._hash import INV_2_24, lowbias32
 
 RULE = "footprint_exact"
 DEFAULT_SAMPLES = 4096
-# the plastic number g (g^3 = g + 1): the 2-D additive recurrence of lowest discrepancy
-_G = 1.32471795724474602596
-ALPHA = (1.0 / _G, 1.0 / (_G * _G))
+
+
+def recurrence(dim: int) -> tuple[float, ...]:
+    """Roberts' additive recurrence in ``dim`` dimensions: g^-1 .. g^-dim, g^(dim+1) = g + 1."""
+    g = 2.0
+    for _ in range(64):                       # fixed point of g = (1 + g)^(1/(dim+1))
+        g = (1.0 + g) ** (1.0 / (dim + 1))
+    return tuple(g ** -(j + 1) for j in range(dim))
 
 
 def check_samples(samples: int) -> int:
@@ -48,7 +54,7 @@ def check_samples(samples: int) -> int:
     return int(samples)
 
 
-def _pixel_seed(values: dict, varying: list[str]):
+def _pixel_seed(values: dict, varying: list):
     """A per-lane UInt32 seed hashed from the bits of the varying features' values."""
     s = mi.UInt32(0x9E3779B9)
     for f in varying:
@@ -57,43 +63,49 @@ def _pixel_seed(values: dict, varying: list[str]):
     return s
 
 
-def footprint_exact(fn: Callable, values: dict, jac: dict, sigma, samples: int,
-                    uniforms: dict, vector_features: frozenset, as_channels: Callable) -> list:
+def footprint_exact(fn: Callable, means: dict, rows: dict, samples: int, uniforms: dict,
+                    vector_features: frozenset, as_channels: Callable) -> list:
     """Per lane, the mean of the plain shader ``fn`` over ``samples`` points of N(m, F F^T).
 
-    ``values``/``jac`` are :func:`.footprint.features`' output (``jac[f]`` None for an
-    exact input), ``sigma`` the pixel std-dev, ``as_channels`` turns a shader result
-    into a list of Floats. Returns the list of mean channels (module docstring).
+    ``means``/``rows`` are :func:`.footprint.gaussian_footprint`'s output (per feature
+    its component means and factor rows; None for an exact input), ``as_channels`` turns
+    a shader result into a list of Floats. Returns the mean channels (module docstring).
     """
     samples = check_samples(samples)
-    varying = [f for f in values if jac.get(f) is not None]
-    seed = _pixel_seed(values, varying)
-    h1 = lowbias32(seed ^ 0x68E31DA4)
-    shift = (mi.Float(h1 >> 8) * INV_2_24, mi.Float(lowbias32(h1) >> 8) * INV_2_24)
+    varying = [f for f in means if rows.get(f) is not None]
+    k = max((len(r[0]) for r in rows.values() if r is not None), default=2)
+    alpha = recurrence(2 * ((k + 1) // 2))
+    h = _pixel_seed(means, varying) ^ 0x68E31DA4
+    shift = []
+    for _ in alpha:
+        h = lowbias32(h)
+        shift.append(mi.Float(h >> 8) * INV_2_24)
 
-    def shade(ox, oy):
+    def shade(z):
         kwargs = {}
-        for f, v in values.items():
-            rows = jac.get(f)
-            comps = v if rows is None else [c + dx * ox + dy * oy for c, (dx, dy) in zip(v, rows)]
+        for f, v in means.items():
+            r = rows.get(f)
+            comps = v if r is None else [c + sum(a * b for a, b in zip(row, z)) for c, row in zip(v, r)]
             kwargs[f] = mi.Vector3f(*comps) if f in vector_features else comps[0]
         return as_channels(fn(**kwargs, **uniforms))
 
-    width = dr.width(seed)
-    n_chan = len(shade(mi.Float(0.0), mi.Float(0.0)))
+    width = dr.width(h)
+    n_chan = len(shade([mi.Float(0.0)] * k))
     zero = [dr.zeros(mi.Float, width) for _ in range(n_chan)]
 
-    def body(k, *acc):
-        kf = mi.Float(k)
-        u1 = dr.fma(kf, ALPHA[0], shift[0])
-        u2 = dr.fma(kf, ALPHA[1], shift[1])
-        u1, u2 = u1 - dr.floor(u1), u2 - dr.floor(u2)
-        r = sigma * dr.sqrt(-2.0 * dr.log(dr.maximum(1.0 - u1, INV_2_24)))
-        s, c = dr.sincos(2.0 * dr.pi * u2)
-        chans = shade(r * c, r * s)
-        return (k + 1, *[a + x for a, x in zip(acc, chans)])
+    def body(n, *acc):
+        nf = mi.Float(n)
+        z = []
+        for j in range(0, len(alpha), 2):
+            u1, u2 = dr.fma(nf, alpha[j], shift[j]), dr.fma(nf, alpha[j + 1], shift[j + 1])
+            u1, u2 = u1 - dr.floor(u1), u2 - dr.floor(u2)
+            r = dr.sqrt(-2.0 * dr.log(dr.maximum(1.0 - u1, INV_2_24)))
+            s, c = dr.sincos(2.0 * dr.pi * u2)
+            z += [r * c, r * s]
+        chans = shade(z[:k])
+        return (n + 1, *[a + x for a, x in zip(acc, chans)])
 
-    state = dr.while_loop(state=(mi.UInt32(0), *zero), cond=lambda k, *acc: k < samples,
+    state = dr.while_loop(state=(mi.UInt32(0), *zero), cond=lambda n, *acc: n < samples,
                           body=body, label="footprint_exact")
     return [a * (1.0 / samples) for a in state[1:]]
 
@@ -131,4 +143,4 @@ def footprint_reference(scene_or_path, samples: int = DEFAULT_SAMPLES, **params)
     return np.array(img, dtype=np.float32)
 
 
-__all__ = ["RULE", "DEFAULT_SAMPLES", "ALPHA", "check_samples", "footprint_exact", "footprint_reference"]
+__all__ = ["RULE", "DEFAULT_SAMPLES", "recurrence", "check_samples", "footprint_exact", "footprint_reference"]
