@@ -143,7 +143,7 @@ class _RenderScope(threading.local):
     """
 
     textures: frozenset | None = None
-    camera_axis: tuple | None = None      # a pinhole camera's optical axis (second-order footprint)
+    camera_axis = None      # a pinhole camera's optical axis, a Vector3f (second-order footprint)
 
 
 SCOPE = _RenderScope()

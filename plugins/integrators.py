@@ -100,14 +100,17 @@ def _check_once(integrator, scene: mi.Scene) -> None:
         integrator._checked = key
         integrator._textures = bandlimited.scene_textures(scene)
     bandlimited.SCOPE.textures = frozenset(id(t) for t in integrator._textures)
-    bandlimited.SCOPE.camera_axis = camera_axis(getattr(integrator, "_sensor", 0), scene)
+    second_order = any(t.footprint_order == 2 for t in integrator._textures)
+    bandlimited.SCOPE.camera_axis = (camera_axis(getattr(integrator, "_sensor", 0), scene)
+                                     if second_order else None)
     # read per render: a traverse() edit (sigma_pixel to 0) changes what a texture smooths
     integrator._features = bandlimited.footprint_features(integrator._textures)
 
 
 def camera_axis(sensor, scene: mi.Scene):
-    """The unit optical axis (a 3-tuple) of a pinhole ``sensor`` (a Sensor or an index into
-    the scene's), for the second-order footprint; None for any other camera model."""
+    """The unit optical axis (a Vector3f) of a pinhole ``sensor`` (a Sensor or an index into
+    the scene's), for the second-order footprint; None for any other camera model. Stays
+    on the device (no read-back), so a frozen render can record it."""
     if not isinstance(sensor, mi.Sensor):
         sensors = scene.sensors()
         if not isinstance(sensor, int) or not 0 <= sensor < len(sensors):
@@ -115,10 +118,7 @@ def camera_axis(sensor, scene: mi.Scene):
         sensor = sensors[sensor]
     if sensor.class_name() != "PerspectiveCamera":
         return None
-    m = sensor.world_transform().matrix          # the camera's z column is its optical axis
-    axis = [float(m[i][2][0]) if dr.depth_v(m) > 2 else float(m[i][2]) for i in range(3)]
-    n = sum(x * x for x in axis) ** 0.5
-    return tuple(x / n for x in axis) if n > 0 else None
+    return dr.normalize(sensor.world_transform() @ mi.Vector3f(0.0, 0.0, 1.0))
 
 
 def _render_remembering_sensor(self, scene, sensor=0, seed=0, spp=0, develop=True, evaluate=True):

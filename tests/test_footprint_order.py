@@ -108,7 +108,8 @@ def test_camera_axis_and_property():
     scene = mi.load_file(scenes.path("eyelevel"), shader="_plugin_shaders:stripes", width=str(W),
                          height=str(H))
     a = math.radians(20.0)
-    assert camera_axis(0, scene) == pytest.approx((0.0, -math.cos(a), -math.sin(a)), abs=1e-6)
+    axis = np.array(camera_axis(0, scene), dtype=np.float64).ravel()
+    np.testing.assert_allclose(axis, [0.0, -math.cos(a), -math.sin(a)], atol=1e-6)
     assert camera_axis(5, scene) is None
     first = render(plane_scene(S.wave, rule="gaussian", rho="affine"))
     second = render(plane_scene(S.wave, rule="gaussian", rho="affine", footprint_order=2))
