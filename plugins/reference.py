@@ -116,14 +116,16 @@ def footprint_reference(scene_or_path, samples: int = DEFAULT_SAMPLES, **params)
     ``scene_or_path``: a loaded ``mi.Scene`` or a scene file; ``params`` are its ``$``
     parameters (for a path). Every ``bandlimited`` texture of the scene returns, at each
     lookup with a footprint, the plain shader averaged over ``samples`` points of its
-    inputs' Gaussian; the scene is rendered at 1 spp (its pixel-centre protocol). A loaded
-    scene's textures are switched back afterwards.
+    inputs' Gaussian; the scene is rendered at its sampler's spp (1 at the pixel centre in
+    the smoothed protocol of the bundled scenes; a lit scene's path tracing needs more, and
+    each sample's footprint is then 1/sqrt(spp) of a pixel, as in the smoothed render). A
+    loaded scene's textures are switched back afterwards.
     """
     samples = check_samples(samples)
-    if isinstance(scene_or_path, (str, os.PathLike)):
-        from mi_bandlimit.measure import load_scene
+    from mi_bandlimit import measure
 
-        scene = load_scene(scene_or_path, {**params, "rule": RULE})
+    if isinstance(scene_or_path, (str, os.PathLike)):
+        scene = measure.load_scene(scene_or_path, {**params, "rule": RULE})
     elif params:
         raise ValueError(f"footprint_reference: parameters {sorted(params)} need a scene file, "
                          "not a loaded scene")
@@ -136,7 +138,7 @@ def footprint_reference(scene_or_path, samples: int = DEFAULT_SAMPLES, **params)
         raise ValueError("footprint_reference: the scene has no bandlimited texture")
     saved = [t.reference_mode(samples) for t in textures]
     try:
-        img = mi.render(scene, spp=1, seed=0)
+        img = measure.render(scene, seed=0)
     finally:
         for t, old in zip(textures, saved):
             t.reference_mode(*old)
