@@ -10,7 +10,7 @@
   Defaults render a smoothed image the way it must be rendered: 1 spp at the pixel centre
   (stratified, no jitter) with a box film filter. Ground truth / supersampling:
       -D rule=none -D rfilter=gaussian -D jitter=true -D spp=1024
-  Parameters: shader, rule (none|dorn|gaussian|box|tent|mc|choices.json), rho, samples,
+  Parameters: shader, rule (none|dorn|gaussian|box|tent|mc|footprint_exact|choices.json), rho, samples,
   parallax (none|ripples|spheres), time, sigma, width, height, spp, rfilter, jitter, integrator.
 -->
 <scene version="3.0.0">

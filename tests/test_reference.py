@@ -91,3 +91,14 @@ def test_bad_reference_samples_is_a_clear_error():
     assert isinstance(e.value, (PluginError, RuntimeError))
     with pytest.raises(Exception, match="footprint_exact"):
         plane_scene(S.checker, rule="gauss")
+
+
+def test_footprint_error_of_a_grazing_sinusoid_is_below_16_spp_supersampling(tmp_path):
+    """On the plane (grazing towards the horizon) the linearised footprint is not what limits
+    a sinusoid: footprint-exact is closer to the ground truth than 16-spp supersampling."""
+    path = scenes.path("plane")
+    params = {"shader": "_plugin_shaders:wave", "width": W, "height": H}
+    gt = measure.ground_truth(path, params, spp=256, cache_dir=tmp_path)
+    ss16 = measure.render(measure.load_scene(path, {**params, **measure.SUPERSAMPLING, "spp": 16}), seed=3)
+    ref = R.footprint_reference(path, samples=N, **params)
+    assert measure.rms_error(ref, gt) < 0.5 * measure.rms_error(ss16, gt)
