@@ -41,7 +41,7 @@ def test_exact_rule_matches_the_reference_within_noise():
     # the shader's std under a pixel is at most 0.25 sqrt(2): N samples leave 0.35 / 64 at worst
     noise = 0.25 * np.sqrt(2.0) / np.sqrt(N)
     assert np.sqrt(np.mean((smoothed - ref) ** 2)) < noise / 4
-    assert np.max(np.abs(smoothed - ref)) < 2 * noise
+    assert np.max(np.abs(smoothed - ref)) < 3 * noise      # the largest of 1536 pixels' noise
     assert np.sqrt(np.mean((plain - ref) ** 2)) > 20 * noise      # there is something to smooth
 
 
