@@ -12,7 +12,15 @@ shader         string      (required)              a built-in shader name
                                                    also a :class:`Shader` object wrapping a
                                                    function
 rule           string      ``gaussian``            ``none | dorn | gaussian | box | tent | mc``,
-                                                   or the path of a tuned choice file (.json)
+                                                   or the path of a tuned choice file (.json),
+                                                   or ``footprint_exact``: the plain shader
+                                                   averaged over its inputs' Gaussian (what a
+                                                   perfect rule returns; :mod:`.reference`)
+reference_samples integer  4096                    samples of ``footprint_exact`` (>= 1)
+footprint_order integer    1                       1: the linearised footprint; 2: its mean
+                                                   and covariance to second order in the
+                                                   pixel offset (a pinhole camera;
+                                                   :mod:`.footprint`)
 rho            string      ``zero``                correlation rule: ``zero | affine | sampled``
 samples        integer     8                       Monte Carlo samples of the ``mc`` rule (2..32)
 choices        string      (none)                  path of a tuned per-node choice file;
@@ -106,13 +114,17 @@ import mi_bandlimit as mb
 from mi_bandlimit import shaders as library
 from mi_bandlimit.signature import features_of, name_of, uniforms_of
 
-from .footprint import EXACT_FEATURES, FEATURES, VECTOR_FEATURES, camera_hit, features, has_footprint
+from .footprint import (EXACT_FEATURES, FEATURES, FOOTPRINT_ORDERS, VECTOR_FEATURES, camera_hit,
+                        depth_rate, features, gaussian_footprint, has_footprint)
+from .output import as_channels as _as_channels, luminance as _luminance, patch_stats as _patch_stats
 from .properties import PluginError, Reader
+from .reference import DEFAULT_SAMPLES, RULE as FOOTPRINT_EXACT, check_samples, footprint_exact
 
 VARIANT = mi.variant()   # the variant these classes were built for
 
 PROPERTIES = ("shader", "rule", "rho", "samples", "choices", "parallax", "time", "light",
-              "sigma_pixel", "to_uv")
+              "sigma_pixel", "to_uv", "reference_samples", "footprint_order")
+DEFAULT_FOOTPRINT_ORDER = 1
 _n = math.sqrt(0.3 ** 2 + 0.8 ** 2 + 1.0)
 DEFAULT_LIGHT = (0.3 / _n, 0.8 / _n, 1.0 / _n)
 # Mitsuba instantiates plugins on several threads; tracing a shader is Python code: one at a time
@@ -132,6 +144,7 @@ class _RenderScope(threading.local):
     """
 
     textures: frozenset | None = None
+    camera_axis = None      # a pinhole camera's optical axis, a Vector3f (second-order footprint)
 
 
 SCOPE = _RenderScope()
@@ -221,10 +234,19 @@ class BandlimitedTexture(mi.Texture):
         choices, choices_prop = r.string("choices", None), "choices"
         if choices is not None and not choices.strip():
             choices = None
-        if rule.endswith(".json"):
+        ref_samples = r.integer("reference_samples", DEFAULT_SAMPLES)
+        try:
+            ref_samples = check_samples(ref_samples)
+        except ValueError:
+            raise r.error("reference_samples", ref_samples, "must be an integer >= 1") from None
+        self.reference_samples = None          # footprint_exact's sample count, when it runs
+        if rule == FOOTPRINT_EXACT:
+            self.reference_samples, rule = ref_samples, "none"
+        elif rule.endswith(".json"):
             choices, rule, choices_prop = rule, "gaussian", "rule"
         elif rule not in mb.RULES:
-            raise r.error("rule", rule, f"allowed: {', '.join(mb.RULES)}, or a choice file (.json)")
+            raise r.error("rule", rule, f"allowed: {', '.join(mb.RULES)}, {FOOTPRINT_EXACT}, "
+                          "or a choice file (.json)")
         self.rule = rule
         self.rho = r.string("rho", "zero", mb.RHOS)
         self.samples = r.integer("samples", 8, tuple(mb.MC_SAMPLES))
@@ -241,6 +263,7 @@ class BandlimitedTexture(mi.Texture):
         self.sigma_pixel = dr.opaque(mi.Float, sigma)
         self._sigma_zero = sigma == 0.0
         (self._A, self._b) = r.transform_uv("to_uv")
+        self.footprint_order = r.integer("footprint_order", DEFAULT_FOOTPRINT_ORDER, FOOTPRINT_ORDERS)
 
         # --- shader uniforms -------------------------------------------------------------------------
         self.uniforms: dict[str, Any] = {}
@@ -259,8 +282,9 @@ class BandlimitedTexture(mi.Texture):
                 if self.rule != "none" or self.choices_path is not None:
                     self._smoothed = mb.smooth(fn, rule=self.rule, rho=self.rho, samples=self.samples,
                                                shapes=shapes, choices=self.choices_path)
+                    self._traced = self._smoothed.program
                 else:
-                    mb.trace(fn, shapes=shapes)
+                    self._traced = mb.trace(fn, shapes=shapes)
         except (ValueError, TypeError, FileNotFoundError) as e:
             raise PluginError(f"{r.where}: shader {self.shader_name!r} with rule={self.rule!r}"
                               + (f", choices={self.choices_path!r}" if self.choices_path else "")
@@ -312,8 +336,10 @@ class BandlimitedTexture(mi.Texture):
 
     def to_string(self) -> str:
         nodes = len(self._smoothed.program) if self._smoothed is not None else 0
+        rule = FOOTPRINT_EXACT if self.reference_samples is not None else self.rule
         return (f"BandlimitedTexture[shader={self.shader_name!r}, parallax={self.parallax!r}, "
-                f"rule={self.rule!r}, rho={self.rho!r}, choices={self.choices_path!r}, "
+                f"rule={rule!r}, rho={self.rho!r}, choices={self.choices_path!r}, "
+                f"footprint_order={self.footprint_order}, "
                 f"inputs={self.features}, program_nodes={nodes}]")
 
     # ---- internals ------------------------------------------------------------------------------
@@ -325,9 +351,16 @@ class BandlimitedTexture(mi.Texture):
     @property
     def footprint_features(self) -> frozenset:
         """The varying features whose footprint this texture reads now (none for the plain shader)."""
-        if self._smoothed is None or self._sigma_zero:
+        if (self._smoothed is None and self.reference_samples is None) or self._sigma_zero:
             return frozenset()
-        return frozenset(name.partition(".")[0] for name in self._smoothed.program.inputs) - EXACT_FEATURES
+        return frozenset(name.partition(".")[0] for name in self._traced.inputs) - EXACT_FEATURES
+
+    def reference_mode(self, samples: int | None) -> tuple:
+        """Run ``footprint_exact`` with ``samples`` (None: the texture's own rule) from the next
+        render on; returns the previous setting, as the argument tuple that restores it."""
+        old = (self.reference_samples,)
+        self.reference_samples = None if samples is None else check_samples(samples)
+        return old
 
     @property
     def shader(self) -> Callable:
@@ -337,9 +370,18 @@ class BandlimitedTexture(mi.Texture):
     def _channels(self, si: mi.SurfaceInteraction3f, active) -> list:
         if SCOPE.textures is not None and id(self) not in SCOPE.textures:
             return [dr.zeros(mi.Float, dr.width(si.uv.x))] * 3   # another scene's texture: not traced
-        smooth = self._smoothed is not None and not self._sigma_zero and has_footprint(si)
+        reference = self.reference_samples is not None
+        smooth = ((self._smoothed is not None or reference) and not self._sigma_zero
+                  and has_footprint(si))
+        axis = SCOPE.camera_axis if smooth and self.footprint_order == 2 else None
+        tau = depth_rate(si, axis) if axis is not None else None
         values, jac = features(si, self.features, self._A, self._b, self.time, self.light,
                                with_jacobian=smooth)
+        if smooth:
+            means, rows = gaussian_footprint(values, jac, self.sigma_pixel, tau)
+        if smooth and reference:
+            return footprint_exact(self._fn, means, rows, self.reference_samples, self.uniforms,
+                                   VECTOR_FEATURES, lambda out: _as_channels(out, self._where))
         if not smooth:
             kwargs = {}
             for f in self.features:
@@ -347,21 +389,21 @@ class BandlimitedTexture(mi.Texture):
                 kwargs[f] = mi.Vector3f(*v) if f in VECTOR_FEATURES else v[0]
             kwargs.update(self.uniforms)
             return _as_channels(self._fn(**kwargs), self._where)
-        means, factor, uniforms = self._program_inputs(values, jac)
+        means, factor, uniforms = self._program_inputs(means, rows)
         out = self._smoothed.evaluate(means, factor, uniforms)
         return [m for m, _ in out]
 
-    def _program_inputs(self, values: dict, jac: dict):
-        """(means, factor, uniforms) of the smoothed program from the features and Jacobians."""
+    def _program_inputs(self, values: dict, rows: dict):
+        """(means, factor, uniforms) of the smoothed program from the features' Gaussian
+        (:func:`.footprint.gaussian_footprint`: per feature its means and factor rows)."""
         prog = self._smoothed.program
         means, factor = [], []
-        sigma = self.sigma_pixel
         for name in prog.inputs:
             feat, _, comp = name.partition(".")
             i = "xyz".index(comp) if comp else 0
             means.append(values[feat][i])
-            rows = jac.get(feat)
-            factor.append(None if rows is None else [sigma * rows[i][0], sigma * rows[i][1]])
+            r = rows.get(feat)
+            factor.append(None if r is None else list(r[i]))
         uniforms = {}
         for name, value in self.uniforms.items():
             if isinstance(value, mi.Vector3f):
@@ -383,36 +425,13 @@ class BandlimitedTexture(mi.Texture):
             return {}
         values, jac = features(si, self.features, self._A, self._b, self.time, self.light,
                                with_jacobian=True)
-        means, factor, uniforms = self._program_inputs(values, jac)
+        means, factor, uniforms = self._program_inputs(*gaussian_footprint(values, jac, self.sigma_pixel))
         return self._smoothed.calibrate_flat(means, factor, uniforms, samples)
 
     def _patch_stats(self) -> tuple[float, float]:
         if self._stats is None:
             self._stats = _patch_stats(self)
         return self._stats
-
-
-def _as_channels(out, where: str) -> list:
-    """A shader result (scalar, 3-vector, Vec3, tuple) as a list of 1 or 3 Floats."""
-    if isinstance(out, (int, float)):
-        return [mi.Float(out)]
-    try:
-        n = len(out)
-    except TypeError:
-        return [out]
-    if dr.is_array_v(out) and dr.depth_v(out) == 1:
-        return [out]
-    if n == 3:
-        return [mi.Float(out[i]) if isinstance(out[i], (int, float)) else out[i] for i in range(3)]
-    if n == 1:
-        return [out[0]]
-    raise PluginError(f"{where}: the shader returned {n} values; return a scalar or a colour (o.vec3)")
-
-
-def _luminance(chans: list):
-    if len(chans) == 1:
-        return chans[0]
-    return 0.212671 * chans[0] + 0.715160 * chans[1] + 0.072169 * chans[2]
 
 
 def _resolve_path(path: str, r: Reader, prop: str) -> str:
@@ -427,27 +446,6 @@ def _resolve_path(path: str, r: Reader, prop: str) -> str:
         if os.path.isfile(c):
             return c
     raise r.error(prop, path, "the choice file does not exist")
-
-
-def _patch_stats(tex: BandlimitedTexture) -> tuple[float, float]:
-    """(mean, max) of the plain shader's luminance over a 64 x 64 grid of uv in [0, 64)^2,
-    on a flat patch (n = view = z, tangents x and y). Raises PluginError when the shader
-    gives no finite value there."""
-    import numpy as np
-    n = 64
-    g = dr.meshgrid(dr.arange(mi.Float, n) + 0.5, dr.arange(mi.Float, n) + 0.5)
-    z, one = dr.zeros(mi.Float, n * n), dr.full(mi.Float, 1.0, n * n)
-    vals = {"u": g[0], "v": g[1], "p": mi.Vector3f(g[0], g[1], z), "n": mi.Vector3f(z, z, one),
-            "view": mi.Vector3f(z, z, one), "light": tex.light, "t": tex.time,
-            "dpdu": mi.Vector3f(one, z, z), "dpdv": mi.Vector3f(z, one, z)}
-    out = tex._fn(**{f: vals[f] for f in tex.features}, **tex.uniforms)
-    lum = _luminance(_as_channels(out, tex._where))
-    arr = np.asarray(lum, dtype=np.float64).ravel()
-    arr = arr[np.isfinite(arr)]
-    if not arr.size:
-        raise PluginError(f"{tex._where}: mean()/max(): shader {tex.shader_name!r} gives no finite "
-                          "value on the uv patch [0, 64)^2")
-    return float(arr.mean()), float(arr.max())
 
 
 def calibrate_scene(scene: mi.Scene, samples: int = 16, points: int = 4096, seed: int = 0) -> dict:
