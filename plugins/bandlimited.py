@@ -11,7 +11,8 @@ shader         string      (required)              a built-in shader name
                                                    ``"package.module:function"``; from Python
                                                    also a :class:`Shader` object wrapping a
                                                    function
-rule           string      ``gaussian``            ``none | dorn | gaussian | box | tent | mc``,
+rule           string      ``gaussian``            ``none | dorn | gaussian | box | tent | mc |``
+                                                   ``dorn2015`` (Dorn et al. as published),
                                                    or the path of a tuned choice file (.json),
                                                    or ``footprint_exact``: the plain shader
                                                    averaged over its inputs' Gaussian (what a
@@ -244,8 +245,8 @@ class BandlimitedTexture(mi.Texture):
             self.reference_samples, rule = ref_samples, "none"
         elif rule.endswith(".json"):
             choices, rule, choices_prop = rule, "gaussian", "rule"
-        elif rule not in mb.RULES:
-            raise r.error("rule", rule, f"allowed: {', '.join(mb.RULES)}, {FOOTPRINT_EXACT}, "
+        elif rule not in mb.ALL_RULES:
+            raise r.error("rule", rule, f"allowed: {', '.join(mb.ALL_RULES)}, {FOOTPRINT_EXACT}, "
                           "or a choice file (.json)")
         self.rule = rule
         self.rho = r.string("rho", "zero", mb.RHOS)
@@ -390,7 +391,7 @@ class BandlimitedTexture(mi.Texture):
             kwargs.update(self.uniforms)
             return _as_channels(self._fn(**kwargs), self._where)
         means, factor, uniforms = self._program_inputs(means, rows)
-        out = self._smoothed.evaluate(means, factor, uniforms)
+        out = self._smoothed.evaluate(means, factor, uniforms, want_var=False)   # the texture reads means
         return [m for m, _ in out]
 
     def _program_inputs(self, values: dict, rows: dict):
