@@ -4,7 +4,7 @@
 
 Every mesh is written with trimesh as a binary PLY with vertex normals and
 texture coordinates (vertex ``s, t``; Mitsuba's PLY loader keeps uv as written).
-The uv are in the units of the reference shaders (PAPER.md, "Geometries"), so a
+The uv are in the units of the reference shaders (docs/shaders.md, "Geometries"), so a
 shader sees the same u, v as in the paper:
 
 =============== ======================================= ==================================

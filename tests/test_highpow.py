@@ -96,7 +96,7 @@ def test_core_pow50_of_max(sigma):
     for mu in MUS:
         m = positive_moment(50, float(mu), sigma)
         truth.append((m, positive_moment(100, float(mu), sigma) - m * m))
-    # float32 variance E[f^2] - E[f]^2 of a narrow sigma loses digits (PAPER.md): 5% on the std
+    # float32 variance E[f^2] - E[f]^2 of a narrow sigma loses digits (docs/shaders.md, "Known defects"): 5% on the std
     check(got_m, got_v, truth, 1e-3, 5e-2, 1e-4, f"pow(max(x, 0), 50), sigma {sigma}")
 
 

@@ -474,7 +474,7 @@ def test_dorn_mean_is_the_gaussian_convolution(name):
 
 
 def test_dorn_and_none_variance_propagation():
-    """Dorn et al.: std-devs add for + and -, first-order product rule for * (PAPER.md)."""
+    """Dorn et al.: std-devs add for + and -, first-order product rule for * (Yang & Barnes 2018, the Dorn row of the rule table)."""
     mx, sx, my, sy = 0.7, 0.2, -1.3, 0.05
     for rule in ("dorn", "none"):
         for fn, want in [(lambda x, y: x + y, sx + sy), (lambda x, y: x - y, sx + sy),

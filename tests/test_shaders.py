@@ -1,7 +1,7 @@
 """The shader library: registry, plain outputs against independent numpy formulas, Mitsuba's
 checkerboard, parallax mappings, and smoothed renders against ground truth on the plane.
 
-The numpy implementations below are written from the formulas in PAPER.md ("Shaders",
+The numpy implementations below are written from the formulas in docs/shaders.md ("Shaders",
 "Geometries and parallax mappings"), not from the library code; they evaluate in float64
 on the float32 inputs. Points within float32 rounding of a discontinuity may land on the
 other side, so at most 1% of the points may differ.

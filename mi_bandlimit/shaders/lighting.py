@@ -1,4 +1,4 @@
-"""The lighting terms of the paper's shaders (PAPER.md "Shaders").
+"""The lighting terms of the paper's shaders (docs/shaders.md, "Shaders").
 
     LN      = max(dot(L, N), 0)
     R       = 2 LN N - L

@@ -1,4 +1,4 @@
-"""The seven shaders of the paper's test suite (PAPER.md "Shaders").
+"""The seven shaders of the paper's test suite (docs/shaders.md, "Shaders").
 
 Each is an ordinary function of :mod:`mi_bandlimit.ops`: called with Dr.Jit
 values it is the plain (aliased) shader, traced it is the program that
@@ -15,7 +15,7 @@ Squares are written ``x ** 2`` (the ``pow`` op), never ``x * x``: a product of a
 value with itself is two correlated operands, which the default ``rho="zero"``
 rule would treat as independent.
 
-Reference defects not reproduced (PAPER.md "Known defects"):
+Reference defects not reproduced (docs/shaders.md, "Known defects"):
 
 * comparisons and selects are the smoothed ops of the core (``==`` in the
   reference's bricks is never smoothed; here the row test is a Heaviside);

@@ -1,4 +1,4 @@
-"""Parallax mappings (PAPER.md "Geometries and parallax mappings") and :func:`compose`.
+"""Parallax mappings (docs/shaders.md, "Geometries and parallax mappings") and :func:`compose`.
 
 A mapping is a height field h(u, v[, t]) over the texture with its partials. It
 
