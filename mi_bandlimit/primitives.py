@@ -50,11 +50,29 @@ def _pow(x, p: float):
         if n > 0:
             return dr.power(x, n)
         return 1.0 / dr.power(_safe_den(x), -n)
-    # fractional powers are defined for x >= 0 only
-    xs = dr.maximum(x, 0.0)
+    # fractional powers are defined for x >= 0 only (negative ones for x >= TINY)
     if p < 0:
-        xs = dr.maximum(xs, TINY)
-    return dr.power(xs, p)
+        return _in_domain(x > TINY, lambda y: dr.power(y, p), x, 1.0, TINY ** p)
+    return _in_domain(x > 0, lambda y: dr.power(y, p), x, 1.0, 0.0)
+
+
+def _in_domain(inside, f, x, safe: float, outside):
+    """f(x) where ``inside``, ``outside`` elsewhere, with f never evaluated (nor differentiated)
+    off its domain: f(select(inside, x, safe)). Clamping first (f(max(x, 0))) gives the same
+    values, but AD then differentiates f at its singularity, 0 * inf = NaN."""
+    return dr.select(inside, f(dr.select(inside, x, safe)), outside)
+
+
+def _sqrt(x):
+    return _in_domain(x > 0, dr.sqrt, x, 1.0, 0.0)
+
+
+def _asin(x):
+    return _in_domain(dr.abs(x) < 1.0, dr.asin, x, 0.0, dr.select(x > 0, PI / 2, -PI / 2))
+
+
+def _acos(x):
+    return _in_domain(dr.abs(x) < 1.0, dr.acos, x, 0.0, dr.select(x > 0, 0.0, PI))
 
 
 def _pow_deriv(x, p: float):
@@ -160,11 +178,11 @@ _PRIMS = [
     _p("cos", 1, dr.cos, lambda m, v, p: (-dr.sin(m[0]),), bounds=(-1.0, 1.0), doc="cos x"),
     _p("tan", 1, dr.tan, lambda m, v, p: (1.0 / _safe_den(dr.cos(m[0]) ** 2),),
        singular=_tan_pole_distance, doc="tan x, poles at pi/2 + k pi"),
-    _p("asin", 1, lambda x: dr.asin(dr.clip(x, -1.0, 1.0)),
+    _p("asin", 1, _asin,
        lambda m, v, p: (dr.rsqrt(dr.maximum(1.0 - m[0] * m[0], 1e-12)),),
        singular=lambda x: dr.maximum(1.0 - dr.abs(x), 0.0), bounds=(-PI / 2, PI / 2),
        doc="asin x on [-1, 1] (argument clamped)"),
-    _p("acos", 1, lambda x: dr.acos(dr.clip(x, -1.0, 1.0)),
+    _p("acos", 1, _acos,
        lambda m, v, p: (-dr.rsqrt(dr.maximum(1.0 - m[0] * m[0], 1e-12)),),
        singular=lambda x: dr.maximum(1.0 - dr.abs(x), 0.0), bounds=(0.0, PI),
        doc="acos x on [-1, 1] (argument clamped)"),
@@ -185,7 +203,7 @@ _PRIMS = [
     _p("log", 1, lambda x: dr.log(dr.maximum(x, TINY)),
        lambda m, v, p: (1.0 / dr.maximum(m[0], TINY),),
        singular=lambda x: dr.maximum(x, 0.0), doc="log x, argument >= 1e-30"),
-    _p("sqrt", 1, lambda x: dr.sqrt(dr.maximum(x, 0.0)),
+    _p("sqrt", 1, _sqrt,
        lambda m, v, p: (0.5 * dr.rsqrt(dr.maximum(m[0], 1e-12)),),
        singular=lambda x: dr.maximum(x, 0.0), doc="sqrt x, argument >= 0"),
     # ----- piecewise ----------------------------------------------------------------------

@@ -233,13 +233,8 @@ def _grad_check(case: Case):
     assert not fails, f"{case.id}: " + "; ".join(fails)
 
 
-# Known gradient bugs, outside this test's files (strict: remove the entry once fixed).
-# * the noise ops' dr.while_loop has no max_iterations hint (shaders/noise.py), so reverse-mode
-#   AD refuses it; max_iterations=-1 (the loop is a sum) fixes it.
-KNOWN_BUGS = {
-    **{(op, r): "the noise loop has no max_iterations hint for reverse-mode AD"
-       for op in ("gabor", "vnoise") for r in ALL_RULES},
-}
+# Known gradient bugs, outside this test's files (strict xfails: remove the entry once fixed).
+KNOWN_BUGS: dict = {}
 
 
 def _param(case: Case):
@@ -354,14 +349,9 @@ def test_gradient_through_a_periodic_region(case: Case):
 # the safe plain ops clamp into the domain; outside it d/dx must be 0, not 0 * inf = NaN
 OUTSIDE = [("sqrt", (), -0.5), ("log", (), -0.5), ("pow", (0.5,), -0.5), ("pow", (-0.5,), -0.5),
            ("asin", (), 1.5), ("acos", (), -1.5), ("div", (), 0.0)]
-NAN_BUG = ("sqrt(max(x, 0)), max(x, 0, tiny)^p (p < 0) and asin / acos(clip(x, -1, 1)) (primitives.py) "
-           "differentiate the clamped value at the singularity: 0 * inf = NaN; a select that keeps "
-           "the clamped lanes off it fixes it")
-
 
 @pytest.mark.parametrize("op,params,x", [
-    pytest.param(op, p, x, id=f"{op}{p or ''}", marks=[pytest.mark.xfail(strict=True, reason=NAN_BUG)]
-                 if op in ("sqrt", "asin", "acos") or p == (-0.5,) else []) for op, p, x in OUTSIDE])
+    pytest.param(op, p, x, id=f"{op}{p or ''}") for op, p, x in OUTSIDE])
 def test_plain_shader_gradient_is_finite_outside_the_domain(op, params, x):
     """The plain shader (what a render runs with rule none or without a footprint) and the
     smoothed one under rule none, at a point outside the op's domain: the gradient w.r.t. the

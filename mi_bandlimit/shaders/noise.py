@@ -223,7 +223,8 @@ def _impulse_sum(L: Layout, u, v, contrib: Callable, n_out: int):
 
     zero = dr.zeros(Float, dr.width(fu))
     state = dr.while_loop(state=(dr.zeros(UInt32, dr.width(fu)), *([zero] * n_out)),
-                          cond=cond, body=body, label=f"noise_{L.salt:x}")
+                          cond=cond, body=body, label=f"noise_{L.salt:x}",
+                          max_iterations=-1)   # a sum: reverse-mode AD may replay it
     return state[1:]
 
 
