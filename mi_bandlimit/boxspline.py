@@ -115,10 +115,12 @@ class BoxSpline(Kernel):
         """E[f(x0 + s W)] = (-1)^n s^-n sum_i c_i F(n, x0 + s t_i), F(n, x) the n-th
         antiderivative of f (Heckbert's repeated integration; supplement eqs. 20-21)."""
         n = self.order
-        total = 0.0
+        sign = (-1.0) ** n
+        total = None
         for t, c in self.knots:
-            total = total + c * F(n, x0 + s * t)
-        return total * ((-1.0) ** n) / dr.power(dr.maximum(s, 1e-30), n)
+            term = (sign * c) * F(n, x0 + s * t)
+            total = term if total is None else total + term
+        return total / dr.power(dr.maximum(s, 1e-30), n)
 
     def _w_nodes(self, alpha, beta, degree: int):
         """(w, weight) pairs with sum weight g(w) = int_[alpha, beta) g(w) k(w) dw exactly for a

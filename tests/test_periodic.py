@@ -11,7 +11,7 @@ import mi_bandlimit as mb
 from conftest import KERNEL_NAMES, Float, expect1, kernel_pdf, kernel_support
 from drjit.llvm import Float64
 from mi_bandlimit import ops as o
-from mi_bandlimit.kernels import KERNELS
+from mi_bandlimit.kernels import KERNELS, BSpline
 from mi_bandlimit.periodic import find_regions, series
 from mi_bandlimit.periodic.fit import breakpoints
 
@@ -181,8 +181,12 @@ def test_moments_give_the_plain_value_at_sigma_0_and_reject_other_kernels():
 
     class Odd:
         name = "odd"
-    with pytest.raises(ValueError, match="kernels gaussian, box, tent; got 'odd'"):
+    with pytest.raises(ValueError, match="got 'odd' \\(exact form None"):
         series.moments(pf, Odd(), Float(x), Float(x))
+    cubic = BSpline("cubic", 3)      # a box spline of order 3: its F_3 is not fitted
+    assert not series.supports(cubic)
+    with pytest.raises(ValueError, match="order <= 2.*got 'cubic'"):
+        series.moments(pf, cubic, Float(x), Float(x))
 
 
 def test_three_channels_of_one_palette_share_their_members():

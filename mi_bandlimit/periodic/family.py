@@ -1,4 +1,5 @@
-"""The periodic-region rule: part of the kernel rules ``gaussian``, ``box`` and ``tent``.
+"""The periodic-region rule: part of every kernel rule whose kernel :func:`.series.supports`
+(``gaussian``, ``box``, ``tent`` and registered box splines of order <= 2).
 
 Every region found by :func:`.regions.find_regions` whose members all chose the same kernel
 rule is smoothed as one function h of its phase (:mod:`.series`), instead of node by node
@@ -34,7 +35,7 @@ class PeriodicFamily(Family):
         out = []
         for r in find_regions(program):
             rule = getattr(choices.get(r.root), "rule", None)
-            if rule not in series.KERNEL_NAMES or rule not in KERNELS or any(
+            if rule not in KERNELS or not series.supports(KERNELS[rule]) or any(
                     getattr(choices.get(m), "rule", None) != rule for m in r.members):
                 continue
             pf = _fit(program, r)

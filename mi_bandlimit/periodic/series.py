@@ -1,26 +1,33 @@
 """Smoothed moments of a periodic function h (period 1) of X = mu + sigma W, W a unit kernel.
 
 E[h(X)] and E[h(X)^2] (var = E[h^2] - E[h]^2, clamped at 0), exact up to float32 rounding for
-every sigma >= 0, from the host-side fit of :mod:`.fit`:
+every sigma >= 0, from the host-side fit of :mod:`.fit`. The maths is chosen by the kernel's
+``exact_form`` (never its name), so a kernel added with ``register_kernel`` gets it too:
 
-* Gaussian, sigma >= :data:`S0_GAUSS`: the Fourier series
-  E h(X) = sum_k c_k exp(2 pi i k mu) exp(-2 pi^2 k^2 sigma^2), truncated where the tail is below
-  1e-7 (at most about 12 terms at the switch); the same from h^2's coefficients.
-* Gaussian, sigma < S0: in the local frame r = mu - round(mu) the phase wraps at most once
-  within 6 sigma, so E h = sum over the pieces of the fit and the wraps k = -1, 0 of
-  int poly(x - k) N(x; r, sigma^2) dx, each an exact truncated-Gaussian moment sum
-  (I_n = m I_{n-1} + (n-1) s^2 I_{n-2} - s [t^{n-1} phi]); not the composed per-op rules. Where
-  that recursion loses float32 accuracy (narrow pieces of high degree; checked when the fit is
-  built), Gauss-Legendre on the piece within r +- 6.5 sigma, split at r, instead.
-* Box / tent, window within two wraps (half-width <= 1/2): Gauss-Legendre with d + 1 nodes per
-  piece and kernel half, exact for the piecewise polynomial (and its square).
-* Box / tent, wider windows: the periodic-function formulas of the supplement (eqs. 17-21,
-  Heckbert's repeated integration): box E h = [n C0 + Q(fract U) - Q(fract L)] / 2a,
-  tent E h = [R(r + b) - 2 R(r) + R(r - b)] / b^2 with R(n + y) = C0 (n x - n(n-1)/2) - n C1 +
-  Q2(y) the second antiderivative.
+* Above a switch sigma, every kernel's own ``expect_periodic`` on the fitted h as a
+  :class:`~mi_bandlimit.kernels.Periodic`:
 
-The Fourier route is used for the Gaussian only: the box and tent characteristic functions decay
-as 1/(k sigma), so a jump's series would need thousands of terms for 1e-4.
+  - exact form ``gaussian`` (switch :data:`S0_GAUSS`): the Fourier series
+    E h(X) = sum_k c_k exp(2 pi i k mu) exp(-2 pi^2 k^2 sigma^2), truncated where the tail is
+    below 1e-7 (at most about 12 terms at the switch); the same from h^2's coefficients.
+  - exact form ``antiderivative`` (box splines of order n <= 2: box, tent, trapezoid, ...;
+    switch: half-width of the support = :data:`HALF_WIDTH_MAX`): Heckbert's repeated
+    integration at the kernel's knots, E h = (-1)^n sigma^-n sum_i c_i F_n(mu + sigma t_i)
+    (supplement eqs. 17-21), with the periodic antiderivatives F_1(n + y) = n C0 + Q(y),
+    F_2(n + y) = C0 (n x - n(n-1)/2) - n C1 + Q2(y).
+
+* Below the switch, local moments in the frame r = mu - round(mu), over the fit pieces and
+  the wraps k = -1, 0:
+
+  - ``gaussian``: int poly(x - k) N(x; r, sigma^2) dx, each an exact truncated-Gaussian moment
+    sum (I_n = m I_{n-1} + (n-1) s^2 I_{n-2} - s [t^{n-1} phi]); not the composed per-op
+    rules. Where that recursion loses float32 accuracy (narrow pieces of high degree; checked
+    when the fit is built), Gauss-Legendre on the piece within r +- 6.5 sigma, split at r.
+  - ``antiderivative``: Gauss-Legendre on each fit piece clipped to each polynomial piece of
+    the kernel's density, exact for the piecewise polynomial (and its square).
+
+The Fourier route is used for the Gaussian only: the box splines' characteristic functions
+decay as 1/(k sigma)^n, so a jump's series would need thousands of terms for 1e-4.
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ import drjit as dr
 import numpy as np
 
 from ..ir import Program
-from ..kernels import INV_SQRT2PI, SQRT3, SQRT6, Kernel, normal_pdf_cdf
+from ..kernels import INV_SQRT2PI, Kernel, Periodic, normal_pdf_cdf
 from . import fit
 from .regions import Region
 
@@ -40,9 +47,7 @@ S0_GAUSS = 0.08            # Gaussian: local moments below, Fourier series above
 WINDOW = 6.5               # Gaussian local quadrature: the window r +- 6.5 sigma
 GL_BASE = 10               # ... with 10 + degree Gauss-Legendre nodes per piece and half window
 RECURSION_TOL = 2e-6       # moment recursion kept where float32 stays this close (x max h^2)
-HALF_WIDTH_MAX = 0.5       # box / tent: local quadrature while the window is within two wraps
-TWO_PI = 2.0 * math.pi
-KERNEL_NAMES = ("gaussian", "box", "tent")     # the kernels these formulas are written for
+HALF_WIDTH_MAX = 0.5       # box splines: local quadrature while the window is within two wraps
 
 
 @dataclass
@@ -56,6 +61,8 @@ class PeriodicFit:
     Q: tuple                  # (pieces of Q, pieces of Q2, C0, C1) for h
     Q_sq: tuple               # the same for h^2
     quadrature: frozenset = frozenset()   # pieces whose Gaussian moments use quadrature
+    h: Periodic | None = None             # h and h^2 for the kernels' expect_periodic
+    h_sq: Periodic | None = None
 
 
 def build(program: Program, region: Region) -> PeriodicFit:
@@ -70,6 +77,7 @@ def build(program: Program, region: Region) -> PeriodicFit:
     c = c[:fit.truncation(c, S0_GAUSS, gauss) + 1]
     c2 = c2[:fit.truncation(c2, S0_GAUSS, gauss) + 1]
     pf = PeriodicFit(ps, sq, c, c2, fit.antiderivatives(ps), fit.antiderivatives(sq))
+    pf.h, pf.h_sq = _periodic(pf.coef, pf.Q), _periodic(pf.coef_sq, pf.Q_sq)
     size = max(1.0, max(float(np.max(np.abs(p.cheb))) * len(p.cheb) for p in ps)) ** 2
     pf.quadrature = frozenset(j for j in range(len(ps))
                               if _recursion_error(pf, j) > RECURSION_TOL * size)
@@ -77,25 +85,6 @@ def build(program: Program, region: Region) -> PeriodicFit:
 
 
 # ---- Gaussian ---------------------------------------------------------------------------------
-def _fourier(c: np.ndarray, r, s):
-    """sum_k c_k exp(2 pi i k r) exp(-2 pi^2 k^2 s^2) (real h), by rotation and q^(k^2) recurrences."""
-    out = float(c[0].real)
-    if len(c) == 1:
-        return out + 0.0 * r
-    s1, c1 = dr.sincos(TWO_PI * r)
-    q = dr.exp(-2.0 * math.pi ** 2 * dr.minimum(s * s, 10.0))
-    q2 = q * q
-    att, step = q, q2 * q
-    sn, cs = s1, c1
-    for k in range(1, len(c)):
-        re, im = 2.0 * float(c[k].real), -2.0 * float(c[k].imag)
-        out = out + att * (re * cs + im * sn)
-        if k < len(c) - 1:
-            sn, cs = sn * c1 + cs * s1, cs * c1 - sn * s1
-            att, step = att * step, step * q2
-    return out
-
-
 def _piece_moments(p, q, m, s, ends):
     """(int p(t) N(t; m, s^2), int q(t) N) over the piece's t-range [lo, hi] (t = x - centre).
 
@@ -143,14 +132,14 @@ def _recursion_error(pf: PeriodicFit, j: int) -> float:
     return err
 
 
-def _quadrature(p, m, lo_u, hi_u, windows, n_gl: int, density):
-    """(int h p, int h^2 p) over the piece within each window [wa, wb] (offsets from the mean r):
-    Gauss-Legendre with ``n_gl`` nodes; ``density(u)`` the kernel's density at offset u.
+def _quadrature(p, m, lo_u, hi_u, windows, n_gl: int):
+    """(int h p, int h^2 p) over the piece within each window (wa, wb, density): offsets u from
+    the mean r, ``density(u)`` the kernel's density there; Gauss-Legendre with ``n_gl`` nodes.
 
     ``lo_u``, ``hi_u``: the piece relative to r; ``m`` = r - (k + centre)."""
     xi, wi = np.polynomial.legendre.leggauss(n_gl)
     m1 = m2 = 0.0
-    for wa, wb in windows:
+    for wa, wb, density in windows:
         L = dr.maximum(lo_u, wa)
         U = dr.minimum(hi_u, wb)
         half_len = 0.5 * dr.maximum(U - L, 0.0)
@@ -170,11 +159,11 @@ def _piece_quadrature(p, m, s, lo_u, hi_u):
     def density(u):
         z = u * inv_s
         return inv_s * (INV_SQRT2PI * dr.exp(-0.5 * z * z))
-    return _quadrature(p, m, lo_u, hi_u, ((-WINDOW * s, 0.0), (0.0, WINDOW * s)),
-                       GL_BASE + len(p.coef) - 1, density)
+    return _quadrature(p, m, lo_u, hi_u, ((-WINDOW * s, 0.0, density), (0.0, WINDOW * s, density)),
+                       GL_BASE + len(p.coef) - 1)
 
 
-def _gauss_local(pf: PeriodicFit, r, s):
+def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s):
     """(E h, E h^2) over the pieces and the wraps k = -1, 0 (sigma < S0, r in [-1/2, 1/2])."""
     inv = 1.0 / dr.maximum(s, 1e-30)
     cache: dict = {}
@@ -209,23 +198,33 @@ def _clenshaw(cheb, tau):
     return tau * b1 - b2 + float(cheb[0])
 
 
-# ---- box / tent -------------------------------------------------------------------------------
+# ---- box splines (box, tent, ...) --------------------------------------------------------------
 def _compact_local(pf: PeriodicFit, kernel: Kernel, r, s):
-    """(E h, E h^2) for a box / tent window within [-1, 1): Gauss-Legendre with d + 1 nodes per
-    piece and kernel half (exact for the polynomial pieces and their squares)."""
-    w = (SQRT3 if kernel.name == "box" else SQRT6) * s
-    inv_w = 1.0 / dr.maximum(w, 1e-30)
-    if kernel.name == "box":
-        windows = ((-w, w),)
-        density = lambda u: 0.5 * inv_w                             # noqa: E731
-    else:
-        windows = ((-w, 0.0), (0.0, w))
-        density = lambda u: (w - dr.abs(u)) * inv_w * inv_w         # noqa: E731
+    """(E h, E h^2) for a box-spline window r + s [support] within [-1, 1): Gauss-Legendre on
+    every fit piece clipped to every density piece of the kernel, with d + ceil(n / 2) nodes for
+    a piece of degree d and a kernel of order n (exact for h^2 times the degree n - 1 density)."""
+    s = dr.maximum(s, 1e-15)
+    inv_s = 1.0 / s
+    windows = []
+    for left, right, poly in kernel.pieces:
+        # density of s W at offset u: sum_m poly[m] (u / s)^m / s
+        scaled, scale = [], inv_s
+        for c in poly:
+            scaled.append(float(c) * scale)
+            scale = scale * inv_s
+
+        def density(u, scaled=scaled):
+            out = scaled[-1]
+            for c in reversed(scaled[:-1]):
+                out = out * u + c
+            return out
+        windows.append((left * s, right * s, density))
+    extra = (kernel.order + 1) // 2
     m1 = m2 = 0.0
     for k in (-1.0, 0.0):
         for p in pf.pieces:
             a1, a2 = _quadrature(p, r - (k + p.centre), (k + p.a) - r, (k + p.b) - r, windows,
-                                 len(p.coef), density)
+                                 len(p.coef) - 1 + extra)
             m1, m2 = m1 + a1, m2 + a2
     return m1, m2
 
@@ -242,48 +241,66 @@ def _piecewise(ps: list, y):
     return out
 
 
-def _box_periodic(Qs: tuple, r, a):
-    Q, _, C0, _ = Qs
-    L, U = r - a, r + a
-    nL, nU = dr.floor(L), dr.floor(U)
-    return ((nU - nL) * C0 + _piecewise(Q, U - nU) - _piecewise(Q, L - nL)) / (2.0 * a)
+def _periodic(coef: np.ndarray, Qs: tuple) -> Periodic:
+    """The fitted h (or h^2) as a :class:`Periodic`: its Fourier series and its antiderivatives
+    on the real line (supplement eqs. 18-19), with n = floor(x), y = x - n:
+    F_1(x) = n C0 + Q(y), F_2(x) = C0 (n x - n (n - 1) / 2) - n C1 + Q2(y)."""
+    Q, Q2, C0, C1 = Qs
 
-
-def _tent_periodic(Qs: tuple, r, b):
-    _, Q2, C0, C1 = Qs
-
-    def R(x):
+    def antiderivative(order: int, x):
         n = dr.floor(x)
-        return C0 * (n * x - 0.5 * n * (n - 1.0)) - n * C1 + _piecewise(Q2, x - n)
-    return (R(r + b) - 2.0 * R(r) + R(r - b)) / (b * b)
+        if order == 1:
+            return n * C0 + _piecewise(Q, x - n)
+        if order == 2:
+            return C0 * (n * x - 0.5 * n * (n - 1.0)) - n * C1 + _piecewise(Q2, x - n)
+        raise ValueError(f"periodic fit: antiderivatives of order 1 and 2 only, got {order}")
+    fourier = tuple((2.0 * float(c.real), -2.0 * float(c.imag)) for c in coef[1:])
+    return Periodic(float(coef[0].real), fourier, antiderivative)
 
 
 # ---- the rule ---------------------------------------------------------------------------------
+def _gauss_switch(kernel: Kernel) -> float:
+    return S0_GAUSS
+
+
+def _compact_switch(kernel: Kernel) -> float:
+    return HALF_WIDTH_MAX / kernel.half_width
+
+
+# exact form -> (local moments for sigma below the switch, the switch sigma); above the switch
+# every form takes its kernel's own expect_periodic (Fourier series / repeated antiderivatives)
+LOCAL = {"gaussian": (_gauss_local, _gauss_switch), "antiderivative": (_compact_local, _compact_switch)}
+MAX_ANTIDERIVATIVE_ORDER = 2      # the fit carries the antiderivatives Q and Q2 of h
+
+
+def supports(kernel: Kernel) -> bool:
+    """Whether periodic regions have exact maths for ``kernel`` (by its exact form: Gaussian, or
+    a box spline of order <= 2, whose repeated-integration formula needs F_1 or F_2 only)."""
+    form = getattr(kernel, "exact_form", None)
+    if form == "antiderivative":
+        return getattr(kernel, "order", math.inf) <= MAX_ANTIDERIVATIVE_ORDER
+    return form in LOCAL
+
+
 def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None):
     """(E h(X), Var h(X)) for X = mean + sqrt(var) W, W ~ ``kernel``.
 
     ``plain``: h(mean), returned where var == 0 (without it, a jump at the mean gives the
     average of its two sides there)."""
+    if not supports(kernel):
+        raise ValueError(
+            f"periodic regions need a kernel of exact form 'gaussian' or a box spline of order "
+            f"<= {MAX_ANTIDERIVATIVE_ORDER} (exact form 'antiderivative'); got "
+            f"{getattr(kernel, 'name', kernel)!r} (exact form "
+            f"{getattr(kernel, 'exact_form', None)!r}, order {getattr(kernel, 'order', None)!r})")
+    local, switch = LOCAL[kernel.exact_form]
+    s_switch = switch(kernel)
     s = dr.sqrt(dr.maximum(var, 0.0))
     r = mean - dr.round(mean)
-    if kernel.name == "gaussian":
-        ss = dr.minimum(s, S0_GAUSS)
-        l1, l2 = _gauss_local(pf, r, ss)
-        sl = dr.maximum(s, S0_GAUSS)
-        g1, g2 = _fourier(pf.coef, r, sl), _fourier(pf.coef_sq, r, sl)
-        small = s < S0_GAUSS
-    elif kernel.name in ("box", "tent"):
-        c = SQRT3 if kernel.name == "box" else SQRT6
-        smax = HALF_WIDTH_MAX / c
-        ss = dr.clip(s, 1e-15, smax)
-        l1, l2 = _compact_local(pf, kernel, r, ss)
-        w = c * dr.maximum(s, smax)
-        per = _box_periodic if kernel.name == "box" else _tent_periodic
-        g1, g2 = per(pf.Q, r, w), per(pf.Q_sq, r, w)
-        small = s < smax
-    else:
-        raise ValueError(f"periodic regions are smoothed for the kernels gaussian, box, tent; "
-                         f"got {kernel.name!r}")
+    l1, l2 = local(pf, kernel, r, dr.minimum(s, s_switch))
+    s_wide = dr.maximum(s, s_switch)
+    g1, g2 = kernel.expect_periodic(r, s_wide, pf.h), kernel.expect_periodic(r, s_wide, pf.h_sq)
+    small = s < s_switch
     m1 = dr.select(small, l1, g1)
     m2 = dr.select(small, l2, g2)
     v = dr.maximum(m2 - m1 * m1, 0.0)
@@ -291,4 +308,3 @@ def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None):
         return m1, v
     exact = var <= 0.0
     return dr.select(exact, plain, m1), dr.select(exact, 0.0, v)
-
