@@ -180,3 +180,28 @@ def test_a_kernel_of_another_form_lacks_only_the_per_form_rules():
         assert kernel_rule("sin", "other-form") is kernel_rule("sin", "gaussian")
     finally:
         KERNELS.pop("other-form", None)
+
+
+# ---- periodic regions: smoothed as one function of the phase under the new kernel too -------
+PERIODIC_SIGMAS = (1e-3, 0.01, 0.05, 0.15, 0.2, 0.22, 0.3, 0.6, 1.0, 3.0, 10.0)
+
+
+@pytest.mark.parametrize("name", ["triangle", "smoothstep", "mod_square"])
+def test_new_kernel_periodic_region_against_convolution(name, trapezoid):
+    """The region rule (local quadrature on the trapezoid's density pieces below the switch
+    sigma 1/2 / half-width ~ 0.21, repeated integration at its four knots above) vs float64
+    convolution with the trapezoid's density."""
+    from test_periodic import TABLE
+    f, fnp, bb, period = TABLE[name]
+    sp = mb.smooth(f, rule="trapezoid")
+    assert len(sp.plan.regions) == 1 and sp.program.outputs[0] in sp.plan.regions
+    mu, s = grid(np.linspace(0.0, 1.0, 21), PERIODIC_SIGMAS)
+    m, v = sp.stats(Float(mu), sigma=Float(s))
+    m, v = np.array(m, dtype=np.float64), np.array(v, dtype=np.float64)
+    for i in range(len(mu)):
+        reach = 3.0 * s[i] + 2.0
+        br = [(k + b) * period for k in range(int((mu[i] - reach) / period) - 1,
+                                              int((mu[i] + reach) / period) + 2) for b in bb]
+        e1, e2 = expect1(fnp, float(mu[i]), float(s[i]), trapezoid, br)
+        assert abs(m[i] - e1) < 1e-5, (name, mu[i], s[i], m[i], e1)
+        assert abs(v[i] - (e2 - e1 * e1)) < 1e-5, (name, mu[i], s[i], v[i], e2 - e1 * e1)
