@@ -51,6 +51,9 @@ def normal_pdf_cdf(w):
 
     Phi uses Abramowitz & Stegun 7.1.26, erfc(x) = t P(t) exp(-x^2), t = 1/(1 + 0.3275911 x),
     |error| < 1.5e-7, sharing exp(-w^2/2) with phi: about a third of the cost of dr.erf + exp.
+    Under AD, d Phi / dw is attached as phi itself (Phi = detach(Phi) + phi (w - detach(w))):
+    the approximation's own derivative is off by up to ~1e-5 and is 0 at w = 0 (through |w|),
+    where a mean sitting exactly on a step must get phi(0) / sigma.
     """
     w = dr.clip(w, -40.0, 40.0)
     e = dr.exp(-0.5 * w * w)
@@ -58,7 +61,11 @@ def normal_pdf_cdf(w):
     poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027
                                                                         + t * 1.061405429))))
     half_tail = 0.5 * poly * e          # Phi(-|w|)
-    return INV_SQRT2PI * e, dr.select(w >= 0.0, 1.0 - half_tail, half_tail)
+    phi = INV_SQRT2PI * e
+    Phi = dr.select(w >= 0.0, 1.0 - half_tail, half_tail)
+    if dr.grad_enabled(w):
+        Phi = dr.detach(Phi) + dr.detach(phi) * (w - dr.detach(w))
+    return phi, Phi
 
 
 FOURIER_TERMS = 8   # exp(-2 pi^2 k^2 s^2) < 3e-9 for k > 8 at s >= 1/8

@@ -205,3 +205,33 @@ def test_new_kernel_periodic_region_against_convolution(name, trapezoid):
         e1, e2 = expect1(fnp, float(mu[i]), float(s[i]), trapezoid, br)
         assert abs(m[i] - e1) < 1e-5, (name, mu[i], s[i], m[i], e1)
         assert abs(v[i] - (e2 - e1 * e1)) < 1e-5, (name, mu[i], s[i], v[i], e2 - e1 * e1)
+
+
+# ---- the derivative of the normal CDF ----------------------------------------------------------
+@pytest.mark.parametrize("w0", [-1.0, 0.0, 1e-7, 1.0])
+def test_normal_cdf_forward_derivative_is_the_normal_pdf(w0):
+    """d Phi / dw = phi everywhere, also at w = 0 where |w| has derivative 0; values unchanged."""
+    from mi_bandlimit.kernels import normal_pdf_cdf
+    want_pdf = math.exp(-0.5 * w0 * w0) / math.sqrt(2.0 * math.pi)
+    w = Float(w0)
+    dr.enable_grad(w)
+    _, Phi = normal_pdf_cdf(w)
+    dr.forward(w)
+    assert float(dr.grad(Phi)[0]) == pytest.approx(want_pdf, rel=1e-6)
+    _, Phi_plain = normal_pdf_cdf(Float(w0))
+    assert float(Phi[0]) == float(Phi_plain[0])
+    assert float(Phi[0]) == pytest.approx(0.5 * math.erfc(-w0 / math.sqrt(2.0)), abs=2e-7)
+
+
+def test_a_mean_on_a_step_gets_the_density_as_gradient():
+    """d/dmu E[step(0.5, X)] = phi((mu - 0.5) / sigma) / sigma, also with mu exactly on the step."""
+    from mi_bandlimit import ops as o
+    sp = mb.smooth(lambda x: o.step(0.5, x))
+    mu = Float([0.5, 0.5, 0.3])
+    sig = np.array([0.1, 0.01, 0.1])
+    dr.enable_grad(mu)
+    m, _ = sp.stats(mu, sigma=Float(sig))
+    dr.backward(dr.sum(m))
+    z = (np.array([0.5, 0.5, 0.3]) - 0.5) / sig
+    want = np.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi) / sig
+    assert np.allclose(np.array(dr.grad(mu)), want, rtol=1e-5)
