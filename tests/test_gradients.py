@@ -300,12 +300,8 @@ def test_gradient_matches_the_convolution_oracle(case: Unary, kernel: str):
                 f"sigma {s:.3g}"
 
 
-EDGE_BUG = ("the Gaussian Phi(w) is built on |w| (kernels.normal_pdf_cdf), whose AD derivative at "
-            "0 is 0: d/dmu is wrong where the mean sits exactly on a jump")
 
-
-@pytest.mark.parametrize("kernel", [pytest.param(k, marks=[pytest.mark.xfail(strict=True, reason=EDGE_BUG)]
-                                                 if k == "gaussian" else []) for k in KERNEL_NAMES])
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
 def test_mean_on_a_jump(kernel: str):
     """d/dmu of smoothed heaviside, sign, fract, floor and a square wave at a mean exactly on
     their jump equals the float64 oracle's (the kernel's density there, times the jump)."""
