@@ -262,6 +262,9 @@ def compare_main(argv: list[str]) -> int:
                     help="record the table in this markdown file (e.g. BENCHMARKS.md) with machine and date")
     ap.add_argument("--cache", help="ground-truth cache folder (default ./.cache/ground_truth)")
     ap.add_argument("--no-cache", action="store_true", help="do not read or write the cache")
+    ap.add_argument("--reference-samples", type=int, default=0, metavar="N",
+                    help="split each smoothed row's error into rule and footprint error against a "
+                         "footprint-exact reference of N samples (0 = off)")
     args = ap.parse_args(argv)
 
     def run() -> int:
@@ -279,6 +282,8 @@ def compare_main(argv: list[str]) -> int:
             out = os.path.join(out, "compare.png")
         if args.gt_spp < 1 or args.repeats < 1:
             raise UsageError("--gt-spp and --repeats must be >= 1")
+        if args.reference_samples < 0:
+            raise UsageError(f"--reference-samples must be >= 0 (0 = off), got {args.reference_samples}")
         if args.choices and not os.path.isfile(args.choices):
             raise UsageError(f"--choices {args.choices!r} does not exist")
         for key in ("rule", "rfilter", "jitter", "spp"):
@@ -306,6 +311,8 @@ def compare_main(argv: list[str]) -> int:
             results.append({"method": label, "spp": actual, "error": measure.rms_error(img, gt),
                             "time_ms": t["ms"], "time": t["time"], "ops": info["ops"],
                             "compile_ms": info["compile_s"] * 1e3, "image": img})
+        if args.reference_samples:
+            add_error_split(results, args.scene, params, gt, args.reference_samples)
         base = results[0]
         print_table(results, base)
         write_grid(out, gt, results, title=_title(args.scene, params))
@@ -325,6 +332,19 @@ def compare_main(argv: list[str]) -> int:
     return _run(run)
 
 
+def add_error_split(results: list[dict], scene: str, params: dict[str, str], gt, samples: int) -> None:
+    """Add ``rule_error`` and ``footprint_error`` (:func:`mi_bandlimit.protocol.error_split`)
+    to each smoothed 1-spp row of ``results``, against one footprint-exact reference."""
+    from .measure import NO_AA
+    from .protocol import error_split, footprint_reference
+
+    ref = footprint_reference(scene, {**params, **NO_AA, "spp": "1"}, samples)
+    print(f"footprint-exact reference: {samples} samples, Monte Carlo noise <= {ref['noise']:.4f}")
+    for r in results:
+        if r["spp"] == 1 and r["method"] != "no AA":
+            r.update(error_split(r["image"], ref["image"], gt))
+
+
 def _title(scene: str, params: dict[str, str]) -> str:
     extra = ", ".join(f"{k}={v}" for k, v in params.items())
     return os.path.basename(scene) + (f" ({extra})" if extra else "")
@@ -336,11 +356,15 @@ def record_table(path: str, title: str, results: list[dict], base: dict, args, a
 
     from .bench import write
     from .timing import machine
-    lines = ["| method | spp | RMS error | error / no AA | warm time ms | time / no AA | kernel ops | compile ms |",
-             "|---|---|---|---|---|---|---|---|"]
+    split = any("rule_error" in r for r in results)
+    lines = ["| method | spp | RMS error | error / no AA | warm time ms | time / no AA | kernel ops | compile ms |"
+             + (" rule error | footprint error |" if split else ""),
+             "|---|---|---|---|---|---|---|---|" + ("---|---|" if split else "")]
     for r in results:
+        cells = f" {r['rule_error']:.4f} | {r['footprint_error']:.4f} |" if "rule_error" in r else " | |"
         lines.append(f"| {r['method']} | {r['spp']} | {r['error']:.4f} | {r['error'] / base['error']:.2f}x "
-                     f"| {r['time_ms']:.2f} | {r['time']:.2f}x | {r['ops']} | {r['compile_ms']:.0f} |")
+                     f"| {r['time_ms']:.2f} | {r['time']:.2f}x | {r['ops']} | {r['compile_ms']:.0f} |"
+                     + (cells if split else ""))
     body = (f"Measured {_dt.datetime.now():%Y-%m-%d %H:%M} on {machine()}; ground truth {args.gt_spp} spp; "
             f"frozen warm renders, median of {args.repeats} interleaved (no AA, method) pairs; "
             "supersampling: the faster of one N-spp render and N 1-spp renders.\n"
@@ -351,14 +375,16 @@ def record_table(path: str, title: str, results: list[dict], base: dict, args, a
 def print_table(results: list[dict], base: dict) -> None:
     """The comparison table: error and time, absolute and relative to no AA (time: the median
     of interleaved per-pair ratios)."""
+    split = any("rule_error" in r for r in results)
     head = f"{'method':<10} {'spp':>5} {'RMS error':>10} {'vs noAA':>8} {'time ms':>9} {'vs noAA':>8} " \
-           f"{'ops':>7} {'compile ms':>10}"
+           f"{'ops':>7} {'compile ms':>10}" + (f" {'rule err':>9} {'fp err':>9}" if split else "")
     print(head)
     print("-" * len(head))
     for r in results:
         e_rel = r["error"] / base["error"] if base["error"] > 0 else float("nan")
         print(f"{r['method']:<10} {r['spp']:>5} {r['error']:>10.4f} {e_rel:>7.2f}x {r['time_ms']:>9.2f} "
-              f"{r['time']:>7.2f}x {r['ops']:>7} {r['compile_ms']:>10.0f}")
+              f"{r['time']:>7.2f}x {r['ops']:>7} {r['compile_ms']:>10.0f}"
+              + (f" {r['rule_error']:>9.4f} {r['footprint_error']:>9.4f}" if "rule_error" in r else ""))
 
 
 def write_grid(path: str, gt, results: list[dict], title: str = "") -> None:
