@@ -32,7 +32,9 @@ import numpy as np
 
 SS_SPP = (1, 2, 4, 8, 16, 32, 64)
 RULE_METHODS = ("none", "gaussian", "box", "dorn", "dorn2015")   # all nodes one rule
-TARGETS = {"gaussian_median": 1.5, "gaussian_max": 2.0, "none_median": 1.05}
+TARGETS = {"gaussian_median": 1.5, "gaussian_max": 2.0, "none_median": 1.05, "speedup_median": 10.0,
+           "fire_vs_plain": 0.5, "rule_vs_ss16": 0.3}
+AT_SS16 = ("checkerboard", "circles", "color_circles", "zigzag", "sin_quadratic")  # all-gaussian <= SS 16
 TUNED_MAX_TIME = 2.0
 
 
@@ -288,7 +290,30 @@ def summary_lines(results: list[dict]) -> list[str]:
             marks = sum(1 for _, m in sps if m == ">=")
             lines.append(f"- {method} equal-error speed-up over supersampling, median {med:.2f}x over "
                          f"{len(sps)} shaders ({marks} of them lower bounds, better than the largest "
-                         "supersampling count)")
+                         f"supersampling count; target >= {TARGETS['speedup_median']:g}x): "
+                         f"{verdict(med >= TARGETS['speedup_median'])}")
+    return lines + accuracy_lines(results, verdict)
+
+
+def accuracy_lines(results: list[dict], verdict) -> list[str]:
+    """The accuracy targets of all-gaussian at this protocol: at or below 16-spp supersampling's
+    error (:data:`AT_SS16`), fire <= 0.5x no AA, rule error <= 0.3x 16-spp supersampling's error."""
+    lines = []
+    for res in results:
+        g, ss16 = _row(res, "all-gaussian"), next((s for s in res.get("ss", []) if s["spp"] == 16), None)
+        if g is None:
+            continue
+        name = res["shader"]
+        if ss16 and name in AT_SS16:
+            lines.append(f"- {name}: all-gaussian error {g['error']:.4f} vs SS 16 {ss16['error']:.4f} "
+                         f"(target <=): {verdict(g['error'] <= ss16['error'])}")
+        if name == "fire":
+            lines.append(f"- fire: all-gaussian error {g['rel_error']:.3f}x no AA (target <= "
+                         f"{TARGETS['fire_vs_plain']}x): {verdict(g['rel_error'] <= TARGETS['fire_vs_plain'])}")
+        if ss16 and res.get("split"):
+            rel = res["split"]["rule_error"] / ss16["error"]
+            lines.append(f"- {name}: rule error {res['split']['rule_error']:.4f} = {rel:.2f}x SS 16's error "
+                         f"(target <= {TARGETS['rule_vs_ss16']}x): {verdict(rel <= TARGETS['rule_vs_ss16'])}")
     return lines
 
 

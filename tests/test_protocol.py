@@ -91,7 +91,19 @@ def test_summary_verdicts():
     assert "median 1.40x (target <= 1.5x): PASS" in text
     assert "largest 2.50x (c; target every one <= 2.0x): MISS" in text
     assert "all-none / no AA time, median 1.02x" in text and "1.05x): PASS" in text
-    assert "median 3.00x over 3 shaders (3 of them lower bounds" in text
+    assert "median 3.00x over 3 shaders (3 of them lower bounds" in text and ">= 10x): MISS" in text
+
+
+def test_accuracy_verdicts():
+    rows = [{"method": "all-gaussian", "time": 1.0, "error": 0.02, "rel_error": 0.4}]
+    ss = [{"spp": 4, "error": 0.05}, {"spp": 16, "error": 0.03}]
+    split = {"rule_error": 0.012, "footprint_error": 0.01}
+    text = "\n".join(protocol.summary_lines([{"shader": "zigzag", "rows": rows, "ss": ss, "split": split},
+                                             {"shader": "fire", "rows": rows, "ss": ss, "split": None}]))
+    assert "zigzag: all-gaussian error 0.0200 vs SS 16 0.0300 (target <=): PASS" in text
+    assert "zigzag: rule error 0.0120 = 0.40x SS 16's error (target <= 0.3x): MISS" in text
+    assert "fire: all-gaussian error 0.400x no AA (target <= 0.5x): PASS" in text
+    assert "fire: rule error" not in text and "fire: all-gaussian error 0.0200" not in text
 
 
 def test_protocol_table_at_a_tiny_size(tmp_path, capsys):
