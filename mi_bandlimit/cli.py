@@ -25,6 +25,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("mi_bandlimit.cli:compare_main",
                 "ground truth vs no AA, Dorn, Gaussian and supersampling: error, time, image grid"),
     "gallery": ("mi_bandlimit.gallery:main", "render the built-in shaders (a gallery)"),
+    "protocol": ("mi_bandlimit.protocol:main",
+                 "the paper's protocol on its seven shaders: every method, supersampling, speed-ups"),
 }
 
 

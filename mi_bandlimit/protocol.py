@@ -357,6 +357,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--cache", help="ground-truth cache folder (default ./.cache/ground_truth)")
     ap.add_argument("--no-cache", action="store_true", help="do not read or write the ground-truth cache")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--report", metavar="FILE.json",
+                    help="measure nothing: print (and --write) the tables of an earlier --json output")
     return ap
 
 
@@ -375,6 +377,15 @@ def _scene_path(name: str) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser().parse_args(argv)
+    if args.report:
+        with open(args.report) as f:
+            saved = json.load(f)
+        text = report(saved["results"])
+        print(text)
+        if args.write:
+            record(args.write, text, parser().parse_args(saved["argv"]), saved["argv"])
+            print(f"recorded in {args.write}")
+        return 0
     from .shaders import NAMES
 
     shaders = [s for s in args.shaders.split(",") if s]

@@ -136,6 +136,9 @@ def test_protocol_table_at_a_tiny_size(tmp_path, capsys):
     assert "cores" in recorded and "| all-dorn2015 |" in recorded
     # the ground truth is cached: a second shader list finds it
     assert len(list((tmp_path / "cache").glob("gt-*.npy"))) == 2
+    # the tables again from the JSON, measuring nothing
+    assert protocol.main(["--report", str(out_json)]) == 0
+    assert capsys.readouterr().out.strip() == text.strip().rsplit("\nrecorded in", 1)[0].strip()
 
 
 def test_compare_prints_the_error_split(tmp_path, capsys):
