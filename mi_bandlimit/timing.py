@@ -134,6 +134,7 @@ def time_render(scene, spp: int = 1, repeats: int = 5) -> tuple[float, float]:
 MIN_SAMPLE_S = 0.03      # each timing sample lasts at least this long (batches of short renders)
 TIMING_PAIRS = 5         # interleaved (reference, candidate) pairs behind every reported time
 WARM_PAIRS = 2           # untimed pairs first: a frozen function may re-record on its first replays
+CLEARLY_SLOWER = 1.5     # supersampling: a protocol this much slower on one pair is not timed further
 
 
 def frozen_render(spp: int = 1):
@@ -149,7 +150,8 @@ def frozen_render(spp: int = 1):
 def first_render(scene, fn) -> tuple[np.ndarray, dict]:
     """Render once through ``fn`` (compiling): the image and ``compile_s`` (Dr.Jit codegen +
     LLVM backend of the launched kernels; 0 when they came from Dr.Jit's cache), ``ops`` (their
-    operation count) and ``first_s`` (wall time)."""
+    operation count), ``kernels`` (their IR hashes, in launch order: equal hashes, equal
+    programs) and ``first_s`` (wall time)."""
     mi = _mi()
     import drjit as dr
 
@@ -163,7 +165,9 @@ def first_render(scene, fn) -> tuple[np.ndarray, dict]:
     ks = [k for k in dr.kernel_history() if k.get("type") == dr.KernelType.JIT]
     compile_s = _history_sum(ks, "codegen_time") + _history_sum(ks, "backend_time")
     ops = int(sum(k.get("operation_count", 0) for k in ks))
-    return np.array(img, dtype=np.float64), {"compile_s": compile_s, "ops": ops, "first_s": wall}
+    kernels = tuple(str(k.get("hash", "")) for k in ks)
+    return np.array(img, dtype=np.float64), {"compile_s": compile_s, "ops": ops, "kernels": kernels,
+                                             "first_s": wall}
 
 
 def _batch(seconds: float, min_sample_s: float) -> int:
@@ -229,9 +233,10 @@ class InterleavedTimer:
             raise ValueError(f"pairs must be >= 1, got {pairs}")
         call = self._render(scene, fn, renders)
         ref = self._render(self.reference, self.reference_fn)
+        warm = self._render(scene, fn) if renders > 1 else call
         for _ in range(WARM_PAIRS):     # replays that re-record (a literal turned opaque) stay untimed
             ref()
-            call()
+            warm()
         batch = _batch(self.seconds(call, 1), self.min_sample_s)
         ratios, ts, ps = [], [], []
         for _ in range(pairs):
@@ -247,11 +252,21 @@ class InterleavedTimer:
         """Supersampling at ``spp``: the faster of one ``spp``-sample render (``fn_n`` on
         ``scene_n``) and ``spp`` accumulated 1-spp renders (``fn_1`` on ``scene_1``), each timed
         as :meth:`relative`. One many-sample render is one wavefront (memory traffic: at 16 spp
-        it can cost ~40x a 1-spp render); accumulating 1-spp renders costs ~spp x."""
-        one = self.relative(scene_n, fn_n, pairs)
-        many = self.relative(scene_1, fn_1, pairs, renders=spp) if spp > 1 else one
+        it can cost ~40x a 1-spp render); accumulating 1-spp renders costs ~spp x. Where one
+        timed pair already puts the one-render protocol over :data:`CLEARLY_SLOWER` times the
+        accumulated one, it is not timed further (``one_render_pairs``: the pairs it got)."""
+        many = self.relative(scene_1, fn_1, pairs, renders=spp) if spp > 1 else None
+        one = None
+        if many is not None:
+            probe = self.relative(scene_n, fn_n, 1)
+            if probe["time"] > CLEARLY_SLOWER * many["time"]:
+                one, one_pairs = probe, 1
+        if one is None:
+            one, one_pairs = self.relative(scene_n, fn_n, pairs), pairs
+        many = many or one
         best = min((one, "one render"), (many, "accumulated 1-spp renders"), key=lambda t: t[0]["time"])
-        return {**best[0], "how": best[1], "one_render": one["time"], "accumulated": many["time"]}
+        return {**best[0], "how": best[1], "one_render": one["time"], "accumulated": many["time"],
+                "one_render_pairs": one_pairs}
 
 
 __all__ = ["InterleavedTimer", "frozen_render", "first_render", "time_render", "time_render_detailed",

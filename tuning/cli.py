@@ -70,6 +70,10 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--generations", type=int, default=None)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
+    t.add_argument("--time-all", action="store_true",
+                   help="time every candidate for real (default: the per-scene cost model gives "
+                        "candidates clearly off the frontier a predicted time; frontier points are "
+                        "always timed, and re-timed after the search)")
     t.add_argument("--mc-budget", type=float, default=2.0,
                    help="most Monte Carlo samples per node on average a program may use (default 2; "
                         "0 = unlimited): the mc rule's kernels compile slowly")
@@ -161,7 +165,7 @@ def _main(args: argparse.Namespace) -> int:
     if args.command == "tune":
         pop, gens = SHORT if args.short else FULL
         cfg = SearchConfig(population=args.population or pop, generations=args.generations or gens,
-                           seed=args.seed, minutes=args.minutes)
+                           seed=args.seed, minutes=args.minutes, cost_model=not args.time_all)
         try:
             cfg.check()
         except ValueError as e:

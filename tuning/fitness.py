@@ -20,7 +20,11 @@ texture in the bundled scene of the geometry (``mi_bandlimit.scenes.path(geometr
   (deterministic; for tests and reproducible runs);
 * recorded too: ``compile_s`` (Dr.Jit codegen + LLVM backend time of the first render,
   from ``dr.kernel_history()``; 0 when the kernel came from Dr.Jit's cache), ``ops`` (the
-  operation count of the render's kernels), ``render_ms`` and ``plain_ms``.
+  operation count of the render's kernels) and ``ops_ratio`` (/ the plain render's),
+  ``render_ms`` and ``plain_ms``, and ``time_source``: ``measured`` (interleaved pairs),
+  ``memo`` (a program whose kernels hash equal to one timed before with at least as many
+  pairs: equal kernels, equal time), ``model`` (the search's :class:`.costmodel.TimingPolicy`
+  found it clearly off the frontier and gave the cost model's time) or ``ops``.
 
 The object is picklable (only the problem travels) and builds its scenes lazily in the
 process that evaluates, so it works unchanged in a dask worker: each worker times its own
@@ -44,6 +48,7 @@ import numpy as np
 from mi_bandlimit import scenes
 from mi_bandlimit.timing import TIMING_PAIRS, InterleavedTimer, first_render, frozen_render
 
+from .costmodel import TimingPolicy
 from .paths import RESULTS
 from .run import UsageError
 
@@ -169,6 +174,7 @@ class _State:
         self.plain_ops = max(1, self.timer.reference_info["ops"])
         self.plain_compile_s = self.timer.reference_info["compile_s"]
         self._supersampling: dict[int, tuple] = {}
+        self.timed: dict[tuple, dict] = {}    # kernel hashes -> the timing of that program
         self._truth: np.ndarray | None = None
 
     # scenes ------------------------------------------------------------------------------
@@ -299,41 +305,61 @@ class RenderFitness:
             os.replace(tmp, path)
         return path
 
-    def _measure(self, st: _State, scene, fn, pairs: int, spp: int = 1) -> dict:
+    def _measure(self, st: _State, scene, fn, pairs: int, spp: int = 1,
+                 policy: TimingPolicy | None = None) -> dict:
         """Render once (compile time, op count, error), then time it against the plain render
-        with ``pairs`` interleaved pairs (supersampling: :meth:`InterleavedTimer.supersampling`)."""
+        with ``pairs`` interleaved pairs (supersampling: :meth:`InterleavedTimer.supersampling`),
+        unless equal kernels were timed before (``memo``) or ``policy`` gives a model time."""
         img, info = first_render(scene, fn)
         if not np.all(np.isfinite(img)):
             bad = int(np.sum(~np.isfinite(img)))
             raise FloatingPointError(f"the render has {bad} non-finite pixel values")
         err = rms_error(img, st.truth())
-        out = {"error": err, "compile_s": info["compile_s"], "ops": info["ops"]}
+        out = {"error": err, "compile_s": info["compile_s"], "ops": info["ops"],
+               "ops_ratio": info["ops"] / st.plain_ops}
         if self.problem.time_measure == "ops":
-            out["time"] = spp * info["ops"] / st.plain_ops     # supersampling: spp samples per pixel
+            out.update(time=spp * out["ops_ratio"], time_source="ops")   # supersampling: spp samples per pixel
             return out
         if spp > 1:
             r = st.timer.supersampling(scene, fn, spp, *st.supersample(1), pairs=pairs)
             out.update(how=r["how"], one_render=r["one_render"], accumulated=r["accumulated"])
         else:
+            key = info["kernels"]
+            memo = st.timed.get(key) if key else None
+            if memo is not None and memo["pairs"] >= pairs:
+                out.update(memo, time_source="memo")
+                return out
+            predicted = policy.predicted_time(out["ops_ratio"], err) if policy is not None else None
+            if predicted is not None:
+                out.update(time=predicted, time_source="model")
+                return out
             r = st.timer.relative(scene, fn, pairs=pairs)
-        out.update(time=r["time"], render_ms=r["ms"], plain_ms=r["reference_ms"], pairs=pairs)
+        out.update(time=r["time"], render_ms=r["ms"], plain_ms=r["reference_ms"], pairs=pairs,
+                   time_source="measured")
+        if spp == 1 and info["kernels"]:
+            st.timed[info["kernels"]] = {k: out[k] for k in ("time", "render_ms", "plain_ms", "pairs")}
         return out
 
-    def _render(self, choices: dict, pairs: int) -> dict:
+    def _render(self, choices: dict, pairs: int, policy: TimingPolicy | None = None) -> dict:
         st = self._st()
         with st.lock:
             st.truth()
             scene = st.load(rule=self.choice_file(choices))
             calibrated = st.calibrated
-            out = self._measure(st, scene, frozen_render(1), pairs)
+            out = self._measure(st, scene, frozen_render(1), pairs, policy=policy)
             if calibrated:
                 out["rho_values"] = {k: v for r in calibrated.values() for k, v in r.items()}
             return out
 
-    def __call__(self, choices: dict) -> dict:
+    #: the search may pass a :class:`.costmodel.TimingPolicy` as a second argument
+    takes_timing_policy = True
+
+    def __call__(self, choices: dict, policy: TimingPolicy | None = None) -> dict:
         """Render the program with ``choices``; {"time", "error", "compile_s", "ops", ...}, the
-        time from ``problem.repeats`` interleaved pairs (the search's measure)."""
-        return self._render(choices, self.problem.repeats)
+        time from ``problem.repeats`` interleaved pairs (the search's measure), from an equal
+        program timed before, or from ``policy``'s cost model where it finds the candidate
+        clearly off the frontier."""
+        return self._render(choices, self.problem.repeats, policy)
 
     def retime(self, choices: dict) -> dict:
         """As :meth:`__call__`, timed with ``max(repeats, TIMING_PAIRS)`` interleaved pairs: the

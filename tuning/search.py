@@ -19,7 +19,13 @@ Per generation (population ``P``):
   the rest mutation of a winner: 1, 2 or 4 consecutive genes redrawn, or one choice set on
   a whole subtree (the approximable nodes feeding a node, itself included).
 
-No genome is evaluated twice. A candidate whose fitness raises or returns a non-finite
+No genome is evaluated twice (genes that cannot change the emitted program are canonicalised by
+:meth:`.space.SearchSpace.canonical`, so equal programs are equal genomes). A fitness that
+takes a timing policy (``fitness.takes_timing_policy``, as :class:`.fitness.RenderFitness`)
+is called as ``fitness(choices, policy)`` with a :class:`.costmodel.TimingPolicy` fitted on
+the candidates timed so far: it times for real only the candidates that could reach the
+frontier and gives the others the cost model's time (``SearchConfig.cost_model``; inline, the
+policy is refitted before every candidate, on an executor once per generation). A candidate whose fitness raises or returns a non-finite
 objective is recorded as failed (rank last) and the search goes on. Each generation's
 randomness comes from ``random.Random(f"{seed}:{generation}")``, so the same seed and the
 same fitness values give the same genomes, and a resumed search continues exactly where
@@ -38,6 +44,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from .costmodel import TimingPolicy
 from .space import Genome, SearchSpace
 
 log = logging.getLogger("tuning")
@@ -160,6 +167,7 @@ class SearchConfig:
     initial_crossover: float = 0.20
     tournament: int = 4
     minutes: float | None = None       # stop after the generation that passes this budget
+    cost_model: bool = True            # time for real only candidates near the frontier
 
     def check(self) -> None:
         if self.population < 2:
@@ -344,8 +352,22 @@ class GeneticSearch:
         return elites, new
 
     # evaluation --------------------------------------------------------------------------
+    def policy(self) -> TimingPolicy:
+        """The cost model fitted on the archive's timed records, and its frontier."""
+        return TimingPolicy.from_records(self.records, [r.objectives for r in self.frontier()])
+
+    def _submit(self, genome: Genome) -> Future:
+        choices = self.space.to_choices(genome)
+        if self.config.cost_model and getattr(self.fitness, "takes_timing_policy", False):
+            return self.executor.submit(self.fitness, choices, self.policy())
+        return self.executor.submit(self.fitness, choices)
+
     def _evaluate(self, genomes: list[Genome], generation: int, bar: Any) -> list[int]:
-        futures = [self.executor.submit(self.fitness, self.space.to_choices(g)) for g in genomes]
+        futures: Iterable[Future]
+        if isinstance(self.executor, InlineExecutor):
+            futures = (self._submit(g) for g in genomes)    # lazily: each sees the records before it
+        else:
+            futures = [self._submit(g) for g in genomes]
         out = []
         for g, f in zip(genomes, futures):
             rec = _score(g, generation, f)
@@ -361,8 +383,9 @@ class GeneticSearch:
 
     def _postfix(self, generation: int) -> str:
         best = self.best_error(2.0)
+        timed = sum(r.info.get("time_source") == "measured" for r in self.records)
         return (f"gen {generation + 1}/{self.config.generations} evals {len(self.records)} "
-                f"best@2x {best:.4g} frontier {len(self.frontier())}")
+                f"timed {timed} best@2x {best:.4g} frontier {len(self.frontier())}")
 
     def run(self, max_generations: int | None = None) -> "GeneticSearch":
         """Run (or continue) until ``config.generations`` generations are finished, the

@@ -2,8 +2,9 @@
 
 Genome: one gene per approximable node of the traced program, in ``program.approximable()``
 order (each an :class:`mi_bandlimit.ir.NodeChoices`: node id, op, the rules and rho rules it
-allows); ``samples`` only matters for the Monte Carlo rule and is canonicalised otherwise, so
-equal programs are equal genomes. :meth:`SearchSpace.to_choices` turns a genome into the
+allows); ``samples`` only matters for the Monte Carlo rule and ``rho`` not for the rules of
+:data:`RHO_FREE_RULES`, and both are canonicalised where they do not matter, so equal programs
+are equal genomes. :meth:`SearchSpace.to_choices` turns a genome into the
 choice dict :func:`mi_bandlimit.smooth` accepts.
 """
 
@@ -24,6 +25,9 @@ INITIAL_RULES = ("none", "gaussian", "dorn", "box", "tent")
 FALLBACK = ("gaussian", "box", "tent", "dorn", "mc", "none")
 DEFAULT_SAMPLES = MC_SAMPLES
 CANONICAL_SAMPLES = 8
+#: Rules whose emitted code never reads the operands' covariance: ``none`` is the plain op with
+#: Dorn et al.'s standard deviation (Yang & Barnes 2018, sec. 4.1), so its rho gene is "zero".
+RHO_FREE_RULES = ("none",)
 
 
 # ---------------------------------------------------------------------------------------
@@ -103,11 +107,12 @@ class SearchSpace:
     # genes ------------------------------------------------------------------------------
     def canonical(self, i: int, rule: str, rho: str, samples: int) -> Gene:
         """A valid gene for node ``i`` close to (rule, rho, samples): rule and rho fall back
-        to allowed ones; samples is kept only where it matters (the mc rule)."""
+        to allowed ones; samples is kept only where it matters (the mc rule), rho only where
+        the rule reads it (not :data:`RHO_FREE_RULES`)."""
         spec = self.genes[i]
         if rule not in spec.rules:
             rule = next((r for r in FALLBACK if r in spec.rules), spec.rules[0])
-        if rho not in spec.rhos:
+        if rho not in spec.rhos or rule in RHO_FREE_RULES:
             rho = "zero" if "zero" in spec.rhos else spec.rhos[0]
         if rule == "mc":
             samples = int(samples) if int(samples) in self.samples else min(
