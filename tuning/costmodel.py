@@ -9,13 +9,15 @@ real only where it could matter; the rest get the model's time:
   operation count / the plain render's, as :mod:`.fitness` records it; ``time`` = the measured
   relative render time), a least-squares line through the candidates timed so far on this scene.
   ``a`` is what every render pays (ray tracing, film), ``b`` the cost of one op relative to the
-  plain kernel. ``spread`` is the RMS of ``log(measured / predicted)``;
+  plain kernel. ``spread`` is the robust standard deviation of ``log(measured / predicted)``
+  (1.4826 x the median absolute residual): it is mostly the timing noise of the measured points
+  (on a loaded 2-core machine, programs of equal op count measure 1.1x to 2.8x with 3 pairs);
 * :class:`TimingPolicy` -- what the search hands the fitness with each candidate: the model and
   the current frontier. :meth:`TimingPolicy.predicted_time` returns ``None`` ("time it") when the
   model is unsure (too few points, a slope that is not positive, a spread over
   :data:`MAX_SPREAD`, an op count outside the calibrated range by more than
   :data:`EXTRAPOLATE`) or when the candidate, at an optimistic time ``predicted * exp(-margin)``
-  with ``margin = max(MIN_MARGIN, 3 * spread)``, is not dominated by the frontier; otherwise the
+  with ``margin = max(MIN_MARGIN, 2 * spread)``, is not dominated by the frontier; otherwise the
   predicted time, recorded with ``time_source = "model"``.
 
 A model-timed candidate is dominated, at a time below its own, by a really timed frontier point,
@@ -32,15 +34,15 @@ from typing import Iterable, Sequence
 import numpy as np
 
 MIN_POINTS = 6        # timed candidates before the model is trusted
-MAX_SPREAD = 0.25     # RMS log residual above which the model is not trusted (~25%)
-MIN_MARGIN = 0.15     # a candidate within ~15% (or 3 spreads) of the frontier is timed
+MAX_SPREAD = 0.5      # robust std of the log residuals above which the model is not trusted
+MIN_MARGIN = 0.15     # a candidate within ~15% (or 2 spreads) of the frontier is timed
 EXTRAPOLATE = 1.25    # op ratios this far outside the calibrated range are timed
 
 
 @dataclass(frozen=True)
 class CostModel:
     """``time = intercept + slope * ops_ratio``, fitted on ``n`` timed candidates whose op
-    ratios span ``[lo, hi]``; ``spread``: RMS of ``log(measured / predicted)``."""
+    ratios span ``[lo, hi]``; ``spread``: robust std (MAD) of ``log(measured / predicted)``."""
 
     intercept: float
     slope: float
@@ -62,7 +64,7 @@ class CostModel:
         if np.any(pred <= 0):
             spread = math.inf
         else:
-            spread = float(np.sqrt(np.mean(np.log(t / pred) ** 2)))
+            spread = float(1.4826 * np.median(np.abs(np.log(t / pred))))
         return cls(float(intercept), float(slope), spread, len(P), float(x.min()), float(x.max()))
 
     def predict(self, ops_ratio: float) -> float:
@@ -76,7 +78,7 @@ class CostModel:
 
     @property
     def margin(self) -> float:
-        return max(MIN_MARGIN, 3.0 * self.spread)
+        return max(MIN_MARGIN, 2.0 * self.spread)
 
 
 @dataclass(frozen=True)
