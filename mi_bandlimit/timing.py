@@ -133,7 +133,7 @@ def time_render(scene, spp: int = 1, repeats: int = 5) -> tuple[float, float]:
 # ---- frozen, interleaved timing -------------------------------------------------------------------
 MIN_SAMPLE_S = 0.03      # each timing sample lasts at least this long (batches of short renders)
 TIMING_PAIRS = 5         # interleaved (reference, candidate) pairs behind every reported time
-WARM_PAIRS = 2           # untimed pairs first: a frozen function may re-record on its first replays
+WARM_PAIRS = 2           # untimed replays first: a frozen function may re-record on its first replays
 CLEARLY_SLOWER = 1.5     # supersampling: a protocol this much slower on one pair is not timed further
 
 
@@ -233,11 +233,15 @@ class InterleavedTimer:
             raise ValueError(f"pairs must be >= 1, got {pairs}")
         call = self._render(scene, fn, renders)
         ref = self._render(self.reference, self.reference_fn)
-        warm = self._render(scene, fn) if renders > 1 else call
-        for _ in range(WARM_PAIRS):     # replays that re-record (a literal turned opaque) stay untimed
-            ref()
-            warm()
-        batch = _batch(self.seconds(call, 1), self.min_sample_s)
+        if renders > 1:
+            warm = self._render(scene, fn)
+            for _ in range(WARM_PAIRS):     # replays that re-record (a literal turned opaque) stay untimed
+                warm()
+            once = self.seconds(call, 1)
+        else:                               # the reference is warm since __init__
+            for _ in range(WARM_PAIRS):
+                once = self.seconds(call, 1)
+        batch = _batch(once, self.min_sample_s)
         ratios, ts, ps = [], [], []
         for _ in range(pairs):
             p = self.seconds(ref)
