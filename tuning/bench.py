@@ -12,7 +12,9 @@ protocols' cost and their re-timed frontiers. Per run: wall time of the command,
 baseline time, evaluations and how each got its time (measured / equal program timed before /
 cost model), the summed compile time (Dr.Jit codegen + LLVM backend, from the kernel history) of
 every evaluated program and baseline, search seconds per evaluation, and the re-timed
-frontier's best error at <= 1x, 2x and 4x the plain render's time (Yang & Barnes 2018, sec. 7).
+frontier's best error at <= 1x, 2x and 4x the plain render's time (Yang & Barnes 2018, sec. 7),
+and, free of timing noise, the best error of any evaluated program with at most the op count of
+the all-gaussian program.
 Targets at 480x320 with a 1024-spp ground truth (2 cores): full <= 10 min, short <= 90 s.
 """
 
@@ -70,12 +72,16 @@ def summarise(folder: Path) -> dict:
     sources = [r["info"].get("time_source", "measured") for r in recs]
     front = [p for p in res["frontier"] if p.get("time") is not None]
     best = {t: min((p["error"] for p in front if p["time"] <= t), default=None) for t in BUDGETS}
+    # deterministic: the lowest error of any evaluated program with at most all-gaussian's op count
+    g_ops = b["gaussian"].get("ops") or 0
+    best_ops = min((r["error"] for r in recs if r["status"] == "ok" and 0 < (r["info"].get("ops") or 0) <= g_ops),
+                   default=None)
     return {"search_s": res["elapsed_s"], "baselines_s": b.get("elapsed_s") or 0.0, "compile_s": compile_s,
             "search_compile_s": sum(r["info"].get("compile_s") or 0 for r in recs),
             "evaluations": len(recs), "generations": res["generations"],
             **{k: sources.count(k) for k in ("measured", "memo", "model")},
             "frontier": len(front), "retimed": sum(bool(p.get("retimed")) for p in front),
-            "plain_error": b["plain"]["error"], "best": best}
+            "plain_error": b["plain"]["error"], "best": best, "best_ops": best_ops}
 
 
 def tune(args, shader: str, gt_cache: Path, out: Path, short: bool, time_all: bool) -> dict:
@@ -96,7 +102,8 @@ def tune(args, shader: str, gt_cache: Path, out: Path, short: bool, time_all: bo
 
 def table(rows: list[dict]) -> str:
     head = ("| configuration | run | timing | wall | search | baselines | evaluations (measured / memo / model) "
-            "| compile (search; all) | search s / eval | frontier (re-timed) | best error at <= 1x / 2x / 4x (/ no AA) |")
+            "| compile (search; all) | search s / eval | frontier (re-timed) | best error at <= 1x / 2x / 4x (/ no AA) "
+            "| best error at <= all-gaussian's ops |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         best = " / ".join("-" if r["best"][t] is None else f"{r['best'][t]:.4f} ({r['best'][t] / r['plain_error']:.2f}x)"
@@ -106,7 +113,8 @@ def table(rows: list[dict]) -> str:
                      f"| {r['wall_s'] / 60:.1f} min | {r['search_s'] / 60:.1f} min | {r['baselines_s']:.0f} s "
                      f"| {r['evaluations']} ({r['measured']} / {r['memo']} / {r['model']}) "
                      f"| {r['search_compile_s']:.0f} s; {r['compile_s']:.0f} s | {per:.2f} s "
-                     f"| {r['frontier']} ({r['retimed']}) | {best} |")
+                     f"| {r['frontier']} ({r['retimed']}) | {best} "
+                     f"| {'-' if r['best_ops'] is None else format(r['best_ops'], '.4f')} |")
     return "\n".join(lines)
 
 
