@@ -1,7 +1,8 @@
 """Benchmark of the tuner: wall time, evaluations and compile time of short and full tunings.
 
     python -m mi_bandlimit.tuning bench --shaders checkerboard circles bricks --geometry plane \\
-        --parallax none [--width 480 --height 320] [--skip-full] [--time-all-too] [--write BENCHMARKS.md]
+        --parallax none [--width 480 --height 320] [--skip-full | --skip-short] [--time-all-too] \\
+        [--keep FOLDER] [--write BENCHMARKS.md]
 
 Each run is ``python -m mi_bandlimit.tuning tune`` in a fresh process with an empty Dr.Jit kernel
 cache (``DRJIT_CACHE_DIR`` in a temporary folder), so compile times are cold, as on a first run.
@@ -127,11 +128,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--height", type=int, default=320)
     ap.add_argument("--gt-spp", type=int, default=1024)
     ap.add_argument("--skip-full", action="store_true", help="short tunings only")
+    ap.add_argument("--skip-short", action="store_true", help="full tunings only")
     ap.add_argument("--time-all-too", action="store_true",
                     help="also run each tuning with every candidate timed (the tuner without its cost model)")
     ap.add_argument("--keep", default=None, help="keep the tuning folders under this folder")
     ap.add_argument("--write", default=None, help="append the result to this markdown file")
+    ap.add_argument("--table", nargs="+", default=None, metavar="FOLDER",
+                    help="only print the rows of finished tuning folders (wall = search + baselines)")
     args = ap.parse_args(argv)
+    if args.table:
+        rows = []
+        for folder in map(Path, args.table):
+            r = summarise(folder)
+            cfg = json.loads((folder / "frontier.json").read_text())["config"]
+            rows.append({"shader": cfg.get("shader"), "kind": folder.name, "protocol": "-",
+                         "wall_s": r["search_s"] + r["baselines_s"], **r})
+        print(table(rows))
+        return 0
     protocols = (False, True) if args.time_all_too else (False,)
     rows, gts = [], {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -139,7 +152,8 @@ def main(argv: list[str] | None = None) -> int:
         for shader in args.shaders:
             gts[shader] = ground_truth(args, shader, root / "cache")
             print(f"{shader}: ground truth {gts[shader]:.0f} s", flush=True)
-            for short in (True,) if args.skip_full else (True, False):
+            kinds = [k for k, skip in ((True, args.skip_short), (False, args.skip_full)) if not skip]
+            for short in kinds:
                 for time_all in protocols:
                     name = f"{shader}-{'short' if short else 'full'}-{'all' if time_all else 'model'}"
                     rows.append(tune(args, shader, root / "cache", root / name, short, time_all))
@@ -147,7 +161,8 @@ def main(argv: list[str] | None = None) -> int:
     t = table(rows)
     print(t)
     gt = ", ".join(f"{s} {v:.0f} s" for s, v in gts.items())
-    flags = (" --skip-full" if args.skip_full else "") + (" --time-all-too" if args.time_all_too else "")
+    flags = "".join(f for f, on in ((" --skip-full", args.skip_full), (" --skip-short", args.skip_short),
+                                     (" --time-all-too", args.time_all_too)) if on)
     body = (f"Measured {_dt.datetime.now():%Y-%m-%d %H:%M} on {machine()} (shared), cold Dr.Jit kernel "
             f"cache per run. {args.geometry}, parallax {args.parallax}, {args.width}x{args.height}, ground truth "
             f"{args.gt_spp} spp (rendered once per shader and cached: {gt}).\n"
