@@ -450,7 +450,8 @@ def _patch_stats(tex: BandlimitedTexture) -> tuple[float, float]:
     return float(arr.mean()), float(arr.max())
 
 
-def calibrate_scene(scene: mi.Scene, samples: int = 16, points: int = 4096, seed: int = 0) -> dict:
+def calibrate_scene(scene: mi.Scene, samples: int = 16, points: int = 4096, seed: int = 0,
+                    hits: dict | None = None) -> dict:
     """Calibrate every ``sampled``-rho node of the scene's bandlimited textures (eq. 14).
 
     Traces ``points`` camera rays through random pixels of the first sensor (with
@@ -460,6 +461,9 @@ def calibrate_scene(scene: mi.Scene, samples: int = 16, points: int = 4096, seed
     them into a choice file as ``rho_value``). Limitation: a
     texture is calibrated on the hits of every shape, so in a scene with several
     textured shapes each sees the others' lookups too. Returns {texture: {node: rho}}.
+
+    ``hits``: a cache (a dict the caller keeps) of the camera hits, for scenes that differ only
+    in their textures (the tuner's candidates): the rays are traced once per set of features.
     """
     import numpy as np
 
@@ -467,19 +471,25 @@ def calibrate_scene(scene: mi.Scene, samples: int = 16, points: int = 4096, seed
             if t._smoothed is not None and t._smoothed.needs_calibration()]
     if not todo:
         return {}
-    sensor = scene.sensors()[0]
-    w, h = sensor.film().crop_size()
-    rng = np.random.default_rng(seed)
-    px = mi.Point2f(mi.Float(rng.random(points).astype(np.float32)),
-                    mi.Float(rng.random(points).astype(np.float32)))
-    ray, _ = sensor.sample_ray_differential(0.0, 0.5, px, mi.Point2f(0.5, 0.5))
-    ray.scale_differential(1.0)
-    si = camera_hit(scene, ray, mi.Bool(True), footprint_features(todo) or FEATURES)
-    valid = np.array(si.is_valid())
-    if not valid.any():
-        raise PluginError("calibrate_scene: no camera ray hits a surface")
-    idx = mi.UInt32(np.nonzero(valid)[0].astype(np.uint32))
-    si = dr.gather(type(si), si, idx)
+    feats = footprint_features(todo) or FEATURES
+    key = (tuple(sorted(feats)), points, seed)
+    si = hits.get(key) if hits is not None else None
+    if si is None:
+        sensor = scene.sensors()[0]
+        rng = np.random.default_rng(seed)
+        px = mi.Point2f(mi.Float(rng.random(points).astype(np.float32)),
+                        mi.Float(rng.random(points).astype(np.float32)))
+        ray, _ = sensor.sample_ray_differential(0.0, 0.5, px, mi.Point2f(0.5, 0.5))
+        ray.scale_differential(1.0)
+        si = camera_hit(scene, ray, mi.Bool(True), feats)
+        valid = np.array(si.is_valid())
+        if not valid.any():
+            raise PluginError("calibrate_scene: no camera ray hits a surface")
+        idx = mi.UInt32(np.nonzero(valid)[0].astype(np.uint32))
+        si = dr.gather(type(si), si, idx)
+        dr.eval(si)
+        if hits is not None:
+            hits[key] = si
     return {t.to_string(): t.calibrate(si, samples) for t in todo}
 
 

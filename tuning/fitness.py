@@ -164,6 +164,7 @@ class _State:
         self.mi, self.dr = mi, dr
         self.problem = problem
         self.calibrated: dict = {}   # calibrate_scene() of the last scene load()ed
+        self.hits: dict = {}         # calibrate_scene()'s camera hits, shared by the candidates
         self.cache = cache
         self.lock = threading.Lock()
         dr.set_flag(dr.JitFlag.KernelHistory, True)
@@ -202,7 +203,7 @@ class _State:
             scene = self.mi.load_file(str(path), **{k: str(v) for k, v in args.items()})
             # 'sampled' rho genes: estimate their constants from this scene's footprints (eq. 14)
             from mi_bandlimit.plugins.bandlimited import calibrate_scene
-            self.calibrated = calibrate_scene(scene)
+            self.calibrated = calibrate_scene(scene, hits=self.hits)   # camera rays traced once
             return scene
         except Exception as e:
             from mi_bandlimit.plugins import user_message
