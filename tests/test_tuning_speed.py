@@ -196,3 +196,22 @@ def test_short_render_tuning_returns_a_retimed_frontier(tmp_path):
     for p in res["frontier"]:
         assert p["retimed"] and p["pairs"] >= 5 and math.isfinite(p["time"]) and p["time"] > 0
         assert p["time_source"] in ("measured", "memo")     # never the model's guess
+
+
+def test_calibration_rays_are_traced_once_per_problem(small):
+    """Candidates differ only in their texture: the camera hits behind the 'sampled' rho
+    calibration are cached, and calibrating on the cached hits gives what a fresh trace gives."""
+    st = small._st()                                        # sets the variant
+    from mi_bandlimit.plugins.bandlimited import calibrate_scene
+    sampled = {"default": {"rule": "gaussian", "rho": "sampled", "samples": 8}, "nodes": {}}
+    first = small(sampled)["rho_values"]
+    assert first and len(st.hits) == 1
+    cached = next(iter(st.hits.values()))
+    mixed = {"default": {"rule": "box", "rho": "sampled", "samples": 8}, "nodes": {}}
+    small(mixed)
+    assert len(st.hits) == 1 and next(iter(st.hits.values())) is cached
+    from mi_bandlimit.tuning.fitness import SCENES
+    scene = mi.load_file(str(SCENES / "plane.xml"), shader="checker", rule=str(small.choice_file(sampled)),
+                         width="96", height="64")
+    fresh = calibrate_scene(scene)                          # traced again
+    assert {k: v for r in fresh.values() for k, v in r.items()} == pytest.approx(first, abs=1e-6)
