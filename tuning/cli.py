@@ -17,7 +17,7 @@ The experiments (:mod:`mi_bandlimit.tuning.experiments`), each with its own ``--
     python -m mi_bandlimit.tuning report               # docs/RESULTS.md from results/
     python -m mi_bandlimit.tuning stability            # where each rule breaks
     python -m mi_bandlimit.tuning flicker              # temporal flicker of animated shaders
-    python -m mi_bandlimit.tuning bench                # wall time of a short and a full tuning
+    python -m mi_bandlimit.tuning bench                # wall time, evaluations, compile time of tunings
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ def parser() -> argparse.ArgumentParser:
 OWN_OPTIONS = {"experiments": (".experiments.grid", "the experiment grid"),
                "stability": (".experiments.stability", "where each smoothing rule breaks"),
                "flicker": (".experiments.flicker", "temporal flicker of animated shaders"),
-               "bench": (".bench", "wall time of a short and a full tuning")}
+               "bench": (".bench", "wall time, evaluations and compile time of short and full tunings")}
 
 
 @contextmanager
