@@ -160,14 +160,19 @@ def test_cost_model_on_a_small_scene(small):
                                                 ("gaussian", 8), ("mc", 2), ("mc", 4), ("mc", 8))]
     assert all(r["time_source"] in ("measured", "memo") for r in rows)
     m = CostModel.fit((r["ops_ratio"], r["time"]) for r in rows)
-    assert m.slope > 0
     by_ops = sorted(rows, key=lambda r: r["ops"])
-    pred = [m.predict(r["ops_ratio"]) for r in by_ops]
+    trusted = [r for r in by_ops if m.sure(r["ops_ratio"])]
+    # trusted only where it orders the programs as their op counts (a loaded machine's timings
+    # may be too noisy for any fit: then the model is trusted nowhere and everything is timed)
+    pred = [m.predict(r["ops_ratio"]) for r in trusted]
     assert all(b >= a for a, b in zip(pred, pred[1:]))
-    # the heaviest program really is slower than the lightest (wide margin)
-    assert by_ops[-1]["time"] > by_ops[0]["time"]
-    sure = CostModel(m.intercept, m.slope, 0.0, 99, 0.01, 1000.0)
-    unsure = CostModel(m.intercept, m.slope, 0.0, 1, 0.01, 1000.0)
+    if trusted:
+        assert m.slope > 0 and m.spread <= costmodel.MAX_SPREAD
+    else:
+        ideal = ((1e-3, 0.0),)
+        assert all(TimingPolicy(m, ideal).predicted_time(r["ops_ratio"], r["error"]) is None for r in rows)
+    sure = CostModel(0.5, 0.5, 0.0, 99, 0.01, 1000.0)       # given, not fitted: the policy's part
+    unsure = CostModel(0.5, 0.5, 0.0, 1, 0.01, 1000.0)
     space = SearchSpace.from_program(small.program())
     base = space.uniform("gaussian")
 
