@@ -11,7 +11,7 @@ import pytest
 
 from mi_bandlimit.tuning import costmodel
 from mi_bandlimit.tuning.costmodel import CostModel, TimingPolicy
-from mi_bandlimit.tuning.search import GeneticSearch, SearchConfig, SearchSpace
+from mi_bandlimit.tuning.search import GeneticSearch, SearchConfig, SearchSpace, distinct
 from test_tuning_search import Synthetic, fake_program
 
 
@@ -220,3 +220,23 @@ def test_calibration_rays_are_traced_once_per_problem(small):
                          width="96", height="64")
     fresh = calibrate_scene(scene)                          # traced again
     assert {k: v for r in fresh.values() for k, v in r.items()} == pytest.approx(first, abs=1e-6)
+
+
+def test_equal_programs_are_one_frontier_point():
+    """Genomes that compile to one program get one time (memo): frontier.json lists it once."""
+    space = SearchSpace.from_program(fake_program())
+
+    def same_for_first_gene(choices):          # the first gene changes nothing
+        first = space.genes[0].id
+        nodes = {k: v for k, v in choices["nodes"].items() if k != first}
+        return Synthetic(space)({"default": choices["default"], "nodes": nodes})
+
+    s = GeneticSearch(space, same_for_first_gene, SearchConfig(population=10, generations=4, seed=2)).run()
+    listed = distinct(s.frontier())
+    keys = [(r.time, r.error, r.info.get("ops")) for r in listed]
+    assert listed and len(keys) == len(set(keys)) and set(keys) == {(r.time, r.error, r.info.get("ops"))
+                                                                    for r in s.frontier()}
+    groups = {}
+    for r in s.records:
+        groups.setdefault((r.time, r.error), []).append(r)
+    assert any(len(g) > 1 for g in groups.values())      # equal programs were evaluated

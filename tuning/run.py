@@ -38,7 +38,7 @@ from mi_bandlimit import figures
 
 from . import checkpoint
 from .paths import COMMAND
-from .search import GeneticSearch, InlineExecutor, Record, SearchConfig, SearchSpace, is_dominated
+from .search import GeneticSearch, InlineExecutor, Record, SearchConfig, SearchSpace, distinct, is_dominated
 
 log = logging.getLogger("tuning")
 
@@ -94,7 +94,7 @@ def retime_frontier(fitness: Fitness, search: GeneticSearch, executor: Executor)
     retime = getattr(fitness, "retime", None)
     if retime is None:
         return 0
-    todo = [r for r in search.frontier() if "retimed" not in r.info]
+    todo = [r for r in distinct(search.frontier()) if "retimed" not in r.info]
     futures = [executor.submit(retime, search.space.to_choices(r.genome)) for r in todo]
     for r, f in zip(todo, futures):
         res = _result(f, "re-timing of a frontier program")
@@ -146,7 +146,7 @@ def write_outputs(out: Path, search: GeneticSearch, baselines: dict, config: dic
     """frontier.json, choices/*.json, failures.log (and chart*.png); returns the frontier."""
     out = Path(out)
     space = search.space
-    front = search.frontier()
+    front = distinct(search.frontier())
     cdir = out / "choices"
     cdir.mkdir(parents=True, exist_ok=True)
     for old in cdir.glob("*.json"):

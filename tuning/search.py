@@ -431,6 +431,18 @@ class GeneticSearch:
         return self
 
 
+def distinct(records: Iterable[Record]) -> list[Record]:
+    """The records less those with the time, error and op count of an earlier one (genomes that
+    compile to one program, timed once): what a frontier lists."""
+    seen, out = set(), []
+    for r in records:
+        key = (r.time, r.error, r.info.get("ops"))
+        if key not in seen:
+            seen.add(key)
+            out.append(r)
+    return out
+
+
 def _score(genome: Genome, generation: int, future: Future) -> Record:
     """A finished future -> Record; exceptions and non-finite objectives are 'failed'."""
     try:
