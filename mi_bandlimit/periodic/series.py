@@ -1,0 +1,310 @@
+"""Smoothed moments of a periodic function h (period 1) of X = mu + sigma W, W a unit kernel.
+
+E[h(X)] and E[h(X)^2] (var = E[h^2] - E[h]^2, clamped at 0), exact up to float32 rounding for
+every sigma >= 0, from the host-side fit of :mod:`.fit`. The maths is chosen by the kernel's
+``exact_form`` (never its name), so a kernel added with ``register_kernel`` gets it too:
+
+* Above a switch sigma, every kernel's own ``expect_periodic`` on the fitted h as a
+  :class:`~mi_bandlimit.kernels.Periodic`:
+
+  - exact form ``gaussian`` (switch :data:`S0_GAUSS`): the Fourier series
+    E h(X) = sum_k c_k exp(2 pi i k mu) exp(-2 pi^2 k^2 sigma^2), truncated where the tail is
+    below 1e-7 (at most about 12 terms at the switch); the same from h^2's coefficients.
+  - exact form ``antiderivative`` (box splines of order n <= 2: box, tent, trapezoid, ...;
+    switch: half-width of the support = :data:`HALF_WIDTH_MAX`): Heckbert's repeated
+    integration at the kernel's knots, E h = (-1)^n sigma^-n sum_i c_i F_n(mu + sigma t_i)
+    (supplement eqs. 17-21), with the periodic antiderivatives F_1(n + y) = n C0 + Q(y),
+    F_2(n + y) = C0 (n x - n(n-1)/2) - n C1 + Q2(y).
+
+* Below the switch, local moments in the frame r = mu - round(mu), over the fit pieces and
+  the wraps k = -1, 0:
+
+  - ``gaussian``: int poly(x - k) N(x; r, sigma^2) dx, each an exact truncated-Gaussian moment
+    sum (I_n = m I_{n-1} + (n-1) s^2 I_{n-2} - s [t^{n-1} phi]); not the composed per-op
+    rules. Where that recursion loses float32 accuracy (narrow pieces of high degree; checked
+    when the fit is built), Gauss-Legendre on the piece within r +- 6.5 sigma, split at r.
+  - ``antiderivative``: Gauss-Legendre on each fit piece clipped to each polynomial piece of
+    the kernel's density, exact for the piecewise polynomial (and its square).
+
+The Fourier route is used for the Gaussian only: the box splines' characteristic functions
+decay as 1/(k sigma)^n, so a jump's series would need thousands of terms for 1e-4.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+
+from ..ir import Program
+from ..kernels import INV_SQRT2PI, Kernel, Periodic, normal_pdf_cdf
+from . import fit
+from .regions import Region
+
+S0_GAUSS = 0.08            # Gaussian: local moments below, Fourier series above
+WINDOW = 6.5               # Gaussian local quadrature: the window r +- 6.5 sigma
+GL_BASE = 10               # ... with 10 + degree Gauss-Legendre nodes per piece and half window
+RECURSION_TOL = 2e-6       # moment recursion kept where float32 stays this close (x max h^2)
+HALF_WIDTH_MAX = 0.5       # box splines: local quadrature while the window is within two wraps
+
+
+@dataclass
+class PeriodicFit:
+    """Everything the smoothed region needs, computed once on the host."""
+
+    pieces: list
+    pieces_sq: list
+    coef: np.ndarray          # Fourier c_k of h, truncated
+    coef_sq: np.ndarray       # of h^2
+    Q: tuple                  # (pieces of Q, pieces of Q2, C0, C1) for h
+    Q_sq: tuple               # the same for h^2
+    quadrature: frozenset = frozenset()   # pieces whose Gaussian moments use quadrature
+    h: Periodic | None = None             # h and h^2 for the kernels' expect_periodic
+    h_sq: Periodic | None = None
+
+
+def build(program: Program, region: Region) -> PeriodicFit:
+    """Fit region ``region`` of ``program`` (raises fit.FitError if it has too many pieces)."""
+    h, _ = fit.evaluator(program, region)
+    edges = [0.0, *fit.breakpoints(program, region), 1.0]
+    ps = fit.pieces(h, edges, lambda a, b: fit.breakpoints(program, region, a, b))
+    sq = fit.square(ps)
+    gauss = lambda t: np.exp(-0.5 * t * t)         # noqa: E731
+    c = fit.fourier(h, edges, 40)
+    c2 = fit.fourier(lambda x: h(x) ** 2, edges, 40)
+    c = c[:fit.truncation(c, S0_GAUSS, gauss) + 1]
+    c2 = c2[:fit.truncation(c2, S0_GAUSS, gauss) + 1]
+    pf = PeriodicFit(ps, sq, c, c2, fit.antiderivatives(ps), fit.antiderivatives(sq))
+    pf.h, pf.h_sq = _periodic(pf.coef, pf.Q), _periodic(pf.coef_sq, pf.Q_sq)
+    size = max(1.0, max(float(np.max(np.abs(p.cheb))) * len(p.cheb) for p in ps)) ** 2
+    pf.quadrature = frozenset(j for j in range(len(ps))
+                              if _recursion_error(pf, j) > RECURSION_TOL * size)
+    return pf
+
+
+# ---- Gaussian ---------------------------------------------------------------------------------
+def _piece_moments(p, q, m, s, ends):
+    """(int p(t) N(t; m, s^2), int q(t) N) over the piece's t-range [lo, hi] (t = x - centre).
+
+    ``ends`` = (phi, Phi) at both ends in standard units. Truncated-Gaussian moments by the
+    recursion I_n = m I_{n-1} + (n-1) s^2 I_{n-2} - s (hi^{n-1} phi(b) - lo^{n-1} phi(a));
+    plain arithmetic only (runs on Dr.Jit arrays and on numpy arrays for the build-time check).
+    """
+    (pa, Pa), (pb, Pb) = ends
+    lo, hi = p.a - p.centre, p.b - p.centre
+    I_prev, I = 0.0, Pb - Pa
+    acc1, acc2 = p.coef[0] * I, q.coef[0] * I
+    for n in range(1, len(q.coef)):
+        I_next = m * I - s * (hi ** (n - 1) * pb - lo ** (n - 1) * pa)
+        if n >= 2:
+            I_next = I_next + (n - 1) * s * s * I_prev
+        I_prev, I = I, I_next
+        if n < len(p.coef) and p.coef[n] != 0.0:
+            acc1 = acc1 + p.coef[n] * I
+        if q.coef[n] != 0.0:
+            acc2 = acc2 + q.coef[n] * I
+    return acc1, acc2
+
+
+def _recursion_error(pf: PeriodicFit, j: int) -> float:
+    """Largest float32 error of piece j's moment recursion over r in [-1/2, 1/2], sigma < S0."""
+    erf = np.vectorize(math.erf)
+    p, q = pf.pieces[j], pf.pieces_sq[j]
+    r = np.linspace(-0.5, 0.5, 41)[:, None]
+    s = np.geomspace(1e-4, S0_GAUSS, 14)[None, :]
+    err = 0.0
+    for k in (-1.0, 0.0):
+        out = []
+        with np.errstate(all="ignore"):       # float32 overflow: that piece takes quadrature
+            for dtype in (np.float32, np.float64):
+                rr, ss = r.astype(dtype), s.astype(dtype)
+                ends = []
+                for x in (k + p.a, k + p.b):
+                    z = ((x - r) / s)
+                    ends.append(((np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)).astype(dtype),
+                                 (0.5 + 0.5 * erf(z / math.sqrt(2.0))).astype(dtype)))
+                out.append(_piece_moments(p, q, (rr - dtype(k + p.centre)).astype(dtype), ss, ends))
+        for a, b in zip(*out):
+            d = np.abs(np.asarray(a, np.float64) - b)
+            err = max(err, float(np.max(d)) if np.all(np.isfinite(d)) else math.inf)
+    return err
+
+
+def _quadrature(p, m, lo_u, hi_u, windows, n_gl: int):
+    """(int h p, int h^2 p) over the piece within each window (wa, wb, density): offsets u from
+    the mean r, ``density(u)`` the kernel's density there; Gauss-Legendre with ``n_gl`` nodes.
+
+    ``lo_u``, ``hi_u``: the piece relative to r; ``m`` = r - (k + centre)."""
+    xi, wi = np.polynomial.legendre.leggauss(n_gl)
+    m1 = m2 = 0.0
+    for wa, wb, density in windows:
+        L = dr.maximum(lo_u, wa)
+        U = dr.minimum(hi_u, wb)
+        half_len = 0.5 * dr.maximum(U - L, 0.0)
+        mid = 0.5 * (L + U)
+        for x_i, w_i in zip(xi, wi):
+            u = mid + half_len * float(x_i)
+            wt = float(w_i) * half_len * density(u)
+            hv = _clenshaw(p.cheb, (u + m) * (1.0 / p.half))
+            m1, m2 = m1 + wt * hv, m2 + wt * hv * hv
+    return m1, m2
+
+
+def _piece_quadrature(p, m, s, lo_u, hi_u):
+    """Gaussian moments of one piece by quadrature within r +- WINDOW s, split at r."""
+    inv_s = 1.0 / s
+
+    def density(u):
+        z = u * inv_s
+        return inv_s * (INV_SQRT2PI * dr.exp(-0.5 * z * z))
+    return _quadrature(p, m, lo_u, hi_u, ((-WINDOW * s, 0.0, density), (0.0, WINDOW * s, density)),
+                       GL_BASE + len(p.coef) - 1)
+
+
+def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s):
+    """(E h, E h^2) over the pieces and the wraps k = -1, 0 (sigma < S0, r in [-1/2, 1/2])."""
+    inv = 1.0 / dr.maximum(s, 1e-30)
+    cache: dict = {}
+
+    def at(x: float):                       # (phi, Phi) at the boundary x, shared by two pieces
+        key = round(x, 12)
+        if key not in cache:
+            cache[key] = normal_pdf_cdf((x - r) * inv)
+        return cache[key]
+
+    m1 = m2 = 0.0
+    sq = dr.maximum(s, 1e-30)
+    for k in (-1.0, 0.0):
+        for j, (p, q) in enumerate(zip(pf.pieces, pf.pieces_sq)):
+            m = r - (k + p.centre)
+            if j in pf.quadrature:
+                a1, a2 = _piece_quadrature(p, m, sq, (k + p.a) - r, (k + p.b) - r)
+            else:
+                a1, a2 = _piece_moments(p, q, m, s, (at(k + p.a), at(k + p.b)))
+            m1, m2 = m1 + a1, m2 + a2
+    return m1, m2
+
+
+def _clenshaw(cheb, tau):
+    """sum_n cheb[n] T_n(tau) (Clenshaw's recurrence)."""
+    if len(cheb) == 1:
+        return float(cheb[0]) + 0.0 * tau
+    b1, b2 = 0.0, 0.0
+    two_tau = 2.0 * tau
+    for c in reversed(cheb[1:]):
+        b1, b2 = two_tau * b1 - b2 + float(c), b1
+    return tau * b1 - b2 + float(cheb[0])
+
+
+# ---- box splines (box, tent, ...) --------------------------------------------------------------
+def _compact_local(pf: PeriodicFit, kernel: Kernel, r, s):
+    """(E h, E h^2) for a box-spline window r + s [support] within [-1, 1): Gauss-Legendre on
+    every fit piece clipped to every density piece of the kernel, with d + ceil(n / 2) nodes for
+    a piece of degree d and a kernel of order n (exact for h^2 times the degree n - 1 density)."""
+    s = dr.maximum(s, 1e-15)
+    inv_s = 1.0 / s
+    windows = []
+    for left, right, poly in kernel.pieces:
+        # density of s W at offset u: sum_m poly[m] (u / s)^m / s
+        scaled, scale = [], inv_s
+        for c in poly:
+            scaled.append(float(c) * scale)
+            scale = scale * inv_s
+
+        def density(u, scaled=scaled):
+            out = scaled[-1]
+            for c in reversed(scaled[:-1]):
+                out = out * u + c
+            return out
+        windows.append((left * s, right * s, density))
+    extra = (kernel.order + 1) // 2
+    m1 = m2 = 0.0
+    for k in (-1.0, 0.0):
+        for p in pf.pieces:
+            a1, a2 = _quadrature(p, r - (k + p.centre), (k + p.a) - r, (k + p.b) - r, windows,
+                                 len(p.coef) - 1 + extra)
+            m1, m2 = m1 + a1, m2 + a2
+    return m1, m2
+
+
+def _piecewise(ps: list, y):
+    """A piecewise polynomial at y in [0, 1): per coefficient a select over the pieces."""
+    out = 0.0
+    for j, p in enumerate(ps):
+        inside = (y >= p.a) if j > 0 else True
+        if j < len(ps) - 1:
+            inside = (y < p.b) if j == 0 else inside & (y < p.b)
+        val = _clenshaw(p.cheb, (y - p.centre) * (1.0 / p.half))
+        out = dr.select(inside, val, out) if not isinstance(inside, bool) else val
+    return out
+
+
+def _periodic(coef: np.ndarray, Qs: tuple) -> Periodic:
+    """The fitted h (or h^2) as a :class:`Periodic`: its Fourier series and its antiderivatives
+    on the real line (supplement eqs. 18-19), with n = floor(x), y = x - n:
+    F_1(x) = n C0 + Q(y), F_2(x) = C0 (n x - n (n - 1) / 2) - n C1 + Q2(y)."""
+    Q, Q2, C0, C1 = Qs
+
+    def antiderivative(order: int, x):
+        n = dr.floor(x)
+        if order == 1:
+            return n * C0 + _piecewise(Q, x - n)
+        if order == 2:
+            return C0 * (n * x - 0.5 * n * (n - 1.0)) - n * C1 + _piecewise(Q2, x - n)
+        raise ValueError(f"periodic fit: antiderivatives of order 1 and 2 only, got {order}")
+    fourier = tuple((2.0 * float(c.real), -2.0 * float(c.imag)) for c in coef[1:])
+    return Periodic(float(coef[0].real), fourier, antiderivative)
+
+
+# ---- the rule ---------------------------------------------------------------------------------
+def _gauss_switch(kernel: Kernel) -> float:
+    return S0_GAUSS
+
+
+def _compact_switch(kernel: Kernel) -> float:
+    return HALF_WIDTH_MAX / kernel.half_width
+
+
+# exact form -> (local moments for sigma below the switch, the switch sigma); above the switch
+# every form takes its kernel's own expect_periodic (Fourier series / repeated antiderivatives)
+LOCAL = {"gaussian": (_gauss_local, _gauss_switch), "antiderivative": (_compact_local, _compact_switch)}
+MAX_ANTIDERIVATIVE_ORDER = 2      # the fit carries the antiderivatives Q and Q2 of h
+
+
+def supports(kernel: Kernel) -> bool:
+    """Whether periodic regions have exact maths for ``kernel`` (by its exact form: Gaussian, or
+    a box spline of order <= 2, whose repeated-integration formula needs F_1 or F_2 only)."""
+    form = getattr(kernel, "exact_form", None)
+    if form == "antiderivative":
+        return getattr(kernel, "order", math.inf) <= MAX_ANTIDERIVATIVE_ORDER
+    return form in LOCAL
+
+
+def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None):
+    """(E h(X), Var h(X)) for X = mean + sqrt(var) W, W ~ ``kernel``.
+
+    ``plain``: h(mean), returned where var == 0 (without it, a jump at the mean gives the
+    average of its two sides there)."""
+    if not supports(kernel):
+        raise ValueError(
+            f"periodic regions need a kernel of exact form 'gaussian' or a box spline of order "
+            f"<= {MAX_ANTIDERIVATIVE_ORDER} (exact form 'antiderivative'); got "
+            f"{getattr(kernel, 'name', kernel)!r} (exact form "
+            f"{getattr(kernel, 'exact_form', None)!r}, order {getattr(kernel, 'order', None)!r})")
+    local, switch = LOCAL[kernel.exact_form]
+    s_switch = switch(kernel)
+    s = dr.sqrt(dr.maximum(var, 0.0))
+    r = mean - dr.round(mean)
+    l1, l2 = local(pf, kernel, r, dr.minimum(s, s_switch))
+    s_wide = dr.maximum(s, s_switch)
+    g1, g2 = kernel.expect_periodic(r, s_wide, pf.h), kernel.expect_periodic(r, s_wide, pf.h_sq)
+    small = s < s_switch
+    m1 = dr.select(small, l1, g1)
+    m2 = dr.select(small, l2, g2)
+    v = dr.maximum(m2 - m1 * m1, 0.0)
+    if plain is None:
+        return m1, v
+    exact = var <= 0.0
+    return dr.select(exact, plain, m1), dr.select(exact, 0.0, v)
