@@ -67,12 +67,19 @@ def _sqrt(x):
     return _in_domain(x > 0, dr.sqrt, x, 1.0, 0.0)
 
 
+def _unit_sign(x):
+    """+-1 with the sign of x, of x's type and without its gradient."""
+    one = dr.detach(x) * 0.0 + 1.0
+    return dr.select(x > 0, one, -one)
+
+
 def _asin(x):
-    return _in_domain(dr.abs(x) < 1.0, dr.asin, x, 0.0, dr.select(x > 0, PI / 2, -PI / 2))
+    # outside: asin(+-1) in x's precision (float32 pi/2 rounds above the float64 one)
+    return _in_domain(dr.abs(x) < 1.0, dr.asin, x, 0.0, dr.asin(_unit_sign(x)))
 
 
 def _acos(x):
-    return _in_domain(dr.abs(x) < 1.0, dr.acos, x, 0.0, dr.select(x > 0, 0.0, PI))
+    return _in_domain(dr.abs(x) < 1.0, dr.acos, x, 0.0, dr.acos(_unit_sign(x)))
 
 
 def _pow_deriv(x, p: float):
