@@ -37,8 +37,10 @@ for _f in (NoneFamily(), DornFamily(), Dorn2015Family(), MonteCarloFamily()):
     register_family(_f)
 
 from ..periodic.family import PeriodicFamily  # noqa: E402  (its regions are part of the kernel rules)
+from ..periodic.two_phase import TwoPhaseFamily  # noqa: E402  (the Gaussian rule's, of two phases)
 
 register_family(PeriodicFamily())
+register_family(TwoPhaseFamily())
 
 
 def has_rule(op: str, rule: str) -> bool:

@@ -80,9 +80,12 @@ def _fit(program: Program, r):
 def node_rules_only() -> Iterator[None]:
     """Within the block, programs smoothed anew use the per-node rules everywhere (no periodic
     regions): for comparisons with the node-by-node smoothing."""
-    fam = family(PeriodicFamily.name)
-    unregister_family(fam.name)
+    from .two_phase import TwoPhaseFamily
+    fams = [family(PeriodicFamily.name), family(TwoPhaseFamily.name)]
+    for fam in fams:
+        unregister_family(fam.name)
     try:
         yield
     finally:
-        register_family(fam)
+        for fam in fams:
+            register_family(fam)
