@@ -351,6 +351,27 @@ def _fourier_cov(corr: list, mx, my, vx, vy, cxy):
     return out
 
 
+_BUILDS: dict = {}
+
+
+def _cached_build(program: Program, regions: dict, terms: dict, members: list):
+    """:func:`build` once per distinct sub-DAG (plans made later, e.g. inside a recorded
+    Mitsuba call, must not run the host fit again)."""
+    nodes = sorted(set(members).union(*(r.members for r in regions.values())))
+    local = {m: j for j, m in enumerate(nodes)}
+    rows = []
+    for m in nodes:
+        n = program.nodes[m]
+        args = tuple(("m", local[a]) if a in local else ("n", a, program.nodes[a].value)
+                     for a in n.args)
+        rows.append((n.op, n.params, args))
+    # absolute indices too: the fit names the factor and phase nodes by index
+    key = (tuple(nodes), tuple(rows), tuple(sorted(terms.items(), key=repr)))
+    if key not in _BUILDS:
+        _BUILDS[key] = build(program, regions, terms)
+    return _BUILDS[key]
+
+
 class TwoPhaseFamily(Family):
     """Region-only family for the Gaussian rule: sums of products of two phases' functions."""
 
@@ -367,7 +388,7 @@ class TwoPhaseFamily(Family):
         for root, regions, terms, members in find_products(program):
             if any(getattr(choices.get(m), "rule", None) != "gaussian" for m in members):
                 continue
-            pf = build(program, regions, terms)
+            pf = _cached_build(program, regions, terms, members)
             if pf is None:
                 continue
             factors = tuple(sorted(regions))
