@@ -287,7 +287,7 @@ def _local_cov(jumps: list, mx, my, sx, sy, rho):
             if key not in std:
                 d = key[1] - m
                 std[key] = dr.clip((d - dr.round(d)) / s, -40.0, 40.0)
-    nodes = [(0.5 * (t + 1.0), 0.5 * w) for t, w in zip(*GL_RHO)]
+    nodes = [(0.5 * (float(t) + 1.0), 0.5 * float(w)) for t, w in zip(*GL_RHO)]   # no numpy scalars
     rs = [(rho * t, w) for t, w in nodes]
     facs = [(r, 0.5 / (1.0 - r * r), w * dr.rsqrt(1.0 - r * r)) for r, w in rs]
     out = 0.0
