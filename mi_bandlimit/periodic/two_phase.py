@@ -409,9 +409,12 @@ class TwoPhaseFamily(Family):
         gx, gy = ctx.grad(px.arg), ctx.grad(py.arg)
         cxy = 0.0
         if gx is not None and gy is not None:
+            # the correlation from the gradients, scaled to the operands' own variances
+            dot, nx, ny = 0.0, 0.0, 0.0
             for a, b in zip(gx, gy):
-                cxy = cxy + a * b
-            cxy = cxy * (px.scale * py.scale)
+                dot, nx, ny = dot + a * b, nx + a * a, ny + b * b
+            rho = dr.clip(dot * dr.rsqrt(dr.maximum(nx * ny, 1e-30)), -1.0, 1.0)
+            cxy = rho * dr.sqrt(dr.maximum(vx * vy, 0.0))
         m1 = _expect(pf.terms, pf.corr, pf.jumps, means, mx, my, vx, vy, cxy)
         m2 = _expect(pf.terms_sq, pf.corr_sq, pf.jumps_sq, means, mx, my, vx, vy, cxy)
         return m1, dr.maximum(m2 - m1 * m1, 0.0)
