@@ -59,7 +59,10 @@ def test_reference_is_the_closed_form_convolution_with_full_covariance():
 
 
 def test_inexact_rule_differs_from_the_reference():
-    smoothed = render(plane_scene(S.checker, rule="gaussian"))
+    # the per-node rules (the checker's two-phase region smooths it exactly for the Gaussian)
+    from mi_bandlimit.periodic.family import node_rules_only
+    with node_rules_only():
+        smoothed = render(plane_scene(S.checker, rule="gaussian"))
     ref = _ref(S.checker)
     assert np.sqrt(np.mean((smoothed - ref) ** 2)) > 0.01
 
