@@ -133,8 +133,10 @@ def test_plain_ops_match_numpy(name, fn, ref):
     got = np.array(fn(Float(x)), dtype=np.float64)
     want = ref(x.astype(np.float64))
     assert np.all(np.abs(got - want) <= 2e-6 * (1 + np.abs(want))), np.max(np.abs(got - want))
-    # the same op traced and run through the smoothing engine at sigma 0 is the same function
-    m, v = stats(fn, "gaussian", [x.astype(np.float64)], [0.0])
+    # the same op traced and run through the smoothing engine with a sigma ARRAY of zeros (the
+    # rules and their sigma-0 guards run; a Python 0.0 would make the input exact and skip them)
+    # is the same function
+    m, v = stats(fn, "gaussian", [x.astype(np.float64)], [np.zeros_like(x, dtype=np.float64)])
     np.testing.assert_array_equal(m, got)
     assert np.all(v == 0)
 
