@@ -157,6 +157,17 @@ class Family:
         return f"<rule family {self.name}>"
 
 
+class RegionFamily(Family):
+    """A family that acts only through its regions: no node rule, never chosen by name and not
+    a gene of the tuner (a region applies where its members chose the rule it serves)."""
+
+    tunable = False
+    selectable = False
+
+    def has_rule(self, op: str) -> bool:
+        return False
+
+
 _FAMILIES: dict[str, Family] = {}
 
 

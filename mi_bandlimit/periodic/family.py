@@ -13,23 +13,18 @@ from __future__ import annotations
 from contextlib import contextmanager
 from typing import Iterator
 
-from ..families.base import Family, Region, family, register_family, unregister_family
+from ..families.base import Region, RegionFamily, family, register_family, unregister_family
 from ..ir import Program
 from ..kernels import KERNELS
 from . import fit, series
 from .regions import find_regions
 
 
-class PeriodicFamily(Family):
+class PeriodicFamily(RegionFamily):
     """Region-only family: not selectable; a region's kernel is its root's chosen rule."""
 
     name = "periodic"
     order = 200.0           # after any family registered explicitly (those take precedence)
-    tunable = False
-    selectable = False
-
-    def has_rule(self, op: str) -> bool:
-        return False
 
     def regions(self, program: Program, choices: dict) -> list[Region]:
         out = []

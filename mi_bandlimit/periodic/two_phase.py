@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import drjit as dr
 import numpy as np
 
-from ..families.base import Family, Region as FamilyRegion
+from ..families.base import Region as FamilyRegion, RegionFamily
 from ..ir import Program
 from . import fit
 from .regions import Region, _labels, _members
@@ -372,16 +372,11 @@ def _cached_build(program: Program, regions: dict, terms: dict, members: list):
     return _BUILDS[key]
 
 
-class TwoPhaseFamily(Family):
+class TwoPhaseFamily(RegionFamily):
     """Region-only family for the Gaussian rule: sums of products of two phases' functions."""
 
     name = "two_phase"
     order = 201.0
-    tunable = False
-    selectable = False
-
-    def has_rule(self, op: str) -> bool:
-        return False
 
     def regions(self, program: Program, choices: dict) -> list[FamilyRegion]:
         out = []
