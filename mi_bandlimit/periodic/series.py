@@ -41,6 +41,7 @@ import numpy as np
 from ..ir import Program
 from ..kernels import INV_SQRT2PI, Kernel, Periodic, normal_pdf_cdf
 from . import fit
+from .branch import choose
 from .regions import Region
 
 S0_GAUSS = 0.08            # Gaussian: local moments below, Fourier series above
@@ -297,12 +298,9 @@ def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None):
     s_switch = switch(kernel)
     s = dr.sqrt(dr.maximum(var, 0.0))
     r = mean - dr.round(mean)
-    l1, l2 = local(pf, kernel, r, dr.minimum(s, s_switch))
     s_wide = dr.maximum(s, s_switch)
-    g1, g2 = kernel.expect_periodic(r, s_wide, pf.h), kernel.expect_periodic(r, s_wide, pf.h_sq)
-    small = s < s_switch
-    m1 = dr.select(small, l1, g1)
-    m2 = dr.select(small, l2, g2)
+    m1, m2 = choose(s < s_switch, lambda: tuple(local(pf, kernel, r, dr.minimum(s, s_switch))),
+                    lambda: (kernel.expect_periodic(r, s_wide, pf.h), kernel.expect_periodic(r, s_wide, pf.h_sq)))
     v = dr.maximum(m2 - m1 * m1, 0.0)
     if plain is None:
         return m1, v

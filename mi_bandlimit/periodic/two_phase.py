@@ -35,6 +35,7 @@ import numpy as np
 from ..families.base import Region as FamilyRegion, RegionFamily
 from ..ir import Program
 from . import fit
+from .branch import choose
 from .regions import Region, _labels, _members
 
 KMAX = 8                   # correlation terms |k|, |l| <= KMAX
@@ -311,14 +312,13 @@ def _expect(terms: dict, corr: list, jumps, means: dict, mx, my, vx, vy, cxy):
         if g is not None:
             t = t * means[g]
         out = out + t
-    four = _fourier_cov(corr, mx, my, vx, vy, cxy)
     if jumps is None:
-        return out + four
+        return out + _fourier_cov(corr, mx, my, vx, vy, cxy)
     sx, sy = dr.sqrt(dr.maximum(vx, 0.0)), dr.sqrt(dr.maximum(vy, 0.0))
-    small = dr.maximum(sx, sy) < S_LOCAL
     rho = dr.clip(cxy / dr.maximum(sx * sy, 1e-30), -RHO_MAX, RHO_MAX)
-    local = _local_cov(jumps, mx, my, dr.maximum(sx, 1e-20), dr.maximum(sy, 1e-20), rho)
-    return out + dr.select(small, local, four)
+    return out + choose(dr.maximum(sx, sy) < S_LOCAL,
+                        lambda: _local_cov(jumps, mx, my, dr.maximum(sx, 1e-20), dr.maximum(sy, 1e-20), rho),
+                        lambda: _fourier_cov(corr, mx, my, vx, vy, cxy))
 
 
 def _fourier_cov(corr: list, mx, my, vx, vy, cxy):
