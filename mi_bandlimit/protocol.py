@@ -1,9 +1,13 @@
 """The paper's protocol benchmark: every method on the seven paper shaders, one table.
 
-    python -m mi_bandlimit.protocol [--shaders a,b] [--scene plane] [--width 480 --height 320]
-        [--gt-spp 1024] [--reference-samples 1024] [--tuned DIR] [--write BENCHMARKS.md]
+    python -m mi_bandlimit.protocol [--shaders a,b] [--scene plane] [--parallax none]
+        [--width 480 --height 320] [--gt-spp 1024] [--reference-samples 1024] [--tuned DIR]
+        [--write BENCHMARKS.md]
 
 Protocol (Yang & Barnes 2018, sec. 7; docs/protocol.md): plane.xml, parallax none, 480x320;
+``--parallax ripples|spheres`` renders each shader through that parallax mapping
+(:func:`mi_bandlimit.shaders.parallax.compose`, the composition the tuner's
+``Problem(parallax=...)`` renders: the ``bandlimited`` texture's ``parallax`` parameter);
 ground truth the plain shader at 1024 jittered samples per pixel with the gaussian film
 filter (cached, :func:`mi_bandlimit.measure.ground_truth`); no AA = 1 spp at the pixel
 centre, box filter; smoothed = the same film set-up with a rule; supersampling = jittered
@@ -116,9 +120,9 @@ def _all_none_file(folder: str) -> str:
     return path
 
 
-def tuned_choice(folder: str, shader: str) -> dict | None:
-    """The best program at <= 2x time of a tuning run for ``shader`` under ``folder``:
-    ``folder/frontier.json`` if it was tuned for ``shader``, else
+def tuned_choice(folder: str, shader: str, parallax: str = "none") -> dict | None:
+    """The best program at <= 2x time of a tuning run for ``shader`` (through parallax mapping
+    ``parallax``) under ``folder``: ``folder/frontier.json`` if it was tuned for ``shader``, else
     ``folder/<shader>*/frontier.json``. Returns ``{"path", "time", "error"}`` or None."""
     from mi_bandlimit.tuning.run import pick_at
 
@@ -132,7 +136,7 @@ def tuned_choice(folder: str, shader: str) -> dict | None:
         with open(path) as f:
             data = json.load(f)
         cfg = data.get("config", {})
-        if cfg.get("shader") != shader or cfg.get("parallax", "none") != "none":
+        if cfg.get("shader") != shader or cfg.get("parallax", "none") != parallax:
             continue
         p = pick_at(data.get("frontier", []), TUNED_MAX_TIME)
         if p is not None and p.get("time", math.inf) <= TUNED_MAX_TIME:
@@ -162,7 +166,7 @@ def measure_shader(scene_path: str, shader: str, base: dict, args, none_file: st
                               cache_dir=False if args.no_cache else args.cache)
     _tick(bar, f"{shader}: ground truth")
     timer = timing.InterleavedTimer(measure.load_scene(scene_path, {**params, **measure.NO_AA, "spp": "1"}))
-    tuned = tuned_choice(args.tuned, shader) if args.tuned else None
+    tuned = tuned_choice(args.tuned, shader, params.get("parallax", "none")) if args.tuned else None
     rows = []
     for label, extra in method_rows(shader, none_file, tuned and tuned["path"]):
         scene = measure.load_scene(scene_path, {**params, **extra, "spp": "1"})
@@ -204,7 +208,7 @@ def measure_shader(scene_path: str, shader: str, base: dict, args, none_file: st
         _tick(bar, f"{shader}: footprint-exact reference")
     for r in rows:
         r.pop("image")
-    return {"shader": shader, "rows": rows, "ss": ss, "split": split,
+    return {"shader": shader, "parallax": params.get("parallax", "none"), "rows": rows, "ss": ss, "split": split,
             "tuned": tuned and {k: tuned[k] for k in ("path", "time", "error")}}
 
 
@@ -238,7 +242,8 @@ def _speedup_text(r: dict) -> str:
 
 def shader_table(res: dict) -> list[str]:
     """Markdown lines of one shader: the methods, the supersampling curve, the error split."""
-    lines = [f"**{res['shader']}**", "",
+    mapping = res.get("parallax", "none")
+    lines = [f"**{res['shader']}**" + ("" if mapping == "none" else f" (parallax {mapping})"), "",
              "| method | RMS error | error / no AA | time / no AA | kernel ops | equal-error speed-up |",
              "|---|---|---|---|---|---|"]
     for r in res["rows"]:
@@ -337,13 +342,15 @@ def _spp_list(text: str) -> list[int]:
 
 
 def parser() -> argparse.ArgumentParser:
-    from .shaders import PAPER_NAMES
+    from .shaders import PAPER_NAMES, PARALLAX
 
     ap = argparse.ArgumentParser(prog="python -m mi_bandlimit.protocol", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--shaders", default=",".join(PAPER_NAMES),
                     help="comma-separated shaders (default: the paper's seven)")
     ap.add_argument("--scene", default="plane", help="a bundled scene name or a scene file (plane)")
+    ap.add_argument("--parallax", default="none", choices=PARALLAX,
+                    help="parallax mapping each shader is seen through (none)")
     ap.add_argument("--width", type=int, default=480)
     ap.add_argument("--height", type=int, default=320)
     ap.add_argument("--gt-spp", type=int, default=1024, help="ground-truth samples per pixel (1024)")
@@ -404,7 +411,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .timing import _mi
 
     _mi()
-    base = {"parallax": "none", "width": str(args.width), "height": str(args.height)}
+    base = {"parallax": args.parallax, "width": str(args.width), "height": str(args.height)}
     per_shader = 1 + 1 + len(RULE_METHODS) + bool(args.tuned) + len(args.ss) + bool(args.reference_samples)
     from tqdm import tqdm
 
@@ -418,7 +425,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(text)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"argv": argv, "results": results}, f, indent=1)
+            json.dump({"argv": argv, "parallax": args.parallax, "results": results}, f, indent=1)
     if args.write:
         record(args.write, text, args, argv)
         print(f"recorded in {args.write}")
@@ -435,13 +442,14 @@ def record(path: str, text: str, args, argv: list[str]) -> None:
 
     now = _dt.datetime.now(_dt.timezone.utc)
     head = (f"Measured {now:%Y-%m-%d %H:%M} UTC on {machine()}; {os.path.basename(args.scene)}, parallax "
-            f"none, {args.width}x{args.height}; ground truth {args.gt_spp} jittered spp, gaussian filter; "
+            f"{getattr(args, 'parallax', 'none')}, {args.width}x{args.height}; ground truth {args.gt_spp} jittered spp, gaussian filter; "
             f"frozen warm renders, median of {args.repeats} interleaved (no AA, method) pairs; "
             "supersampling: the faster of one N-spp render and N 1-spp renders; equal-error speed-up: "
             "log-log interpolation of the supersampling curve, '>=' a lower bound (better than its "
             "largest count), '<=' an upper bound (worse than its smallest).\n"
             f"Command: `python -m mi_bandlimit.protocol {' '.join(argv)}`\n\n")
-    write(path, f"Protocol benchmark {now:%Y-%m-%d %H:%M} ({args.width}x{args.height})", head + text)
+    mapping = "" if getattr(args, "parallax", "none") == "none" else f", parallax {args.parallax}"
+    write(path, f"Protocol benchmark {now:%Y-%m-%d %H:%M} ({args.width}x{args.height}{mapping})", head + text)
 
 
 __all__ = ["equal_error_time", "equal_error_speedup", "error_split", "footprint_reference",

@@ -1,0 +1,249 @@
+"""Perturbed-normal regions: the sub-programs of a parallax (bump) mapping, by quadrature.
+
+A parallax mapping (mi_bandlimit.shaders.parallax; Welsh 2004) perturbs the normal with the
+partials of a height field that is periodic in one or two phases: the ripples'
+h = sin(theta) / 3, theta = 3 |(u, v)| - 15 t, or the bumps' h = sqrt(max(1 - fu^2 - fv^2,
+1e-5)), fu = 2 fract(u / 2) - 1. The lighting of the perturbed normal (max(L.n', 0), the
+pow-50 highlight) is a non-smooth function of those phases; composed node by node after the
+phase, the Gaussian model of every intermediate breaks (Yang & Barnes 2018, supplement,
+periodic functions), at small sigma as much as at large.
+
+Detection (:func:`find_perturbed`): a *phase leaf* is ``sin(z)``, ``cos(z)`` (period 2 pi) or
+``fract(z)`` (period 1) of a *smooth* varying node z (one with no rough op, :data:`ROUGH_OPS`,
+among its ancestors). A *member* is a varying node that reads a phase leaf or a member, and
+otherwise only smooth nodes (the *slow* operands: the view direction, the tangent frame,
+u / r), constants and uniforms; a node that reads a slow operand and feeds a periodic op
+outside the leaves (the shifted coordinates u' = u + h V.T, which the texture reads) is not
+a member. A region's root is a member read outside the members; its members are the root's
+member ancestors, of one or two phases. Only regions connected to the tangent frame (a member
+reading ``dpdu`` / ``dpdv``, or sharing members with such a region) are reported: the
+perturbed-normal sub-programs, and the height they share with it.
+
+The smoothed moments: the slow operands at their means, the phases z ~ N(m, C) with C from
+their affine gradients (the linearised footprint, exact for an affine phase),
+E f = sum_k w_k f(z_k), E f^2 alike (var = E f^2 - (E f)^2):
+
+* one phase of period P: N points d_k = span (k + 1/2 - N/2) / N, span = min(8 s, P), weights
+  the wrapped Gaussian density at d_k, normalised: locally (s < P/4) the density and its two
+  nearest images, widely its Fourier series 1 + 2 sum_{j<=3} e^{-2 pi^2 j^2 s^2/P^2}
+  cos(2 pi j d / P) (:func:`mi_bandlimit.periodic.branch.choose`);
+* two phases: a rank-1 (Fibonacci) lattice of :data:`LATTICE` points through Box-Muller and
+  the Cholesky factor of C, shifted per lane by a hash of the input means (randomised
+  quasi-Monte Carlo, unbiased), equal weights.
+
+Points and member values are shared by the regions of one phase set within an evaluation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import drjit as dr
+
+from .. import primitives as P
+from ..families.base import RegionFamily, region_of
+from ..hashing import INV_2_24, lowbias32
+from ..ir import Program
+from .branch import choose
+
+ROUGH_OPS = frozenset({"fract", "fract_step", "floor", "sin", "cos", "tan", "sign", "heaviside",
+                       "abs", "min", "max", "clamp", "select", "smoothstep"})
+PERIODIC_OPS = frozenset({"fract", "fract_step", "floor", "sin", "cos", "tan"})
+PHASE_PERIOD = {"sin": 2.0 * math.pi, "cos": 2.0 * math.pi, "fract": 1.0}
+LINEAR_OPS = frozenset({"add", "sub", "mul", "neg", "div"})
+TANGENT_INPUTS = ("dpdu", "dpdv")
+POINTS_1D = 16                  # one phase: grid points
+LATTICE = (55, 34)              # two phases: Fibonacci lattice (points, generator)
+
+
+@dataclass(frozen=True)
+class Perturbed:
+    """One region: ``root`` = f(phases), ``members`` in topological order, ``phases`` the
+    phase nodes z, ``period`` their common period (None: no common period)."""
+
+    root: int
+    members: tuple[int, ...]
+    phases: tuple[int, ...]
+    period: float | None
+    steps: tuple = ()           # (node, op, args, params) of the members, in order
+
+
+def _smooth_nodes(program: Program) -> set[int]:
+    rough = set()
+    for i in program.live:
+        n = program.nodes[i]
+        if not n.is_leaf and (n.op in ROUGH_OPS or any(a in rough for a in n.args)):
+            rough.add(i)
+    return {i for i in program.live if program.nodes[i].deps and i not in rough}
+
+
+def find_perturbed(program: Program) -> list[Perturbed]:
+    """The perturbed-normal regions of ``program`` (module docstring)."""
+    nodes, live = program.nodes, program.live
+    smooth = _smooth_nodes(program)
+    leaves = {i for i in live if nodes[i].op in PHASE_PERIOD and nodes[i].args[0] in smooth}
+    feeds = set()                     # ancestors of a periodic op that is not a phase leaf
+    for i in reversed(live):
+        n = nodes[i]
+        if i in feeds or (n.op in PERIODIC_OPS and i not in leaves):
+            feeds.update(n.args)
+    members: set[int] = set(leaves)
+    for i in live:
+        n = nodes[i]
+        if n.is_leaf or not n.deps or i in leaves:
+            continue
+        varying = [a for a in n.args if nodes[a].deps]
+        if not any(a in members for a in varying) or not all(a in members or a in smooth for a in varying):
+            continue
+        if i in feeds and any(a in smooth for a in varying):
+            continue
+        members.add(i)
+    consumers: dict[int, set] = {}
+    for i in live:
+        for a in nodes[i].args:
+            consumers.setdefault(a, set()).add(i)
+    roots = [i for i in live if i in members and i not in leaves and (
+        i in program.outputs or any(c not in members for c in consumers.get(i, ())))]
+    found = {}
+    for r in roots:
+        anc, stack = set(), [r]
+        while stack:
+            j = stack.pop()
+            if j in anc:
+                continue
+            anc.add(j)
+            if j not in leaves:
+                stack.extend(a for a in nodes[j].args if a in members)
+        mine = anc & leaves
+        phases = tuple(sorted({nodes[j].args[0] for j in mine}))
+        nonlinear = [j for j in anc - leaves if nodes[j].op not in LINEAR_OPS]
+        if not 1 <= len(phases) <= 2 or (len(mine) == 1 and not nonlinear):
+            continue
+        found[r] = (anc, phases, _period([PHASE_PERIOD[nodes[j].op] for j in mine]))
+    tangent = set()
+    for r, (anc, _, _) in found.items():
+        if any(d.split(".")[0] in TANGENT_INPUTS for j in anc for d in nodes[j].deps):
+            tangent |= anc - leaves
+    return [Perturbed(r, tuple(sorted(anc)), phases, period,
+                      tuple((j, nodes[j].op, nodes[j].args, nodes[j].params) for j in sorted(anc)))
+            for r, (anc, phases, period) in found.items() if anc & tangent]
+
+
+def _period(periods: list[float]) -> float | None:
+    """The common period of the leaves (the largest, if every other divides it)."""
+    p = max(periods)
+    ok = all(abs(p / q - round(p / q)) < 1e-9 for q in periods)
+    return p if ok else None
+
+
+class PerturbedFamily(RegionFamily):
+    """Region-only family of ``rule="gaussian"``: every member must have chosen it."""
+
+    name = "perturbed"
+    order = 90.0            # before the two-phase and periodic regions inside the same nodes
+
+    def regions(self, program: Program, choices: dict) -> list:
+        out = []
+        for q in find_perturbed(program):
+            if any(getattr(choices.get(m), "rule", None) != "gaussian"
+                   for m in q.members if program.nodes[m].deps):
+                continue
+            out.append(region_of(program, self.name, q.root, q.members, q))
+        return out
+
+    def region(self, ctx, region, operands, choice):
+        q: Perturbed = region.data
+        args = dict(zip(region.boundary, operands))
+        cache = ctx.__dict__.setdefault("_perturbed", {})
+        key = q.phases
+        if key not in cache:
+            cache[key] = ({}, _points(ctx, q, args))
+        values, (points, weights) = cache[key]
+        mean, second = 0.0, 0.0
+        for k, (z, w) in enumerate(zip(points, weights)):
+            f = _value(ctx, q, args, values, k, z)
+            mean, second = mean + w * f, second + w * f * f
+        return mean, dr.maximum(second - mean * mean, 0.0)
+
+
+def _value(ctx, q: Perturbed, args: dict, values: dict, k: int, z: dict):
+    """The root's plain value at quadrature point ``k`` (phases ``z``, slow operands at means)."""
+    for j, op, operands, params in q.steps:
+        if (j, k) in values:
+            continue
+        ops = []
+        for a in operands:
+            if a in z and op in PHASE_PERIOD:
+                ops.append(z[a])
+            elif (a, k) in values:
+                ops.append(values[(a, k)])
+            elif a in args:
+                ops.append(args[a].mean)
+            else:
+                ops.append(ctx.plain(a))
+        values[(j, k)] = P.get(op).plain(*ops, *params)
+    return values[(q.root, k)]
+
+
+def _moments(ctx, q: Perturbed, args: dict):
+    """Means, and the covariance of the phases from their affine gradients (operand variances
+    where a gradient is missing, uncorrelated)."""
+    means = [args[p].mean for p in q.phases]
+    grads = [ctx.grad(p) for p in q.phases]
+    if all(g is not None for g in grads):
+        cov = [[sum(a * b for a, b in zip(gi, gj)) for gj in grads] for gi in grads]
+    else:
+        cov = [[args[p].var if i == j else 0.0 for j, p in enumerate(q.phases)]
+               for i, p in enumerate(q.phases)]
+    return means, cov
+
+
+def _points(ctx, q: Perturbed, args: dict):
+    means, cov = _moments(ctx, q, args)
+    if len(q.phases) == 1:
+        return _grid_1d(q.phases[0], means[0], cov[0][0], q.period)
+    return _lattice_2d(ctx, q.phases, means, cov)
+
+
+def _grid_1d(phase: int, m, var, period: float | None):
+    """N points around m and their wrapped-Gaussian weights (module docstring)."""
+    s = dr.sqrt(dr.maximum(var, 0.0))
+    span = 8.0 * s if period is None else dr.minimum(8.0 * s, period)
+    d = [span * ((k + 0.5) / POINTS_1D - 0.5) for k in range(POINTS_1D)]
+    inv2v = 0.5 / dr.maximum(var, 1e-30)
+
+    def local():
+        shifts = (0.0,) if period is None else (-period, 0.0, period)
+        return tuple(sum(dr.exp(-(x + c) * (x + c) * inv2v) for c in shifts) for x in d)
+
+    def wide():
+        damp = [dr.exp(-2.0 * math.pi ** 2 * j * j * var / period ** 2) for j in (1, 2, 3)]
+        return tuple(1.0 + 2.0 * sum(e * dr.cos(2.0 * math.pi * j * x / period)
+                                     for j, e in zip((1, 2, 3), damp)) for x in d)
+
+    small = True if period is None else s < 0.25 * period
+    w = choose(small, local, wide)
+    total = sum(w)
+    total = dr.select(total > 0.0, total, 1.0)
+    return [{phase: m + x} for x in d], [wk / total for wk in w]
+
+
+def _lattice_2d(ctx, phases, means, cov):
+    """Fibonacci-lattice points of N(means, cov), shifted per lane (module docstring)."""
+    n, g = LATTICE
+    a, b, c = cov[0][0], cov[0][1], cov[1][1]
+    l11 = dr.sqrt(dr.maximum(a, 0.0))
+    l21 = dr.select(l11 > 0.0, b / dr.maximum(l11, 1e-30), 0.0)
+    l22 = dr.sqrt(dr.maximum(c - l21 * l21, 0.0))
+    seed = lowbias32(ctx.seed() ^ 0x2545F491) if hasattr(ctx, "seed") else None
+    s1 = 0.0 if seed is None else ctx.Float(seed >> 8) * INV_2_24
+    s2 = 0.0 if seed is None else ctx.Float(lowbias32(seed) >> 8) * INV_2_24
+    pts = []
+    for k in range(n):
+        u1, u2 = s1 + (k + 0.5) / n, s2 + (k * g % n) / n
+        u1, u2 = u1 - dr.floor(u1), u2 - dr.floor(u2)
+        r = dr.sqrt(-2.0 * dr.log(1.0 - u1))
+        x, y = r * dr.cos(2.0 * math.pi * u2), r * dr.sin(2.0 * math.pi * u2)
+        pts.append({phases[0]: means[0] + l11 * x, phases[1]: means[1] + l21 * x + l22 * y})
+    return pts, [1.0 / n] * n
