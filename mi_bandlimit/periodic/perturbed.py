@@ -27,9 +27,12 @@ E f = sum_k w_k f(z_k), E f^2 alike (var = E f^2 - (E f)^2):
   the wrapped Gaussian density at d_k, normalised: locally (s < P/4) the density and its two
   nearest images, widely its Fourier series 1 + 2 sum_{j<=3} e^{-2 pi^2 j^2 s^2/P^2}
   cos(2 pi j d / P) (:func:`mi_bandlimit.periodic.branch.choose`);
-* two phases: a rank-1 (Fibonacci) lattice of :data:`LATTICE` points through Box-Muller and
-  the Cholesky factor of C, shifted per lane by a hash of the input means (randomised
-  quasi-Monte Carlo, unbiased), equal weights.
+* two phases: a rank-1 (Fibonacci) lattice of :data:`LATTICE` points shifted per lane by a
+  hash of the input means; locally, through Box-Muller and the Cholesky factor of C (randomised
+  quasi-Monte Carlo, unbiased, equal weights); widely (the smallest variance of C along any
+  direction >= (0.4 P)^2), on one period cell with weights the wrapped Gaussian's Fourier
+  series to the first harmonics, 1 + 2 sum e^{-2 pi^2 k.C k / P^2} cos(2 pi k.d / P),
+  k in {(1, 0), (0, 1), (1, 1), (1, -1)} (the next ones are below 1e-5).
 
 Points and member values are shared by the regions of one phase set within an evaluation.
 """
@@ -54,7 +57,7 @@ PHASE_PERIOD = {"sin": 2.0 * math.pi, "cos": 2.0 * math.pi, "fract": 1.0}
 LINEAR_OPS = frozenset({"add", "sub", "mul", "neg", "div"})
 TANGENT_INPUTS = ("dpdu", "dpdv")
 POINTS_1D = 16                  # one phase: grid points
-LATTICE = (55, 34)              # two phases: Fibonacci lattice (points, generator)
+LATTICE = (34, 21)              # two phases: Fibonacci lattice (points, generator)
 
 
 @dataclass(frozen=True)
@@ -203,7 +206,7 @@ def _points(ctx, q: Perturbed, args: dict):
     means, cov = _moments(ctx, q, args)
     if len(q.phases) == 1:
         return _grid_1d(q.phases[0], means[0], cov[0][0], q.period)
-    return _lattice_2d(ctx, q.phases, means, cov)
+    return _lattice_2d(ctx, q.phases, means, cov, q.period)
 
 
 def _grid_1d(phase: int, m, var, period: float | None):
@@ -229,21 +232,46 @@ def _grid_1d(phase: int, m, var, period: float | None):
     return [{phase: m + x} for x in d], [wk / total for wk in w]
 
 
-def _lattice_2d(ctx, phases, means, cov):
-    """Fibonacci-lattice points of N(means, cov), shifted per lane (module docstring)."""
+def _lattice_2d(ctx, phases, means, cov, period: float | None):
+    """Fibonacci-lattice points for N(means, cov) and their weights (module docstring)."""
     n, g = LATTICE
     a, b, c = cov[0][0], cov[0][1], cov[1][1]
-    l11 = dr.sqrt(dr.maximum(a, 0.0))
-    l21 = dr.select(l11 > 0.0, b / dr.maximum(l11, 1e-30), 0.0)
-    l22 = dr.sqrt(dr.maximum(c - l21 * l21, 0.0))
     seed = lowbias32(ctx.seed() ^ 0x2545F491) if hasattr(ctx, "seed") else None
     s1 = 0.0 if seed is None else ctx.Float(seed >> 8) * INV_2_24
     s2 = 0.0 if seed is None else ctx.Float(lowbias32(seed) >> 8) * INV_2_24
-    pts = []
+    cells = []
     for k in range(n):
         u1, u2 = s1 + (k + 0.5) / n, s2 + (k * g % n) / n
-        u1, u2 = u1 - dr.floor(u1), u2 - dr.floor(u2)
-        r = dr.sqrt(-2.0 * dr.log(1.0 - u1))
-        x, y = r * dr.cos(2.0 * math.pi * u2), r * dr.sin(2.0 * math.pi * u2)
-        pts.append({phases[0]: means[0] + l11 * x, phases[1]: means[1] + l21 * x + l22 * y})
-    return pts, [1.0 / n] * n
+        cells.append((u1 - dr.floor(u1), u2 - dr.floor(u2)))
+
+    def local():
+        l11 = dr.sqrt(dr.maximum(a, 0.0))
+        l21 = dr.select(l11 > 0.0, b / dr.maximum(l11, 1e-30), 0.0)
+        l22 = dr.sqrt(dr.maximum(c - l21 * l21, 0.0))
+        out = []
+        for u1, u2 in cells:
+            r = dr.sqrt(-2.0 * dr.log(1.0 - u1))
+            x, y = r * dr.cos(2.0 * math.pi * u2), r * dr.sin(2.0 * math.pi * u2)
+            out += [means[0] + l11 * x, means[1] + l21 * x + l22 * y]
+        return tuple(out) + (1.0 / n,) * n
+
+    def wide():
+        freqs = ((1, 0), (0, 1), (1, 1), (1, -1))
+        damp = [dr.exp(-2.0 * math.pi ** 2 * (p * p * a + 2 * p * q * b + q * q * c) / period ** 2)
+                for p, q in freqs]
+        out, w = [], []
+        for u1, u2 in cells:
+            out += [means[0] + period * u1, means[1] + period * u2]
+            w.append(1.0 + 2.0 * sum(e * dr.cos(2.0 * math.pi * (p * u1 + q * u2))
+                                     for (p, q), e in zip(freqs, damp)))
+        total = sum(w)
+        return tuple(out) + tuple(wk / total for wk in w)
+
+    if period is None:
+        small = True
+    else:   # wide: the smallest variance along any direction >= (0.4 P)^2, harmonics <= e^-3.2
+        half = 0.5 * (a - c)
+        small = 0.5 * (a + c) - dr.sqrt(half * half + b * b) < (0.4 * period) ** 2
+    res = choose(small, local, wide)
+    pts = [{phases[0]: res[2 * k], phases[1]: res[2 * k + 1]} for k in range(n)]
+    return pts, list(res[2 * n:])
