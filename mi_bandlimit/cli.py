@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("mi_bandlimit.cli:compare_main",
                 "ground truth vs no AA, Dorn, Gaussian and supersampling: error, time, image grid"),
     "gallery": ("mi_bandlimit.gallery:main", "render the built-in shaders (a gallery)"),
+    "blame": ("mi_bandlimit.blame:main", "which nodes of a scene's smoothed shader cause its rule error"),
     "protocol": ("mi_bandlimit.protocol:main",
                  "the paper's protocol on its seven shaders: every method, supersampling, speed-ups"),
 }

@@ -115,7 +115,7 @@ import mi_bandlimit as mb
 from mi_bandlimit import shaders as library
 from mi_bandlimit.signature import features_of, name_of, uniforms_of
 
-from .footprint import (EXACT_FEATURES, FEATURES, FOOTPRINT_ORDERS, VECTOR_FEATURES, camera_hit,
+from .footprint import (EXACT_FEATURES, FEATURES, FOOTPRINT_ORDERS, VECTOR_FEATURES, camera_hit, random_camera_hits,
                         depth_rate, features, gaussian_footprint, has_footprint)
 from .output import as_channels as _as_channels, luminance as _luminance, patch_stats as _patch_stats
 from .properties import PluginError, Reader
@@ -424,10 +424,14 @@ class BandlimitedTexture(mi.Texture):
         """
         if self._smoothed is None:
             return {}
+        return self._smoothed.calibrate_flat(*self.footprint_inputs(si), samples)
+
+    def footprint_inputs(self, si: mi.SurfaceInteraction3f) -> tuple[list, list, dict]:
+        """(means, factor, uniforms) of the smoothed program at lookups ``si`` (valid
+        interactions with uv partials): what :meth:`SmoothedProgram.evaluate` takes."""
         values, jac = features(si, self.features, self._A, self._b, self.time, self.light,
                                with_jacobian=True)
-        means, factor, uniforms = self._program_inputs(*gaussian_footprint(values, jac, self.sigma_pixel))
-        return self._smoothed.calibrate_flat(means, factor, uniforms, samples)
+        return self._program_inputs(*gaussian_footprint(values, jac, self.sigma_pixel))
 
     def _patch_stats(self) -> tuple[float, float]:
         if self._stats is None:
@@ -464,8 +468,6 @@ def calibrate_scene(scene: mi.Scene, samples: int = 16, points: int = 4096, seed
     ``hits``: a cache (a dict the caller keeps) of the camera hits, for scenes that differ only
     in their textures (the tuner's candidates): the rays are traced once per set of features.
     """
-    import numpy as np
-
     todo = [t for t in scene_textures(scene)
             if t._smoothed is not None and t._smoothed.needs_calibration()]
     if not todo:
@@ -474,19 +476,10 @@ def calibrate_scene(scene: mi.Scene, samples: int = 16, points: int = 4096, seed
     key = (tuple(sorted(feats)), points, seed)
     si = hits.get(key) if hits is not None else None
     if si is None:
-        sensor = scene.sensors()[0]
-        rng = np.random.default_rng(seed)
-        px = mi.Point2f(mi.Float(rng.random(points).astype(np.float32)),
-                        mi.Float(rng.random(points).astype(np.float32)))
-        ray, _ = sensor.sample_ray_differential(0.0, 0.5, px, mi.Point2f(0.5, 0.5))
-        ray.scale_differential(1.0)
-        si = camera_hit(scene, ray, mi.Bool(True), feats)
-        valid = np.array(si.is_valid())
-        if not valid.any():
-            raise PluginError("calibrate_scene: no camera ray hits a surface")
-        idx = mi.UInt32(np.nonzero(valid)[0].astype(np.uint32))
-        si = dr.gather(type(si), si, idx)
-        dr.eval(si)
+        try:
+            si = random_camera_hits(scene, points, seed, feats)
+        except ValueError as e:
+            raise PluginError(f"calibrate_scene: {e}") from None
         if hits is not None:
             hits[key] = si
     return {t.to_string(): t.calibrate(si, samples) for t in todo}

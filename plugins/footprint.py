@@ -177,6 +177,28 @@ def camera_hit(scene: mi.Scene, ray: mi.RayDifferential3f, active: mi.Bool,
     return si
 
 
+def random_camera_hits(scene: mi.Scene, points: int, seed: int = 0,
+                       features: Iterable[str] = tuple(FEATURES)) -> mi.SurfaceInteraction3f:
+    """The valid hits of ``points`` camera rays through uniformly random pixels of the first
+    sensor, with the footprint ``features`` need (:func:`camera_hit`): a sample of the
+    lookups a 1-spp render makes, for calibration and diagnostics."""
+    import numpy as np
+
+    sensor = scene.sensors()[0]
+    rng = np.random.default_rng(seed)
+    px = mi.Point2f(mi.Float(rng.random(points).astype(np.float32)),
+                    mi.Float(rng.random(points).astype(np.float32)))
+    ray, _ = sensor.sample_ray_differential(0.0, 0.5, px, mi.Point2f(0.5, 0.5))
+    ray.scale_differential(1.0)
+    si = camera_hit(scene, ray, mi.Bool(True), features)
+    valid = np.array(si.is_valid())
+    if not valid.any():
+        raise ValueError("no camera ray hits a surface")
+    si = dr.gather(type(si), si, mi.UInt32(np.nonzero(valid)[0].astype(np.uint32)))
+    dr.eval(si)
+    return si
+
+
 def _is_literal_zero(x) -> bool:
     """True when ``x`` is a Dr.Jit literal 0 (the uv partials nobody computed)."""
     try:
