@@ -27,7 +27,7 @@ from .passes import Plan, make_plan
 
 _Interpreter = Interpreter      # the name tests and tools used before the split
 
-__all__ = ["smooth", "SmoothedProgram", "Choice", "BIG", "plain_values"]
+__all__ = ["smooth", "SmoothedProgram", "Choice", "BIG"]
 
 
 def smooth(fn: Callable | Program, rule: str | dict = "gaussian", default: str = "gaussian",
@@ -53,11 +53,6 @@ def smooth(fn: Callable | Program, rule: str | dict = "gaussian", default: str =
     program = trace(fn, shapes=shapes)
     base, per_node, rho_values = parse_choices(program, rule, default, rho, samples, choices)
     return SmoothedProgram(program, base, per_node, rho_values)
-
-
-def plain_values(program: Program, inputs: Sequence, uniforms: dict | None = None) -> dict[int, Any]:
-    """Every live node's plain value (the aliased program), by node index."""
-    return program.plain_values(inputs, uniforms)
 
 
 class SmoothedProgram:
