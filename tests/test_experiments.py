@@ -216,7 +216,7 @@ def test_miniature_grid_resumes_and_reports(tmp_path):
     assert "| `bricks-plane-none` | measured here | not run" in md
     assert md.count("| checkerboard | plane -> sphere |") == 1 and "sphere -> plane" in md
     assert "python -m mi_bandlimit.tuning stability" in md and "python -m mi_bandlimit.tuning flicker" in md    # parts not run
-    for img in ("results_errors.png", "results_ratios.png", "results_transfer.png", "results_charts.png"):
+    for img in ("results_errors.png", "results_ratios.png", "results_transfer.png", "results_chart_checkerboard.png"):
         assert (docs / img).exists() and f"]({img})" in md
     # every table row has as many cells as its header
     cells = None

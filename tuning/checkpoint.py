@@ -1,6 +1,7 @@
 """The tuner's JSON checkpoint: written atomically after every finished generation.
 
-Layout (``checkpoint.json`` in the output folder)::
+Layout (``checkpoint.json`` in the output folder, or ``checkpoint.json.gz``, the same JSON
+gzipped, where the folder is kept under version control)::
 
     {"format": "mi_bandlimit-tuning-checkpoint", "version": 1,
      "config": {...},          # what was tuned: shader, geometry, parallax, size, seed, genome layout
@@ -14,6 +15,7 @@ long to search (generations, minutes) are not part of it, so a finished run can 
 
 from __future__ import annotations
 
+import gzip
 import json
 import math
 import os
@@ -44,35 +46,69 @@ def _clean(x: Any) -> Any:
     return x
 
 
-def write_json(path: Path, data: Any) -> None:
+def write_json(path: Path, data: Any, compress: bool = False) -> Path:
     """Write ``data`` to ``path`` atomically (temp file + os.replace): a kill never leaves
-    a half-written file."""
+    a half-written file. ``compress``: write ``path.gz`` instead (gzip of compact JSON, for
+    results kept under version control) and remove a plain ``path`` left from before; returns
+    the path written."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        json.dump(_clean(data), f, indent=1, allow_nan=False)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    target = path.with_name(path.name + ".gz") if compress else path
+    tmp = target.with_name(target.name + ".tmp")
+    if compress:
+        text = json.dumps(_clean(data), separators=(",", ":"), allow_nan=False)
+        with open(tmp, "wb") as f:
+            f.write(gzip.compress(text.encode(), compresslevel=9, mtime=0))
+            f.flush()
+            os.fsync(f.fileno())
+    else:
+        with open(tmp, "w") as f:
+            json.dump(_clean(data), f, indent=1, allow_nan=False)
+            f.flush()
+            os.fsync(f.fileno())
+    os.replace(tmp, target)
+    stale = path if compress else path.with_name(path.name + ".gz")
+    if stale.exists():
+        stale.unlink()
+    return target
 
 
-def save(folder: Path, config: dict, search_state: dict, baselines: dict | None = None) -> Path:
-    """Write ``folder/checkpoint.json``; returns its path."""
-    path = Path(folder) / NAME
-    write_json(path, {"format": FORMAT, "version": VERSION, "config": config,
-                      "search": search_state, "baselines": baselines or {}})
-    return path
+def json_path(path: Path) -> Path | None:
+    """``path`` or its compressed ``path.gz`` (:func:`write_json`), whichever exists (None if
+    neither)."""
+    path = Path(path)
+    for p in (path, path.with_name(path.name + ".gz")):
+        if p.exists():
+            return p
+    return None
+
+
+def read_json(path: Path) -> Any:
+    """The JSON at ``path`` or at its compressed ``path.gz``; FileNotFoundError if neither."""
+    found = json_path(path)
+    if found is None:
+        raise FileNotFoundError(f"{path} (nor {Path(path).name}.gz) does not exist")
+    raw = found.read_bytes()
+    return json.loads(gzip.decompress(raw) if found.suffix == ".gz" else raw)
+
+
+def save(folder: Path, config: dict, search_state: dict, baselines: dict | None = None,
+         compress: bool = False) -> Path:
+    """Write ``folder/checkpoint.json`` (``compress``: ``checkpoint.json.gz``); returns its path."""
+    return write_json(Path(folder) / NAME, {"format": FORMAT, "version": VERSION, "config": config,
+                                             "search": search_state, "baselines": baselines or {}},
+                      compress=compress)
 
 
 def load(folder: Path) -> dict | None:
-    """The checkpoint in ``folder``, or None if there is none."""
-    path = Path(folder) / NAME
-    if not path.exists():
+    """The checkpoint in ``folder`` (``checkpoint.json`` or ``checkpoint.json.gz``), or None if
+    there is none."""
+    path = json_path(Path(folder) / NAME)
+    if path is None:
         return None
     try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
+        data = read_json(Path(folder) / NAME)
+    except (OSError, ValueError) as e:
         raise CheckpointError(f"{path} is not a readable checkpoint ({e}); move it away to start over") from e
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a tuning checkpoint (format {data.get('format') if isinstance(data, dict) else None!r})")

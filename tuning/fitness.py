@@ -388,6 +388,24 @@ class RenderFitness:
                 return out
         raise ValueError(f"unknown baseline {name!r}; allowed: plain, supersample")
 
+    def error_split(self, choices: dict, samples: int) -> dict:
+        """The two causes of the error of the program with ``choices`` (docs/protocol.md): rule
+        error = RMS(smoothed - footprint-exact), footprint error = RMS(footprint-exact - ground
+        truth), the footprint-exact image at ``samples`` samples (plugins/reference.py) and its
+        Monte Carlo noise, RMS(img_N - img_N/4) / sqrt(3)."""
+        from mi_bandlimit.plugins.reference import check_samples, footprint_reference
+        samples = check_samples(samples)
+        st = self._st()
+        with st.lock:
+            truth = st.truth()
+            smoothed = np.array(st.mi.render(st.load(rule=self.choice_file(choices)), spp=1), dtype=np.float64)
+            scene = st.load(rule="none")
+            ref = np.asarray(footprint_reference(scene, samples), dtype=np.float64)
+            quarter = np.asarray(footprint_reference(scene, max(1, samples // 4)), dtype=np.float64)
+        return {"rule_error": rms_error(smoothed, ref), "footprint_error": rms_error(ref, truth),
+                "error": rms_error(smoothed, truth), "noise": rms_error(ref, quarter) / math.sqrt(3.0),
+                "samples": samples}
+
     def image(self, spec: dict) -> np.ndarray:
         """An image for images.png: {"plain": 1}, {"choices": dict} or {"spp": n}."""
         st = self._st()

@@ -43,7 +43,9 @@ from .search import GeneticSearch, InlineExecutor, Record, SearchConfig, SearchS
 log = logging.getLogger("tuning")
 
 SUPERSAMPLING = (2, 4, 8, 16, 32, 64)
-UNIFORM_BASELINES = ("dorn", "gaussian", "box")
+UNIFORM_BASELINES = ("dorn", "gaussian", "box", "dorn2015")
+#: uniform baselines whose rule is not a gene (the whole program takes it)
+OUTSIDE_GENOME = ("dorn2015",)
 
 
 class Fitness(Protocol):
@@ -65,20 +67,37 @@ class UsageError(ValueError):
 # ---------------------------------------------------------------------------------------
 # baselines
 # ---------------------------------------------------------------------------------------
+def uniform_choices(space: SearchSpace, rule: str) -> dict:
+    """The choice dict giving every approximable node ``rule`` (a gene's rule, or one of
+    :data:`OUTSIDE_GENOME`: Dorn et al. 2015 as published, a baseline only)."""
+    if rule in OUTSIDE_GENOME:
+        c = space.to_choices(space.uniform("gaussian"))
+        return {**c, "default": {**c["default"], "rule": rule}, "nodes": {}}
+    return space.to_choices(space.uniform(rule))
+
+
 def measure_baselines(fitness: Fitness, space: SearchSpace, executor: Executor,
-                      supersampling: Sequence[int] = SUPERSAMPLING) -> dict:
-    """Plain, Dorn / Gaussian / box everywhere, supersampling at ``supersampling`` spp,
-    all with the fitness's own time measure, timed as reported times are (:func:`reported`)."""
-    jobs: dict[str, Any] = {"plain": executor.submit(fitness.baseline, "plain", 1)}
+                      supersampling: Sequence[int] = SUPERSAMPLING, have: dict | None = None) -> dict:
+    """Plain, Dorn / Gaussian / box / Dorn 2015 everywhere, supersampling at ``supersampling``
+    spp, all with the fitness's own time measure, timed as reported times are
+    (:func:`reported`). ``have``: baselines measured before (a resumed run); only the missing
+    ones are measured."""
+    have = have or {}
+    jobs: dict[str, Any] = {}
+    if "plain" not in have:
+        jobs["plain"] = executor.submit(fitness.baseline, "plain", 1)
     for r in UNIFORM_BASELINES:
-        jobs[r] = executor.submit(reported(fitness), space.to_choices(space.uniform(r)))
-    ss = {n: executor.submit(fitness.baseline, "supersample", n) for n in supersampling}
-    out: dict[str, Any] = {}
+        if r not in have:
+            jobs[r] = executor.submit(reported(fitness), uniform_choices(space, r))
+    if "supersample" not in have:
+        ss = {n: executor.submit(fitness.baseline, "supersample", n) for n in supersampling}
+    out: dict[str, Any] = dict(have)
     for name, f in jobs.items():
         out[name] = _result(f, name)
         if name in UNIFORM_BASELINES:
-            out[name]["choices"] = space.to_choices(space.uniform(name))
-    out["supersample"] = [{"spp": n, **_result(f, f"supersampling {n} spp")} for n, f in ss.items()]
+            out[name]["choices"] = uniform_choices(space, name)
+    if "supersample" not in have:
+        out["supersample"] = [{"spp": n, **_result(f, f"supersampling {n} spp")} for n, f in ss.items()]
     return out
 
 
@@ -142,9 +161,15 @@ def with_rho_values(choices: dict, rho_values: dict | None) -> dict:
 
 
 def write_outputs(out: Path, search: GeneticSearch, baselines: dict, config: dict,
-                  program_name: str, charts_too: bool = True) -> list[dict]:
-    """frontier.json, choices/*.json, failures.log (and chart*.png); returns the frontier."""
+                  program_name: str, charts_too: bool = True, compact: bool = False,
+                  side: Path | None = None) -> list[dict]:
+    """frontier.json, choices/*.json, failures.log (and chart*.png); returns the frontier.
+
+    ``compact`` (a folder kept under version control): frontier.json gzipped
+    (``frontier.json.gz``, :func:`.checkpoint.write_json`), choice files only for the programs
+    a report picks (:func:`picked`), charts and failures.log in ``side`` (none without one)."""
     out = Path(out)
+    charts = Path(side) if compact and side is not None else (None if compact else out)
     space = search.space
     front = distinct(search.frontier())
     cdir = out / "choices"
@@ -153,8 +178,11 @@ def write_outputs(out: Path, search: GeneticSearch, baselines: dict, config: dic
         old.unlink()
     points = sorted((_point(r, space) for r in front), key=lambda p: (p["time"], p["error"]))
     objs = [(p["time"], p["error"]) for p in points]
+    keep = {id(p) for p in picked(points)} if compact else None
     for k, p in enumerate(points):
         p["non_dominated"] = not is_dominated((p["time"], p["error"]), objs)   # after re-timing
+        if keep is not None and id(p) not in keep:
+            continue
         name = f"choices/{k:03d}.json"
         checkpoint.write_json(out / name, {
             "shader": program_name, "parallax": config.get("parallax"),
@@ -168,19 +196,35 @@ def write_outputs(out: Path, search: GeneticSearch, baselines: dict, config: dic
                "failed": len(failed), "elapsed_s": search.elapsed_s, "stopped": search.stopped,
                "best_error_at_2x": min((p["error"] for p in points if p["time"] <= 2.0), default=math.inf),
                "frontier": points, "baselines": baselines}
-    checkpoint.write_json(out / "frontier.json", summary)
-    if failed:
-        with open(out / "failures.log", "w") as f:
+    checkpoint.write_json(out / "frontier.json", summary, compress=compact)
+    if failed and charts is not None:
+        charts.mkdir(parents=True, exist_ok=True)
+        with open(charts / "failures.log", "w") as f:
             for r in failed:
                 f.write(json.dumps({"generation": r.generation, "message": r.info.get("message"),
                                     "choices": space.to_choices(r.genome)}) + "\n")
-    if charts_too:
+    if charts_too and charts is not None:
         others = [{"time": r.time, "error": r.error, **r.info} for r in search.records if r.status == "ok"]
         title = _title(config)
-        figures.time_error_chart(out / "chart.png", {"tuned frontier": points}, baselines, title=title,
+        figures.time_error_chart(charts / "chart.png", {"tuned frontier": points}, baselines, title=title,
                                 others=others)
-        figures.cost_chart(out / "chart_cost.png", points, others, baselines, title=title)
+        figures.cost_chart(charts / "chart_cost.png", points, others, baselines, title=title)
     return points
+
+
+#: the relative times at which a report picks the frontier's best program (Yang & Barnes 2018, sec. 7)
+PICK_TIMES = (1.0, 2.0, 4.0)
+
+
+def picked(points: Sequence[dict]) -> list[dict]:
+    """The programs a report shows: the lowest-error point within each of :data:`PICK_TIMES`
+    (else the fastest), without repeats."""
+    out: list[dict] = []
+    for t in PICK_TIMES:
+        p = pick_at(points, t)
+        if p is not None and all(p is not q for q in out):
+            out.append(p)
+    return out
 
 
 def _title(config: dict) -> str:
@@ -228,8 +272,12 @@ def write_images(out: Path, fitness: Fitness, points: Sequence[dict], baselines:
 def tune(fitness: Fitness, out: Path, search_config: SearchConfig, resume: bool = False,
          executor: Executor | None = None, progress: bool = True, images: bool = True,
          exclude_rhos: Sequence[str] = (), max_generations: int | None = None,
-         samples: Sequence[int] | None = None, mc_budget: float | None = 2.0) -> dict:
+         samples: Sequence[int] | None = None, mc_budget: float | None = 2.0,
+         compact: bool = False, side: Path | None = None) -> dict:
     """Run (or resume) one tuning; write the output folder; return frontier.json's content.
+
+    ``compact``: ``out`` is kept under version control: checkpoint and frontier gzipped, choice
+    files of the picked programs only, charts and images in ``side`` (:func:`write_outputs`).
 
     ``exclude_rhos``: rho rules kept out of the genome (``sampled`` genes are calibrated on the
     scene before each render, :func:`mi_bandlimit.plugins.bandlimited.calibrate_scene`);
@@ -262,29 +310,35 @@ def tune(fitness: Fitness, out: Path, search_config: SearchConfig, resume: bool 
                              f"({len(saved['search']['populations'])} generation(s)); pass --resume "
                              "to continue it, or choose another --out folder")
         search.load_state(saved["search"])
-        baselines = saved.get("baselines") or {}
+        baselines = {k: v for k, v in (saved.get("baselines") or {}).items() if k != "elapsed_s"}
+        elapsed = (saved.get("baselines") or {}).get("elapsed_s") or 0.0
         log.info("resuming %s after generation %d (%d evaluations)", out, search.generation, len(search.records))
+    else:
+        elapsed = 0.0
     out.mkdir(parents=True, exist_ok=True)
-    if not baselines:
+    missing = not baselines or any(k not in baselines for k in ("plain", "supersample", *UNIFORM_BASELINES))
+    if missing:
         t0 = _time.perf_counter()
-        baselines = measure_baselines(fitness, space, executor)
-        baselines["elapsed_s"] = _time.perf_counter() - t0
-        checkpoint.save(out, config, search.state(), baselines)
+        baselines = measure_baselines(fitness, space, executor, have=baselines)
+        baselines["elapsed_s"] = elapsed + _time.perf_counter() - t0
+        checkpoint.save(out, config, search.state(), baselines, compress=compact)
+    else:
+        baselines["elapsed_s"] = elapsed
 
     def on_generation(s: GeneticSearch) -> None:
-        checkpoint.save(out, config, s.state(), baselines)
-        write_outputs(out, s, baselines, config, program.name, charts_too=False)
+        checkpoint.save(out, config, s.state(), baselines, compress=compact)
+        write_outputs(out, s, baselines, config, program.name, charts_too=False, compact=compact, side=side)
 
     search.on_generation = on_generation
     search.run(max_generations=max_generations)
     n = retime_frontier(fitness, search, executor)
     if n:
         log.info("re-timed %d frontier program(s)", n)
-    checkpoint.save(out, config, search.state(), baselines)
-    points = write_outputs(out, search, baselines, config, program.name)
-    if images:
-        write_images(out, fitness, points, baselines, config)
-    return json.loads((out / "frontier.json").read_text())
+    checkpoint.save(out, config, search.state(), baselines, compress=compact)
+    points = write_outputs(out, search, baselines, config, program.name, compact=compact, side=side)
+    if images and (side is not None or not compact):
+        write_images(side if compact else out, fitness, points, baselines, config)
+    return checkpoint.read_json(out / "frontier.json")
 
 
 # ---------------------------------------------------------------------------------------
@@ -293,15 +347,19 @@ def tune(fitness: Fitness, out: Path, search_config: SearchConfig, resume: bool 
 def load_run(folder: Path) -> dict:
     """frontier.json of a finished (or partial) run, with a clear error if missing."""
     path = Path(folder) / "frontier.json"
-    if not path.exists():
+    if checkpoint.json_path(path) is None:
         raise UsageError(f"{folder} holds no tuning result (no frontier.json); run `{COMMAND} tune` first")
-    return json.loads(path.read_text())
+    return checkpoint.read_json(path)
 
 
 def transfer(fitness: Fitness, source: Path, out: Path, against: Path | None = None,
-             executor: Executor | None = None, images: bool = True) -> dict:
+             executor: Executor | None = None, images: bool = True, baselines: dict | None = None,
+             compact: bool = False, side: Path | None = None) -> dict:
     """Re-render the frontier programs of ``source`` with ``fitness`` (another geometry);
-    chart them against ``against`` (that geometry's own tuning) if given (supplement Fig. 9)."""
+    chart them against ``against`` (that geometry's own tuning) if given (supplement Fig. 9).
+
+    ``baselines``: the target's baselines measured before with this fitness (the target's own
+    tuning): reused, not measured again. ``compact``, ``side``: as :func:`tune`."""
     executor = executor or InlineExecutor()
     src = load_run(source)
     program = fitness.program()
@@ -314,7 +372,7 @@ def transfer(fitness: Fitness, source: Path, out: Path, against: Path | None = N
                          "shader and parallax")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    baselines = measure_baselines(fitness, space, executor)
+    baselines = measure_baselines(fitness, space, executor, have=baselines)
     futures = [executor.submit(reported(fitness), p["choices"]) for p in src["frontier"]]
     points = []
     for p, f in zip(src["frontier"], futures):
@@ -329,7 +387,10 @@ def transfer(fitness: Fitness, source: Path, out: Path, against: Path | None = N
     cdir.mkdir(exist_ok=True)
     for old in cdir.glob("*.json"):
         old.unlink()
+    keep = {id(p) for p in picked(ok)} if compact else None
     for k, p in enumerate(points):
+        if keep is not None and id(p) not in keep:
+            continue
         p["choices_file"] = f"choices/{k:03d}.json"
         checkpoint.write_json(out / p["choices_file"], {"shader": program.name, "parallax": fitness.config().get("parallax"),
                                                         "meta": {"time": p.get("time"), "error": p.get("error"),
@@ -342,10 +403,13 @@ def transfer(fitness: Fitness, source: Path, out: Path, against: Path | None = N
         own = load_run(against)
         fronts[f"tuned on {own['config'].get('geometry')}"] = own["frontier"]
         result["against"] = {"folder": str(against), "frontier": own["frontier"]}
-    checkpoint.write_json(out / "frontier.json", result)
-    figures.time_error_chart(out / "chart.png", fronts, baselines, title="geometry transfer: " + _title(fitness.config()))
-    if images and ok:
-        write_images(out, fitness, ok, baselines, fitness.config())
+    checkpoint.write_json(out / "frontier.json", result, compress=compact)
+    charts = Path(side) if compact and side is not None else (None if compact else out)
+    if charts is not None:
+        figures.time_error_chart(charts / "chart.png", fronts, baselines,
+                                 title="geometry transfer: " + _title(fitness.config()))
+        if images and ok:
+            write_images(charts, fitness, ok, baselines, fitness.config())
     return result
 
 

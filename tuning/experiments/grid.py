@@ -2,30 +2,43 @@
 
 ::
 
-    python -m mi_bandlimit.tuning experiments --short     # the whole grid, short tuning (10 x 5)
+    python -m mi_bandlimit.tuning experiments --paper     # the paper's 63 configurations (hours; resumable)
+    python -m mi_bandlimit.tuning experiments --short     # plane x 3 mappings + sphere, saddle, short tuning
     python -m mi_bandlimit.tuning experiments --only bricks,checkerboard --geometries plane
     python -m mi_bandlimit.tuning experiments --short --width 48 --height 32 --population 4 --generations 1
-    python -m mi_bandlimit.tuning report                  # docs/RESULTS.md from results/experiments
+    python -m mi_bandlimit.tuning report --results tuning/paper_run    # docs/RESULTS.md
 
-The grid (the paper's evaluation protocol, docs/protocol.md): the paper's 7 shaders x the 3
-parallax mappings (none, ripples, spheres) on the plane -- the supplement's 21 planar
-configurations -- and the 7 shaders without parallax on sphere, saddle and hyperboloid.
-``--parallax`` replaces the mappings (then on every geometry).
+``--paper`` is the paper's protocol (docs/protocol.md): the 7 shaders x 3 parallax mappings
+(none, ripples, spheres) x 3 geometries (plane, sphere and the saddle the paper calls
+hyperboloid: ``saddle.xml`` is the reference implementation's "hyperboloid1", the surface
+y = (z^2 - x^2)/900; ``hyperboloid.xml``, a true hyperboloid of one sheet, is not in the
+paper's grid) = 63 configurations at 480 x 320 with a 1024-spp ground truth; full tuning
+(population 40 x 20 generations) on the plane, short (10 x 5) on the curved geometries; the
+all-gaussian error split against a 1024-sample footprint-exact reference; the geometry
+transfers of the shaders without parallax. Results go to the tracked folder
+``tuning/paper_run`` in compact form (below); ground truths, charts and images to the ignored
+cache. Without ``--paper`` the grid is the 7 shaders x 3 mappings on the plane and the 7
+shaders without parallax on the other geometries, every configuration with one budget.
 
-Layout under ``--out`` (default ``results/experiments``)::
+Order: one shader at a time (a *group*): its configurations, then its transfers; ``run.json``
+says which groups are complete, so a finished group can be committed while the run goes on
+(every file is written atomically; ``*.tmp`` files are ignored by the folder's .gitignore).
 
-    run.json                       settings, the command, machine, start / end
+Layout under ``--out``::
+
+    run.json                       settings, commands, machine, start / end, groups done
     runs/<shader>-<geometry>-<parallax>/
-        frontier.json, chart.png, images.png, choices/, checkpoint.json   (the tuner's outputs)
-        summary.json               the configuration's row of the summary table (:mod:`.summary`)
+        checkpoint.json[.gz], frontier.json[.gz], choices/   (the tuner's outputs)
+        summary.json               the configuration's row of the report (:mod:`.summary`),
+                                   with wall time, evaluations, compile time, git commit, machine
     transfer/<shader>-<from>-to-<to>/
-        frontier.json, chart.png, choices/   (``mi_bandlimit.tuning.run.transfer``)
-        summary.json               the row of the geometry-transfer table
+        frontier.json[.gz], choices/, summary.json   (``mi_bandlimit.tuning.run.transfer``)
 
-Resumable: a configuration whose ``summary.json`` was written with the same settings is
-skipped; an interrupted tuning continues from its checkpoint; a run with more generations
-extends a finished one. One configuration failing (e.g. a shader that cannot load) is
-recorded in its ``summary.json`` and the grid goes on.
+Resumable on any machine: a configuration whose ``summary.json`` was written with the same
+settings is skipped (no cache needed); an interrupted tuning continues from its checkpoint
+(the ground truth is rendered again where the cache is gone); a run with more generations
+extends a finished one. One configuration failing is recorded in its ``summary.json`` and
+the grid goes on.
 """
 
 from __future__ import annotations
@@ -37,7 +50,6 @@ import logging
 import shlex
 import sys
 import time as _time
-import traceback
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Sequence
@@ -45,22 +57,31 @@ from typing import Sequence
 from mi_bandlimit.timing import machine_info
 
 from .. import checkpoint
-from ..paths import RESULTS
+from ..paths import RESULTS, ROOT
 from ..run import UsageError
-from .summary import SUMMARY_VERSION, _ok, best_under, summarize
+from .steps import transfer_step, tune_step
+from .summary import SUMMARY_VERSION
 
 log = logging.getLogger("tuning.experiments")
 
 DEFAULT_OUT = RESULTS / "experiments"
+#: the paper run's results: tracked by git (``results/`` is ignored)
+PAPER_OUT = ROOT / "tuning" / "paper_run"
 PAPER_SHADERS = ("checkerboard", "circles", "color_circles", "bricks", "fire", "sin_quadratic", "zigzag")
 PARALLAX = ("none", "ripples", "spheres")
 GEOMETRIES = ("plane", "sphere", "saddle", "hyperboloid")
+#: the paper's three geometries; its "hyperboloid" is our saddle (saddle.xml)
+PAPER_GEOMETRIES = ("plane", "sphere", "saddle")
 TRANSFER_SOURCES = ("plane", "sphere", "saddle")
-TRANSFER_VERSION = 1      # of transfer/*/summary.json
 #: settings a results folder keeps (what its checkpoints and ground truths depend on)
 IDENTIFYING = ("width", "height", "gt_spp", "time_measure", "seed", "mc_budget")
 FULL = (40, 20)
 SHORT = (10, 5)
+PAPER = {"width": 480, "height": 320, "gt_spp": 1024, "reference_samples": 1024}
+#: relative cost of the steps, in evaluations, for the progress bar's ETA: a tuning's
+#: population x generations plus its baselines; a transfer
+BASELINE_WEIGHT = 30
+TRANSFER_WEIGHT = 20
 
 
 # ---------------------------------------------------------------------------------------
@@ -84,9 +105,12 @@ class Settings:
     """How every configuration is tuned (the identifying part of a summary).
 
     ``population`` x ``generations``: the search budget (``--short``: 10 x 5; else 40 x 20);
-    ``width`` x ``height``, ``gt_spp``, ``time_measure``: the fitness protocol
-    (:class:`..fitness.Problem`); ``repeats`` only changes timing noise and ``minutes``
-    only stops early, so neither identifies a result.
+    ``curved``: (population, generations) on the geometries other than the plane (None: the
+    same); ``width`` x ``height``, ``gt_spp``, ``time_measure``: the fitness protocol
+    (:class:`..fitness.Problem`); ``reference_samples``: samples of the footprint-exact
+    reference of the error split (0: no split). ``repeats`` only changes timing noise,
+    ``minutes`` only stops early and ``compact`` only changes the file layout, so none of them
+    identifies a result.
     """
 
     width: int = 240
@@ -97,13 +121,40 @@ class Settings:
     time_measure: str = "render"
     seed: int = 0
     mc_budget: float = 2.0
+    curved: tuple[int, int] | None = None
+    reference_samples: int = 0
     repeats: int = 3
     minutes: float | None = None
+    compact: bool = False
+
+    def budget(self, geometry: str) -> tuple[int, int]:
+        """(population, generations) of a configuration on ``geometry``."""
+        if geometry != "plane" and self.curved is not None:
+            return tuple(self.curved)
+        return self.population, self.generations
 
     def key(self) -> dict:
         d = asdict(self)
-        d.pop("repeats")
-        d.pop("minutes")
+        for k in ("repeats", "minutes", "compact"):
+            d.pop(k)
+        if d["curved"] is None:
+            d.pop("curved")
+        else:
+            d["curved"] = list(d["curved"])
+        if not d["reference_samples"]:
+            d.pop("reference_samples")
+        return d
+
+    def key_for(self, cfg: Config) -> dict:
+        """The settings identifying one configuration's summary: its own budget."""
+        d = self.key()
+        d.pop("curved", None)
+        d["population"], d["generations"] = self.budget(cfg.geometry)
+        return d
+
+    def transfer_key(self, src: str, dst: str) -> dict:
+        d = self.key_for(Config("", dst))
+        d["source_budget"] = list(self.budget(src))
         return d
 
     def check(self) -> "Settings":
@@ -111,12 +162,18 @@ class Settings:
             v = getattr(self, k)
             if not isinstance(v, int) or not 4 <= v <= 4096:
                 raise UsageError(f"--{k} must be an integer in 4..4096, got {v!r}")
-        if self.population < 2:
-            raise UsageError(f"--population must be at least 2, got {self.population}")
-        if self.generations < 1:
-            raise UsageError(f"--generations must be at least 1, got {self.generations}")
+        budgets = [("", self.population, self.generations)]
+        if self.curved is not None:
+            budgets.append(("curved-", *self.curved))
+        for prefix, pop, gens in budgets:
+            if pop < 2:
+                raise UsageError(f"--{prefix}population must be at least 2, got {pop}")
+            if gens < 1:
+                raise UsageError(f"--{prefix}generations must be at least 1, got {gens}")
         if self.gt_spp < 16:
             raise UsageError(f"--gt-spp must be >= 16, got {self.gt_spp}")
+        if self.reference_samples < 0:
+            raise UsageError(f"--reference-samples must be >= 0 (0: no error split), got {self.reference_samples}")
         if self.time_measure not in ("render", "ops"):
             raise UsageError(f"--time-measure must be 'render' or 'ops', got {self.time_measure!r}")
         return self
@@ -150,98 +207,10 @@ def grid(only: Sequence[str] | None = None, geometries: Sequence[str] | None = N
     return out
 
 
-# ---------------------------------------------------------------------------------------
-# running
-# ---------------------------------------------------------------------------------------
-def _summary_fresh(path: Path, settings: Settings, version: int = SUMMARY_VERSION) -> dict | None:
-    if not path.exists():
-        return None
-    try:
-        d = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
-    if d.get("version") == version and d.get("settings") == settings.key() and d.get("status") == "ok":
-        return d
-    return None
-
-
-def _fitness(cfg: Config, settings: Settings, cache: Path | None):
-    from ..fitness import Problem, RenderFitness
-    problem = Problem(shader=cfg.shader, geometry=cfg.geometry, parallax=cfg.parallax,
-                      width=settings.width, height=settings.height, gt_spp=settings.gt_spp,
-                      repeats=settings.repeats, time_measure=settings.time_measure)
-    return RenderFitness(problem, cache=cache)
-
-
-def _release(fitness) -> None:
-    """Drop the per-process render state of a finished configuration (scenes, images) so a
-    grid of 42 configurations does not keep 42 sets of scenes alive."""
-    states = getattr(type(fitness), "_states", None)
-    if isinstance(states, dict):
-        with getattr(type(fitness), "_states_lock"):
-            for k in [k for k in states if k[0] == fitness.problem]:
-                del states[k]
-
-
-def run_config(cfg: Config, settings: Settings, out: Path, cache: Path | None = None,
-               progress: bool = True, images: bool = True) -> dict:
-    """Tune one configuration (resuming its checkpoint) and write its ``summary.json``."""
-    from .. import run as tuning_run
-    from ..search import SearchConfig
-    folder = out / "runs" / cfg.name
-    fitness = _fitness(cfg, settings, cache)
-    sc = SearchConfig(population=settings.population, generations=settings.generations, seed=settings.seed,
-                      minutes=settings.minutes)
-    try:
-        sc.check()
-    except ValueError as e:
-        raise UsageError(str(e)) from None
-    t0 = _time.perf_counter()
-    try:
-        res = tuning_run.tune(fitness, folder, sc, resume=True, progress=progress, images=images,
-                              mc_budget=settings.mc_budget if settings.mc_budget > 0 else None)
-    except checkpoint.CheckpointMismatch as e:
-        raise UsageError(f"{e} (the grid in {out} was run with other settings: pass another --out, "
-                         "or the same --width/--height/--gt-spp/--time-measure/--seed)") from None
-    finally:
-        _release(fitness)
-    ck = checkpoint.load(folder) or {}
-    row = summarize(res, cfg, settings, (ck.get("search") or {}).get("records", []))
-    row["wall_s"] = _time.perf_counter() - t0
-    checkpoint.write_json(folder / "summary.json", row)
-    return row
-
-
-def run_transfer(shader: str, src: str, dst: str, settings: Settings, out: Path, cache: Path | None = None,
-                 images: bool = False) -> dict:
-    """Re-render the frontier tuned on ``src`` on ``dst`` and table it next to ``dst``'s own."""
-    from .. import run as tuning_run
-    src_dir = out / "runs" / Config(shader, src).name
-    dst_dir = out / "runs" / Config(shader, dst).name
-    folder = out / "transfer" / f"{shader}-{src}-to-{dst}"
-    fitness = _fitness(Config(shader, dst), settings, cache)
-    t0 = _time.perf_counter()
-    try:
-        res = tuning_run.transfer(fitness, src_dir, folder, against=dst_dir, images=images)
-    finally:
-        _release(fitness)
-    ok = [p for p in res["frontier"] if p.get("status") == "ok"]
-    own = json.loads((dst_dir / "frontier.json").read_text())
-    src_run = json.loads((src_dir / "frontier.json").read_text())
-    row = {"shader": shader, "from": src, "to": dst, "status": "ok",
-           "no_aa_error": (res["baselines"].get("plain") or {}).get("error"),
-           "dorn": _pair(res["baselines"].get("dorn")),
-           "transferred": {f"{k}x": _pair(best_under(ok, float(k))) for k in (1, 2, 4)},
-           "direct": {f"{k}x": _pair(best_under(own.get("frontier", []), float(k))) for k in (1, 2, 4)},
-           "source": {f"{k}x": _pair(best_under(src_run.get("frontier", []), float(k))) for k in (1, 2, 4)},
-           "programs": len(res["frontier"]), "programs_ok": len(ok),
-           "settings": settings.key(), "version": TRANSFER_VERSION, "wall_s": _time.perf_counter() - t0}
-    checkpoint.write_json(folder / "summary.json", row)
-    return row
-
-
-def _pair(p: dict | None) -> dict | None:
-    return {"error": p["error"], "time": p["time"]} if _ok(p) else None
+def paper_grid(only: Sequence[str] | None = None, geometries: Sequence[str] | None = None,
+               parallax: Sequence[str] | None = None) -> list[Config]:
+    """The paper's grid: ``only`` shaders (default 7) x 3 mappings x 3 geometries (63)."""
+    return grid(only, geometries or PAPER_GEOMETRIES, parallax or PARALLAX)
 
 
 def transfer_pairs(configs: Sequence[Config]) -> list[tuple[str, str, str]]:
@@ -261,13 +230,28 @@ def transfer_pairs(configs: Sequence[Config]) -> list[tuple[str, str, str]]:
     return out
 
 
-def run_grid(configs: Sequence[Config], settings: Settings, out: Path = DEFAULT_OUT,
-             cache: Path | None = None, transfer: bool = True, progress: bool = True,
-             images: bool = True, command: str | None = None) -> dict:
-    """Run (or resume) the grid; returns {"rows": [...], "transfer": [...], "skipped": n}."""
-    settings.check()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+def groups(configs: Sequence[Config], transfer: bool = True) -> list[tuple[str, list]]:
+    """The run order: per shader (in ``configs``' order) its configurations, then its transfers."""
+    pairs = transfer_pairs(configs) if transfer else []
+    out = []
+    for s in dict.fromkeys(c.shader for c in configs):
+        steps: list = [c for c in configs if c.shader == s]
+        steps += [p for p in pairs if p[0] == s]
+        out.append((s, steps))
+    return out
+
+
+def _weight(step, settings: Settings) -> int:
+    if isinstance(step, Config):
+        pop, gens = settings.budget(step.geometry)
+        return pop * gens + BASELINE_WEIGHT
+    return TRANSFER_WEIGHT
+
+
+# ---------------------------------------------------------------------------------------
+# running
+# ---------------------------------------------------------------------------------------
+def _start_meta(out: Path, settings: Settings, configs: Sequence[Config], command: str | None) -> dict:
     meta_path = out / "run.json"
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
     old = meta.get("settings") or {}
@@ -278,99 +262,86 @@ def run_grid(configs: Sequence[Config], settings: Settings, out: Path = DEFAULT_
                          + "); pass another --out, or the same settings (population and generations may "
                            "change: a finished run is extended)")
     started = _dt.datetime.now().isoformat(timespec="seconds")
+    cmd = command or "python -m mi_bandlimit.tuning experiments"
     meta.update({"format": "mi_bandlimit-experiments", "version": SUMMARY_VERSION, "settings": asdict(settings),
                  "machine": machine_info(), "started": started, "finished": None,
                  "first_started": meta.get("first_started") or meta.get("started") or started,
-                 "command": command or "python -m mi_bandlimit.tuning experiments",
-                 "commands": list(dict.fromkeys(meta.get("commands", []) + [command or "python -m mi_bandlimit.tuning experiments"])),
-                 "configs": sorted(set(meta.get("configs", [])) | {c.name for c in configs})})
+                 "command": cmd, "commands": list(dict.fromkeys(meta.get("commands", []) + [cmd])),
+                 "configs": sorted(set(meta.get("configs", [])) | {c.name for c in configs}),
+                 "groups": meta.get("groups") or {}})
     checkpoint.write_json(meta_path, meta)
-    rows, skipped, failed = [], 0, 0
+    if settings.compact:
+        ignore = out / ".gitignore"
+        if not ignore.exists():
+            ignore.write_text("# partial writes (checkpoint.write_json renames them into place)\n*.tmp\n")
+    return meta
+
+
+def run_grid(configs: Sequence[Config], settings: Settings, out: Path = DEFAULT_OUT,
+             cache: Path | None = None, transfer: bool = True, progress: bool = True,
+             images: bool = True, command: str | None = None) -> dict:
+    """Run (or resume) the grid, one shader group at a time; returns {"rows": [...],
+    "transfer": [...], "skipped": n, "failed": n}."""
+    settings.check()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = _start_meta(out, settings, configs, command)
+    rows, trows, skipped, failed = [], [], 0, 0
     t_start = _time.perf_counter()
-    done_times: list[float] = []
-    pairs = transfer_pairs(configs) if transfer else []
-    total = len(configs) + len(pairs)
-    for k, cfg in enumerate(configs):
-        fresh = _summary_fresh(out / "runs" / cfg.name / "summary.json", settings)
-        if fresh is not None:
-            rows.append(fresh)
-            skipped += 1
-            _say(progress, f"[{k + 1}/{total}] {cfg.name}: done already (skipped)")
-            continue
-        _say(progress, f"[{k + 1}/{total}] {cfg.name}: tuning {settings.population} x {settings.generations} at "
-                       f"{settings.width}x{settings.height}{_eta(done_times, total - k)}")
-        t0 = _time.perf_counter()
-        try:
-            row = run_config(cfg, settings, out, cache=cache, progress=progress, images=images)
-        except UsageError:
-            raise
-        except Exception as e:  # noqa: BLE001 -- one configuration failing must not stop the grid
-            failed += 1
-            log.error("configuration %s failed: %s: %s", cfg.name, type(e).__name__, e)
-            row = {"config": asdict(cfg), "name": cfg.name, "status": "failed",
-                   "message": f"{type(e).__name__}: {e}", "trace": traceback.format_exc(limit=6),
-                   "settings": settings.key(), "version": SUMMARY_VERSION}
-            checkpoint.write_json(out / "runs" / cfg.name / "summary.json", row)
-        done_times.append(_time.perf_counter() - t0)
-        rows.append(row)
-        _say(progress, f"[{k + 1}/{total}] {cfg.name}: {_row_line(row)}")
-    trows = []
-    ok_names = {r["name"] for r in rows if r.get("status") == "ok"}
-    for j, (s, a, b) in enumerate(pairs):
-        k = len(configs) + j
-        name = f"{s}-{a}-to-{b}"
-        if Config(s, a).name not in ok_names or Config(s, b).name not in ok_names:
-            _say(progress, f"[{k + 1}/{total}] transfer {name}: skipped (a tuning failed)")
-            continue
-        fresh = _summary_fresh(out / "transfer" / name / "summary.json", settings, TRANSFER_VERSION)
-        if fresh is not None:
-            trows.append(fresh)
-            skipped += 1
-            _say(progress, f"[{k + 1}/{total}] transfer {name}: done already (skipped)")
-            continue
-        _say(progress, f"[{k + 1}/{total}] transfer {name}{_eta(done_times, total - k)}")
-        t0 = _time.perf_counter()
-        try:
-            trow = run_transfer(s, a, b, settings, out, cache=cache)
-        except Exception as e:  # noqa: BLE001
-            failed += 1
-            log.error("transfer %s failed: %s: %s", name, type(e).__name__, e)
-            trow = {"shader": s, "from": a, "to": b, "status": "failed", "message": f"{type(e).__name__}: {e}",
-                    "settings": settings.key(), "version": TRANSFER_VERSION}
-            checkpoint.write_json(out / "transfer" / name / "summary.json", trow)
-        done_times.append(_time.perf_counter() - t0)
-        trows.append(trow)
+    plan = groups(configs, transfer)
+    steps = [st for _, g in plan for st in g]
+    bar = _bar(progress, sum(_weight(st, settings) for st in steps))
+    say = _sayer(progress, bar)
+    k = 0
+    try:
+        for shader, group in plan:
+            for step in group:
+                k += 1
+                where = f"[{k}/{len(steps)}]"
+                if isinstance(step, Config):
+                    row, was_skipped = tune_step(step, settings, out, cache, progress, images, say, where)
+                    rows.append(row)
+                else:
+                    row, was_skipped = transfer_step(step, rows, settings, out, cache, say, where)
+                    if row is not None:
+                        trows.append(row)
+                skipped += was_skipped
+                failed += bool(row is not None and row.get("status") != "ok")
+                if bar is not None:
+                    bar.update(_weight(step, settings))
+            names = {c.name for c in group if isinstance(c, Config)}
+            ok = all(r.get("status") == "ok" for r in rows if r.get("name") in names)
+            meta["groups"][shader] = {"done": ok, "finished": _dt.datetime.now().isoformat(timespec="seconds")}
+            checkpoint.write_json(out / "run.json", meta)
+            say(f"group {shader} {'done' if ok else 'finished with failures'}: its results in {out} can be "
+                "committed now")
+    finally:
+        if bar is not None:
+            bar.close()
     meta["finished"] = _dt.datetime.now().isoformat(timespec="seconds")
     meta["elapsed_s"] = _time.perf_counter() - t_start
-    checkpoint.write_json(meta_path, meta)
+    checkpoint.write_json(out / "run.json", meta)
     return {"rows": rows, "transfer": trows, "skipped": skipped, "failed": failed}
 
 
-def _say(progress: bool, msg: str) -> None:
-    if progress:
-        print(msg, file=sys.stderr, flush=True)
+def _bar(progress: bool, total: int):
+    """The grid's progress bar (tqdm), in evaluations: its ETA weighs a full tuning more than a
+    short one (:func:`_weight`)."""
+    if not progress:
+        return None
+    from tqdm import tqdm
+    return tqdm(total=total, unit="eval", desc="grid", dynamic_ncols=True, position=0)
 
 
-def _eta(done: Sequence[float], remaining: int) -> str:
-    if not done:
-        return ""
-    avg = sum(done) / len(done)
-    return f" (about {avg * remaining / 60:.1f} min left)"
-
-
-def _row_line(row: dict) -> str:
-    if row.get("status") != "ok":
-        return f"FAILED ({row.get('message')})"
-    b2 = row.get("best_2x")
-    d = row.get("dorn")
-    parts = [f"no AA {row['no_aa_error']:.4f}" if row.get("no_aa_error") is not None else "no AA ?"]
-    if d:
-        parts.append(f"Dorn {d['error']:.4f} @ {d['time']:.2f}x")
-    parts.append(f"best@2x {b2['error']:.4f} @ {b2['time']:.2f}x" if b2 else "best@2x none")
-    ee = row.get("equal_error")
-    if ee:
-        parts.append(f"SS needs {ee['ss_spp']:.1f} spp ({ee['speedup']:.1f}x slower)")
-    return "; ".join(parts)
+def _sayer(progress: bool, bar):
+    def say(msg: str) -> None:
+        if not progress:
+            return
+        if bar is not None:
+            bar.write(msg, file=sys.stderr)
+        else:
+            print(msg, file=sys.stderr, flush=True)
+    return say
 
 
 # ---------------------------------------------------------------------------------------
@@ -380,25 +351,42 @@ def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m mi_bandlimit.tuning experiments",
                                  description="Tune the experiment grid and summarise it (docs/RESULTS.md via "
                                              "`python -m mi_bandlimit.tuning report`).")
+    ap.add_argument("--paper", action="store_true",
+                    help="the paper's run: 7 shaders x 3 mappings x plane, sphere, saddle (63) at 480x320, "
+                         "1024-spp ground truth, full tuning on the plane and short on the curved geometries, "
+                         "error split at 1024 reference samples, compact results in tuning/paper_run "
+                         "(each option below still overrides)")
     ap.add_argument("--short", action="store_true", help=f"short tuning: population {SHORT[0]} x {SHORT[1]} "
                                                          f"generations (default: full, {FULL[0]} x {FULL[1]})")
     ap.add_argument("--only", default=None, help="comma-separated shaders (default: the paper's 7)")
     ap.add_argument("--geometries", default=None, help="comma-separated: plane, sphere, saddle, hyperboloid")
     ap.add_argument("--parallax", default=None,
                     help="comma-separated mappings on every geometry (default: none, ripples, spheres on the "
-                         "plane; none elsewhere)")
-    ap.add_argument("--width", type=int, default=240)
-    ap.add_argument("--height", type=int, default=160)
+                         "plane; none elsewhere; with --paper all three everywhere)")
+    ap.add_argument("--width", type=int, default=None, help="default 240 (--paper: 480)")
+    ap.add_argument("--height", type=int, default=None, help="default 160 (--paper: 320)")
     ap.add_argument("--population", type=int, default=None)
     ap.add_argument("--generations", type=int, default=None)
+    ap.add_argument("--curved-population", type=int, default=None,
+                    help=f"population on sphere, saddle, hyperboloid (--paper: {SHORT[0]}; default: --population)")
+    ap.add_argument("--curved-generations", type=int, default=None,
+                    help=f"generations there (--paper: {SHORT[1]}; default: --generations)")
     ap.add_argument("--minutes", type=float, default=None, help="per configuration: stop after M minutes")
     ap.add_argument("--gt-spp", type=int, default=1024, help="ground-truth samples per pixel")
+    ap.add_argument("--reference-samples", type=int, default=None,
+                    help="samples of the footprint-exact reference for the all-gaussian error split "
+                         "(0: none; default 0, --paper: 1024)")
     ap.add_argument("--time-measure", choices=("render", "ops"), default="render")
     ap.add_argument("--repeats", type=int, default=3, help="interleaved timing repeats per candidate")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--mc-budget", type=float, default=2.0)
-    ap.add_argument("--out", default=str(DEFAULT_OUT), help="results folder (default results/experiments)")
-    ap.add_argument("--cache", default=None, help="ground-truth cache (default results/.cache)")
+    ap.add_argument("--out", default=None, help="results folder (default results/experiments; --paper: "
+                                                "tuning/paper_run, tracked by git)")
+    ap.add_argument("--cache", default=None, help="ground-truth cache, charts and images of compact results "
+                                                  "(default results/.cache)")
+    ap.add_argument("--compact", action="store_true",
+                    help="results for version control: checkpoints and frontiers gzipped, choice files of the "
+                         "picked programs only, charts and images in the cache (implied by --paper)")
     ap.add_argument("--no-transfer", action="store_true", help="skip the geometry-transfer table")
     ap.add_argument("--no-images", action="store_true", help="skip each configuration's images.png")
     ap.add_argument("--list", action="store_true", help="print the configurations and exit")
@@ -406,11 +394,29 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
+def settings_from(args: argparse.Namespace) -> Settings:
+    """The :class:`Settings` of the command line (``--paper`` fills what is not given)."""
+    paper = args.paper
+    pop, gens = SHORT if args.short else FULL
+    pop, gens = args.population or pop, args.generations or gens
+    curved = None
+    if paper or args.curved_population or args.curved_generations:
+        cp, cg = SHORT if paper else (pop, gens)
+        curved = (args.curved_population or cp, args.curved_generations or cg)
+    ref = args.reference_samples if args.reference_samples is not None else (PAPER["reference_samples"] if paper else 0)
+    return Settings(width=args.width or (PAPER["width"] if paper else 240),
+                    height=args.height or (PAPER["height"] if paper else 160),
+                    population=pop, generations=gens, gt_spp=args.gt_spp, time_measure=args.time_measure,
+                    seed=args.seed, mc_budget=args.mc_budget, curved=curved, reference_samples=ref,
+                    repeats=args.repeats, minutes=args.minutes, compact=args.compact or paper).check()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
+    out = Path(args.out) if args.out else (PAPER_OUT if args.paper else DEFAULT_OUT)
     try:
         from mi_bandlimit import shaders as _sh
         only = _split(args.only, tuple(_sh.NAMES), "shader")
@@ -418,20 +424,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         avail = _geos()
         geos = _split(args.geometries, avail, "geometries")
         par = _split(args.parallax, tuple(_sh.PARALLAX), "parallax")
-        pop, gens = SHORT if args.short else FULL
-        settings = Settings(width=args.width, height=args.height, population=args.population or pop,
-                            generations=args.generations or gens, gt_spp=args.gt_spp,
-                            time_measure=args.time_measure, seed=args.seed, mc_budget=args.mc_budget,
-                            repeats=args.repeats, minutes=args.minutes).check()
-        configs = grid(only, geos, par, available=avail)
+        settings = settings_from(args)
+        configs = paper_grid(only, geos, par) if args.paper else grid(only, geos, par, available=avail)
         if args.list:
             for c in configs:
-                print(c.name)
+                pop, gens = settings.budget(c.geometry)
+                print(f"{c.name} ({pop} x {gens})")
             for s, a, b in ([] if args.no_transfer else transfer_pairs(configs)):
                 print(f"transfer {s}: {a} -> {b}")
             return 0
         command = "python -m mi_bandlimit.tuning experiments " + " ".join(shlex.quote(a) for a in argv)
-        res = run_grid(configs, settings, Path(args.out), cache=Path(args.cache) if args.cache else None,
+        res = run_grid(configs, settings, out, cache=Path(args.cache) if args.cache else None,
                        transfer=not args.no_transfer, progress=not args.quiet, images=not args.no_images,
                        command=command.strip())
     except UsageError as e:
@@ -439,8 +442,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     n_ok = sum(r.get("status") == "ok" for r in res["rows"])
     print(f"{n_ok}/{len(res['rows'])} configurations, {len(res['transfer'])} transfers "
-          f"({res['skipped']} already done, {res['failed']} failed); results in {args.out}. "
-          "Next: python -m mi_bandlimit.tuning report" + ("" if Path(args.out) == DEFAULT_OUT else f" --results {args.out}"))
+          f"({res['skipped']} already done, {res['failed']} failed); results in {out}. "
+          "Next: python -m mi_bandlimit.tuning report" + ("" if out == DEFAULT_OUT else f" --results {out}"))
     return 1 if res["failed"] else 0
 
 

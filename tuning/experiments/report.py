@@ -31,9 +31,12 @@ from typing import Any, Sequence
 from mi_bandlimit.figures import montage
 
 from ..paths import COMMAND, DOCS, RESULTS, shown as _shown
-from .report_charts import errors_chart, ratios_chart, transfer_chart
-from .report_tables import (CACHED_S, PLANAR_CONFIGS, g2, medians, medians_table, paper_table, protocol_label,
-                            reference_table, summary_table, timing_table, transfer_table)
+from .steps import side_folder
+from .report_charts import config_charts, errors_chart, ratios_chart, transfer_chart
+from .report_claims import claims_lines, targets_lines
+from .report_tables import (CACHED_S, PLANAR_CONFIGS, cost_table, g2, medians, medians_table, paper_table,
+                            protocol_label, reference_table, split_table, ss_table, summary_table, timing_table,
+                            transfer_table)
 
 # ---------------------------------------------------------------------------------------
 # loading
@@ -86,10 +89,29 @@ def _cmd_results(results: Path) -> str:
     return "" if Path(results).resolve() == default.resolve() else f" --results {_shown(results)}"
 
 
+def _missing(meta: dict, rows: Sequence[dict]) -> list[str]:
+    """Lines naming the planned configurations without a finished summary, and how much of the
+    paper's 63-configuration grid the run covers."""
+    from .grid import paper_grid
+    done = {r["name"] for r in rows if r.get("status") == "ok"}
+    planned = list(meta.get("configs") or [])
+    missing = [n for n in planned if n not in done]
+    paper = [c.name for c in paper_grid()]
+    have = sum(n in done for n in paper)
+    lines = [f"Of the paper's {len(paper)} configurations (7 shaders x 3 parallax mappings x plane, sphere, saddle) "
+             f"{have} are finished in this run ({sum(n in done for n in paper if n.split('-')[1] == 'plane')} of "
+             f"the {PLANAR_CONFIGS} planar ones)."]
+    if missing:
+        lines.append(f"Planned but not finished ({len(missing)}; **a partial run**: medians and verdicts below are "
+                     "over the finished ones only): " + ", ".join(f"`{n}`" for n in missing) + ".")
+    return [" ".join(lines) + "\n"]
+
+
 def build(results: Path = RESULTS / "experiments", docs: Path = DOCS,
           out: Path | None = None, stability: Path | None = RESULTS / "stability",
-          flicker: Path | None = RESULTS / "flicker", max_montage: int = 12) -> Path:
-    """Write ``out`` (default ``docs/RESULTS.md``) and its charts; returns its path."""
+          flicker: Path | None = RESULTS / "flicker", max_montage: int = 12, gallery: bool = True) -> Path:
+    """Write ``out`` (default ``docs/RESULTS.md``) and its charts; returns its path.
+    ``gallery``: render each configuration's chosen program for the gallery (Mitsuba needed)."""
     docs = Path(docs)
     docs.mkdir(parents=True, exist_ok=True)
     out = Path(out) if out else docs / "RESULTS.md"
@@ -103,8 +125,11 @@ def build(results: Path = RESULTS / "experiments", docs: Path = DOCS,
              "numbers **quoted** from the paper or its reference implementation (docs/protocol.md) are "
              "labelled as such.\n")
     settings = meta.get("settings") or (rows[0].get("settings") if rows else {})
-    used = {json.dumps(r.get("settings"), sort_keys=True) for r in rows if r.get("status") == "ok"}
-    if len(used) == 1:
+    # each geometry has its own budget (--paper): budgets are not a difference between rows
+    used = {json.dumps({k: v for k, v in (r.get("settings") or {}).items() if k not in ("population", "generations")}
+                       if settings.get("curved") else r.get("settings"), sort_keys=True)
+            for r in rows if r.get("status") == "ok"}
+    if len(used) == 1 and not settings.get("curved"):
         settings = {**settings, **json.loads(next(iter(used)))}
     if rows:
         label, mini = protocol_label(settings)
@@ -115,8 +140,10 @@ def build(results: Path = RESULTS / "experiments", docs: Path = DOCS,
                      "not comparable with the paper's.\n")
         else:
             L.append(f"> Protocol: {label}.\n")
-        L.append(f"- settings: image {settings.get('width')} x {settings.get('height')} px, population "
-                 f"{settings.get('population')} x {settings.get('generations')} generations, ground truth "
+        curved = settings.get("curved")
+        budget = (f"population {settings.get('population')} x {settings.get('generations')} generations"
+                  + (f" on the plane, {curved[0]} x {curved[1]} on the curved geometries" if curved else ""))
+        L.append(f"- settings: image {settings.get('width')} x {settings.get('height')} px, {budget}, ground truth "
                  f"{settings.get('gt_spp')} spp, time measure `{settings.get('time_measure')}`"
                  + (" (relative kernel op count, not wall time)" if settings.get("time_measure") == "ops" else
                     " (warm 1-spp render time / plain render time, interleaved)")
@@ -140,13 +167,18 @@ def build(results: Path = RESULTS / "experiments", docs: Path = DOCS,
         L.append(f"{n_ok} of {len(rows)} configurations finished"
                  + (f"; failed: {', '.join(r['name'] for r in rows if r.get('status') != 'ok')}" if n_ok < len(rows) else "")
                  + ".\n")
+        L += _missing(meta, rows)
         L.append("## Summary table\n")
         L.append("Errors: RMS over pixels and channels of clamp01(image) - clamp01(ground truth). Times: relative "
                  "to the plain (aliased) shader's 1-spp render. `best <= kx`: the tuned frontier's lowest error "
-                 "among programs within k times the plain time (`-`: none that fast). Equal-error speed-up: "
-                 "the supersampling sample count whose error equals the tuned `best <= 2x` (log-log "
-                 "interpolation of the measured 1..64 spp curve; past 64 spp extrapolated along its last "
-                 "segment, time proportional to spp), and that supersampling time divided by ours. The chosen "
+                 "among programs within k times the plain time (`-`: none that fast), re-timed after the search. "
+                 "`dorn2015`: Dorn et al. 2015's rules as published; `dorn`: their propagation with this "
+                 "project's exact primitives. Equal-error speed-up: supersampling's time at the error of the tuned "
+                 "`best <= 2x` (and of all-gaussian), by log-log interpolation of the measured 1..64 spp curve "
+                 "(supersampling timed as the faster of one N-spp render and N 1-spp renders), divided by ours; "
+                 "no extrapolation: `>=` marks a program better than 64 spp, counted at 64 spp's time (a lower "
+                 "bound), `<=` one worse than 1 spp. Ours / dorn2015 (dorn) at its time: our best error within "
+                 "that baseline's time / its error. The chosen "
                  "program is the frontier's best at <= 2x (else the fastest); its compile time is Dr.Jit "
                  f"codegen + LLVM, `cached` (under {CACHED_S:g} s) when the kernel came from Dr.Jit's on-disk "
                  "kernel cache (an earlier run compiled it).\n")
@@ -158,6 +190,17 @@ def build(results: Path = RESULTS / "experiments", docs: Path = DOCS,
                      "generation (relative time; the ratio shows how far two measurements of one program "
                      "disagree on this machine):\n")
             L.append(tc + "\n")
+        L.append("The supersampling curve (error @ time, relative to the plain render):\n")
+        L.append(ss_table(rows) + "\n")
+        st = split_table(rows)
+        if st:
+            L.append("The error split of all-gaussian (docs/protocol.md): rule error = RMS(smoothed - "
+                     "footprint-exact), footprint error = RMS(footprint-exact - ground truth), against the "
+                     "footprint-exact reference (plugins/reference.py) and its Monte Carlo noise:\n")
+            L.append(st + "\n")
+        L.append("What each configuration cost and where it ran (wall: the whole step, baselines, re-timing and "
+                 "error split included; compile: Dr.Jit codegen + LLVM over every evaluated program and baseline):\n")
+        L.append(cost_table(rows) + "\n")
         L.append(f"Each row: `{COMMAND} experiments ... --only <shader> --geometries <geometry> "
                  f"--parallax <parallax>` with the settings above; the tuner's own outputs (frontier.json, "
                  f"chart.png, images.png, choices/) are in `{_shown(results)}/runs/<configuration>/`.\n")
@@ -167,6 +210,11 @@ def build(results: Path = RESULTS / "experiments", docs: Path = DOCS,
         L.append(f"{n_planar} of the paper's {PLANAR_CONFIGS} planar configurations (7 shaders x 3 parallax "
                  "mappings) are in this run" + (" -- medians over so few are not the paper's medians." if n_planar < PLANAR_CONFIGS else ".") + "\n")
         L.append(medians_table(medians(planar)) + "\n")
+        L.append("## The targets\n")
+        L.append("Medians over the planar configurations (parallax mappings included):\n")
+        L.append("\n".join(targets_lines(planar)) + "\n")
+        L.append("## The paper's claims, checked\n")
+        L.append("\n".join(claims_lines(rows, planar)) + "\n")
         L.append("## Side by side with the paper\n")
         L.append("Rows marked **quoted** are the paper's published numbers (docs/protocol.md); "
                  "rows marked **measured here** come from this run (at its own image size and budget). The "
@@ -183,18 +231,31 @@ def build(results: Path = RESULTS / "experiments", docs: Path = DOCS,
             if img:
                 L.append(f"![{img.stem}]({_rel_path(img, out.parent)})\n")
         ok = [r for r in rows if r.get("status") == "ok"]
-        charts = [(r["name"], Path(r["_folder"]) / "chart.png") for r in ok[:max_montage]]
-        m1 = montage(charts, docs / "results_charts.png", columns=2)
-        if m1:
-            L.append("Time-error charts of the tuned configurations (the tuner's `chart.png`; supplement Fig. 7)"
-                     + (f", the first {max_montage}" if len(ok) > max_montage else "") + ":\n")
-            L.append(f"![time-error charts]({_rel_path(m1, out.parent)})\n")
-        ims = [(r["name"], Path(r["_folder"]) / "images.png") for r in ok[:max_montage]]
+        charts = config_charts(rows, docs)
+        if charts:
+            L.append("One time-error chart per configuration (supplement Fig. 7), a figure per shader: the re-timed "
+                     "tuned frontier, supersampling 1..64 spp and the uniform baselines:\n")
+            L += [f"![{c.stem}]({_rel_path(c, out.parent)})\n" for c in charts]
+        side = side_folder(Path(results), None)
+        ims = [(r["name"], next((p for p in (Path(r["_folder"]) / "images.png", side / "runs" / r["name"] / "images.png")
+                                 if p.exists()), Path(r["_folder"]) / "images.png")) for r in ok[:max_montage]]
         m2 = montage(ims, docs / "results_images.png", columns=1, width=9.0)
         if m2:
             L.append("Image grids (ground truth, no AA, the tuned program at <= 2x, Dorn, supersampling at "
                      "the closest time; inset: per-pixel error):\n")
             L.append(f"![image grids]({_rel_path(m2, out.parent)})\n")
+        if gallery:
+            from .report_gallery import gallery as draw_gallery, rules_line
+            g = draw_gallery(rows, settings, docs / "results_gallery.png")
+            L.append("## Gallery of the chosen programs\n")
+            if g:
+                L.append("Each configuration's chosen program (the tuned frontier's best at <= 2x time; caption: "
+                         "error @ time), rendered again from its choice file and block-averaged to a thumbnail:\n")
+                L.append(f"![gallery]({_rel_path(g, out.parent)})\n")
+            L.append("| configuration | chosen program: rules of its approximable nodes | choice file |\n|---|---|---|")
+            L += [f"| `{r['name']}` | {rules_line(r)} | `{_shown(Path(r['_folder']) / ((r.get('chosen') or {}).get('choices_file') or '-'))}` |"
+                  for r in ok]
+            L.append("")
         L.append("## Geometry transfer\n")
         if trows:
             L.append("The frontier tuned on one geometry, re-rendered on another, next to tuning on that "
@@ -284,6 +345,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--flicker", default=str(RESULTS / "flicker"), help="folder of flicker.json")
     ap.add_argument("--docs", default=str(DOCS), help="folder for the charts")
     ap.add_argument("--out", default=None, help="the markdown file (default <docs>/RESULTS.md)")
+    ap.add_argument("--no-gallery", action="store_true", help="do not render the chosen programs' gallery")
     return ap
 
 
@@ -292,7 +354,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     res = Path(args.results)
     if not res.exists():
         print(f"note: {res} does not exist; the report will say so", file=sys.stderr)
-    path = build(res, Path(args.docs), Path(args.out) if args.out else None, Path(args.stability), Path(args.flicker))
+    path = build(res, Path(args.docs), Path(args.out) if args.out else None, Path(args.stability), Path(args.flicker),
+                 gallery=not args.no_gallery)
     print(f"wrote {path}")
     return 0
 

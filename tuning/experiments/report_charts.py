@@ -95,3 +95,60 @@ def transfer_chart(trows: Sequence[dict], path: Path) -> Path | None:
     ax.grid(True, axis="y", alpha=0.25)
     fig.tight_layout()
     return save(fig, path)
+
+
+#: the baselines each configuration's chart marks, with their style
+_CONFIG_MARKS = (("plain", "ks", "no AA"), ("dorn2015", "r^", "dorn2015"), ("dorn", "rv", "dorn"),
+                 ("gaussian", "gD", "all-gaussian"))
+
+
+def config_charts(rows: Sequence[dict], docs: Path, prefix: str = "results_chart") -> list[Path]:
+    """One time-error chart per configuration (supplement Fig. 7), a figure per shader: the
+    re-timed tuned frontier, the supersampling curve 1..64 spp and the uniform baselines, drawn
+    from each configuration's frontier.json (``docs/<prefix>_<shader>.png``)."""
+    from .. import checkpoint
+    ok = [r for r in rows if r.get("status") == "ok" and r.get("_folder")]
+    shaders = list(dict.fromkeys(r["config"]["shader"] for r in ok))
+    plt = pyplot()
+    out = []
+    for s in shaders:
+        mine = [r for r in ok if r["config"]["shader"] == s]
+        cols = min(3, len(mine))
+        nrows = -(-len(mine) // cols)
+        fig, axes = plt.subplots(nrows, cols, figsize=(3.6 * cols, 2.9 * nrows), dpi=72, squeeze=False)
+        for ax in axes.ravel():
+            ax.axis("off")
+        for ax, r in zip(axes.ravel(), mine):
+            try:
+                res = checkpoint.read_json(Path(r["_folder"]) / "frontier.json")
+            except (OSError, ValueError):
+                continue
+            ax.axis("on")
+            _config_panel(ax, r, res)
+        axes.ravel()[0].legend(fontsize=6, loc="best")
+        fig.suptitle(f"{s}: error vs render time / plain render time (log-log)", fontsize=9)
+        fig.tight_layout()
+        out.append(save(fig, Path(docs) / f"{prefix}_{s}.png"))
+    return out
+
+
+def _config_panel(ax, row: dict, res: dict) -> None:
+    b = res.get("baselines") or {}
+    ss = sorted((p for p in [{"spp": 1, **(b.get("plain") or {})}] + list(b.get("supersample") or [])
+                 if _num(p.get("time")) and _num(p.get("error")) and p["error"] > 0), key=lambda p: p["spp"])
+    if ss:
+        ax.plot([p["time"] for p in ss], [p["error"] for p in ss], "o--", color="grey", ms=3, lw=0.8,
+                label="supersampling 1..64 spp")
+    front = sorted((p["time"], p["error"]) for p in res.get("frontier", [])
+                   if _num(p.get("time")) and _num(p.get("error")) and p["error"] > 0)
+    if front:
+        ax.plot(*zip(*front), "o-", color="tab:blue", ms=3, lw=1.0, label="tuned frontier")
+    for name, style, label in _CONFIG_MARKS:
+        p = b.get(name) or {}
+        if _num(p.get("time")) and _num(p.get("error")) and p["error"] > 0:
+            ax.plot([p["time"]], [p["error"]], style, ms=5, mfc="none", label=label)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_title(f"{row['config']['geometry']}, parallax {row['config']['parallax']}", fontsize=8)
+    ax.tick_params(labelsize=6)
+    ax.grid(True, which="both", alpha=0.2)

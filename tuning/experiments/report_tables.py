@@ -34,6 +34,8 @@ REFERENCE_IMPL = {
 }
 PAPER_PROTOCOL = {"width": 480, "height": 320, "population": 40, "generations": 20, "gt_spp": 1000,
                   "time_measure": "render"}
+#: short tuning on the curved geometries (the paper tunes its 21 planar configurations fully)
+PAPER_CURVED = (10, 5)
 PLANAR_CONFIGS = 21
 CACHED_S = 0.01           # a compile time below this means the kernel came from Dr.Jit's cache
 
@@ -79,6 +81,9 @@ def protocol_label(settings: dict) -> tuple[str, bool]:
             name = {"width": "width", "height": "height", "population": "population",
                     "generations": "generations", "time_measure": "time measure"}[k]
             diffs.append(f"{name} {v} (paper: {paper})")
+    curved = s.get("curved")
+    if curved and list(curved) != list(PAPER_CURVED):
+        diffs.append(f"curved geometries {curved[0]} x {curved[1]} (protocol: {PAPER_CURVED[0]} x {PAPER_CURVED[1]})")
     mini = (s.get("width", 480) * s.get("height", 320) < 240 * 160) or s.get("population", 40) < 10
     return ("; ".join(diffs) if diffs else "the paper's protocol"), mini
 
@@ -86,29 +91,87 @@ def protocol_label(settings: dict) -> tuple[str, bool]:
 # ---------------------------------------------------------------------------------------
 # tables
 # ---------------------------------------------------------------------------------------
+def _speedup(ee: dict | None) -> str:
+    """An equal-error speed-up with its bound mark (``>=``: better than 64 spp)."""
+    if not ee or not _num(ee.get("speedup")):
+        return "-"
+    return f"{ee.get('mark') or ''}{ee['speedup']:.2f}x"
+
+
 def summary_table(rows: Sequence[dict]) -> str:
-    head = ("| configuration | no AA | Dorn (time) | best <= 1x | best <= 2x | best <= 4x | SS spp for the 2x error "
-            "| equal-error speed-up vs SS | ours / Dorn at Dorn's time | chosen program: compile s, ops (plain ops) "
-            "| search: evaluations, minutes |")
-    lines = [head, "|" + "---|" * 11]
+    head = ("| configuration | no AA | dorn2015 (time) | dorn (time) | all-gaussian (time) | best <= 1x | best <= 2x "
+            "| best <= 4x | equal-error speed-up vs SS: tuned <= 2x; all-gaussian | ours / dorn2015 at its time "
+            "| ours / dorn at its time | chosen program: compile s, ops (plain ops) | search: evaluations, minutes |")
+    lines = [head, "|" + "---|" * 13]
     for r in rows:
         name = f"`{r.get('name')}`"
         if r.get("status") != "ok":
-            lines.append(f"| {name} | failed: {r.get('message', '?')} |" + " |" * 9)
+            lines.append(f"| {name} | failed: {r.get('message', '?')} |" + " |" * 11)
             continue
-        ee, et, ch = r.get("equal_error"), r.get("equal_time"), r.get("chosen")
-        spp = "-" if not ee else (("~" if ee.get("extrapolated") else "") + f"{ee['ss_spp']:.1f}"
-                                  + (" (extrapolated)" if ee.get("extrapolated") else ""))
-        sp = "-" if not ee else f"{ee['speedup']:.2f}x"
+        et, et15, ch = r.get("equal_time"), r.get("equal_time_2015"), r.get("chosen")
+        sp = f"{_speedup(r.get('equal_error'))}; {_speedup(r.get('gaussian_equal_error'))}"
         eq = "-" if not et or not _num(et.get("ratio")) else f"{et['ratio']:.2f}"
+        eq15 = "-" if not et15 or not _num(et15.get("ratio")) else f"{et15['ratio']:.2f}"
         cs = (ch or {}).get("compile_s")
         cs = "cached" if _num(cs) and cs < CACHED_S else g2(cs, " s")
         c = "-" if not ch else f"{cs}, {ch.get('ops', '-')} ({r.get('plain_ops', '-')})"
         tu = r.get("tuning") or {}
         search = (f"{tu.get('evaluations', '-')}, {tu['elapsed_s'] / 60:.1f}" if _num(tu.get("elapsed_s"))
                   else "-")
-        lines.append(f"| {name} | {f4(r.get('no_aa_error'))} | {_et(r.get('dorn'))} | {_et(r.get('best_1x'))} | "
-                     f"{_et(r.get('best_2x'))} | {_et(r.get('best_4x'))} | {spp} | {sp} | {eq} | {c} | {search} |")
+        lines.append(f"| {name} | {f4(r.get('no_aa_error'))} | {_et(r.get('dorn2015'))} | {_et(r.get('dorn'))} | "
+                     f"{_et(r.get('gaussian'))} | {_et(r.get('best_1x'))} | {_et(r.get('best_2x'))} | "
+                     f"{_et(r.get('best_4x'))} | {sp} | {eq15} | {eq} | {c} | {search} |")
+    return "\n".join(lines)
+
+
+SS_COUNTS = (1, 2, 4, 8, 16, 32, 64)
+
+
+def ss_table(rows: Sequence[dict]) -> str:
+    """The supersampling curve per configuration: error @ time at 1..64 spp."""
+    lines = ["| configuration | " + " | ".join(f"{n} spp" for n in SS_COUNTS) + " |", "|" + "---|" * (1 + len(SS_COUNTS))]
+    for r in rows:
+        if r.get("status") != "ok":
+            continue
+        by = {p["spp"]: p for p in r.get("supersampling", [])}
+        lines.append(f"| `{r['name']}` | " + " | ".join(_et(by.get(n)) for n in SS_COUNTS) + " |")
+    return "\n".join(lines)
+
+
+def split_table(rows: Sequence[dict]) -> str:
+    """All-gaussian's error split (rule error, footprint error; docs/protocol.md), where measured."""
+    lines = ["| configuration | all-gaussian error | rule error | footprint error | rule / footprint "
+             "| reference noise (samples) |", "|" + "---|" * 6]
+    n = 0
+    for r in rows:
+        sp = r.get("split") if r.get("status") == "ok" else None
+        if not sp:
+            continue
+        n += 1
+        lines.append(f"| `{r['name']}` | {f4(sp.get('error'))} | {f4(sp.get('rule_error'))} | "
+                     f"{f4(sp.get('footprint_error'))} | {f2(_ratio(sp.get('rule_error'), sp.get('footprint_error')))} | "
+                     f"{f4(sp.get('noise'))} ({sp.get('samples')}) |")
+    return "\n".join(lines) if n else ""
+
+
+def cost_table(rows: Sequence[dict]) -> str:
+    """What each configuration cost and where it ran."""
+    lines = ["| configuration | budget | wall (min) | search (min) | baselines (min) | evaluations | compile (s, "
+             "all programs) | commit | machine |", "|" + "---|" * 9]
+    for r in rows:
+        if r.get("status") != "ok":
+            continue
+        tu, run, st = r.get("tuning") or {}, r.get("run") or {}, r.get("settings") or {}
+
+        def minutes(x):
+            return f2(x / 60 if _num(x) else None)
+
+        commit = run.get("commit")
+        machine = f"{run.get('host', '?')} ({run.get('cpu', '?')}, {run.get('cores', '?')} cores)" if run else "-"
+        lines.append(f"| `{r['name']}` | {st.get('population')} x {st.get('generations')} | {minutes(r.get('wall_s'))} | "
+                     f"{minutes(tu.get('elapsed_s'))} | {minutes(tu.get('baselines_s'))} | {tu.get('evaluations', '-')} | "
+                     f"{g2(tu.get('compile_s'))} | {('`' + commit[:12] + ('+dirty' if commit.endswith('+dirty') else '') + '`') if commit else '-'} | "
+                     f"{machine} |")
     return "\n".join(lines)
 
 
@@ -143,6 +206,10 @@ def medians(rows: Sequence[dict]) -> dict:
 
     return {
         "no AA error": med(r.get("no_aa_error") for r in ok),
+        "dorn2015 error": med(err(r, "dorn2015") for r in ok),
+        "dorn2015 time (x plain)": med((r.get("dorn2015") or {}).get("time") for r in ok),
+        "all-gaussian error": med(err(r, "gaussian") for r in ok),
+        "all-gaussian time (x plain)": med((r.get("gaussian") or {}).get("time") for r in ok),
         "Dorn error": med(err(r, "dorn") for r in ok),
         "Dorn time (x plain)": med((r.get("dorn") or {}).get("time") for r in ok),
         "best error at <= 1x": med(err(r, "best_1x") for r in ok),
@@ -153,14 +220,19 @@ def medians(rows: Sequence[dict]) -> dict:
         "best at <= 4x / no AA": med(_ratio(err(r, "best_4x"), r.get("no_aa_error")) for r in ok),
         "supersampling at 2x time / no AA": med(_ratio(r.get("ss_error_at_2x"), r.get("no_aa_error")) for r in ok),
         "equal-error speed-up vs supersampling": med((r.get("equal_error") or {}).get("speedup") for r in ok),
+        "all-gaussian equal-error speed-up": med((r.get("gaussian_equal_error") or {}).get("speedup") for r in ok),
+        "ours / dorn2015 at dorn2015's time": med((r.get("equal_time_2015") or {}).get("ratio") for r in ok),
         "ours / Dorn at Dorn's time": med((r.get("equal_time") or {}).get("ratio") for r in ok),
+        "rule error of all-gaussian": med((r.get("split") or {}).get("rule_error") for r in ok),
+        "footprint error of all-gaussian": med((r.get("split") or {}).get("footprint_error") for r in ok),
         "compile time of the chosen program (s)": med((r.get("chosen") or {}).get("compile_s") for r in ok),
         "kernel ops of the chosen program": med((r.get("chosen") or {}).get("ops") for r in ok),
     }
 
 
 #: how each median is printed (errors with 4 decimals, ratios with 2, counts as integers)
-_MEDIAN_FORMAT = {"no AA error": f4, "Dorn error": f4, "best error at <= 1x": f4, "best error at <= 2x": f4,
+_MEDIAN_FORMAT = {"no AA error": f4, "Dorn error": f4, "dorn2015 error": f4, "all-gaussian error": f4,
+                  "rule error of all-gaussian": f4, "footprint error of all-gaussian": f4, "best error at <= 1x": f4, "best error at <= 2x": f4,
                   "best error at <= 4x": f4, "kernel ops of the chosen program": lambda v: f"{v:.0f}",
                   "compile time of the chosen program (s)": lambda v: "cached" if v < CACHED_S else g2(v)}
 

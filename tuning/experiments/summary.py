@@ -1,11 +1,13 @@
 """One configuration's summary row: the measures docs/RESULTS.md tables, from the tuner's output.
 
-Per configuration (:func:`summarize`): no-AA error; Dorn everywhere, error and time; the best
-frontier error at <= 1x, 2x and 4x the plain shader's time; the equal-error speed-up (the
-supersampling spp whose error equals the frontier's best at <= 2x time, by log-log
-interpolation of the measured 1..64 spp curve, and that spp's time / ours); the equal-time
-error ratio (our best error at <= Dorn's time / Dorn's error); compile time and kernel op count
-of the chosen program (the frontier's best at <= 2x).
+Per configuration (:func:`summarize`): no-AA error; Dorn (ours and Dorn et al. 2015 as
+published), all-gaussian and all-box, error and time; the best frontier error at <= 1x, 2x and
+4x the plain shader's time; the equal-error speed-up (supersampling's time at the frontier's
+best error at <= 2x, by log-log interpolation of the measured 1..64 spp curve, / ours; no
+extrapolation: better than 64 spp counts 64 spp's time, a lower bound marked ``>=``,
+:func:`mi_bandlimit.protocol.equal_error_speedup`); the equal-time error ratios (our best error
+at <= Dorn's time / Dorn's error, for both Dorns); compile time and kernel op count of the
+chosen program (the frontier's best at <= 2x).
 """
 
 from __future__ import annotations
@@ -14,9 +16,11 @@ import math
 from dataclasses import asdict
 from typing import Any, Iterable, Sequence
 
+from mi_bandlimit.protocol import equal_error_speedup
+
 from ..run import pick_at
 
-SUMMARY_VERSION = 2       # of runs/*/summary.json (2: timing_check); an older summary is recomputed
+SUMMARY_VERSION = 3       # of runs/*/summary.json (3: dorn2015, bounded speed-ups); an older one is recomputed
 
 
 # ---------------------------------------------------------------------------------------
@@ -112,6 +116,35 @@ def timing_check(baselines: dict, records: Sequence[dict]) -> dict:
     return out
 
 
+def equal_error(curve: Sequence[dict], ours: dict | None) -> dict | None:
+    """Supersampling's time at our error / our time (log-log interpolation, no extrapolation:
+    ``mark`` ``>=`` where we beat the largest count, a lower bound; ``<=`` where 1 spp beats
+    us); ``ss_spp`` the interpolated sample count (the bound's count when marked)."""
+    if ours is None or not curve or not ours["error"] > 0:
+        return None
+    pts = [(p["error"], p["time"]) for p in curve]
+    speedup, mark = equal_error_speedup(ours["error"], ours["time"], pts)
+    if mark == ">=":
+        spp = float(curve[-1]["spp"])
+    elif mark == "<=":
+        spp = float(curve[0]["spp"])
+    else:
+        need = spp_for_error(curve, ours["error"])
+        spp = need["spp"] if need else None
+    return {"target_error": ours["error"], "our_time": ours["time"], "ss_spp": spp,
+            "ss_time": speedup * ours["time"], "speedup": speedup, "mark": mark}
+
+
+def equal_time(front: Sequence[dict], dorn: dict | None) -> dict | None:
+    """Our best error within Dorn's time / Dorn's error (None without a program that fast)."""
+    if dorn is None:
+        return None
+    ours = best_under(front, dorn["time"])
+    return None if ours is None else {
+        "our_error": ours["error"], "dorn_error": dorn["error"], "dorn_time": dorn["time"],
+        "ratio": ours["error"] / dorn["error"] if dorn["error"] else None}
+
+
 def summarize(result: dict, config: Any, settings: Any, records: Sequence[dict] = ()) -> dict:
     """The summary row of one tuned configuration (``result``: the tuner's frontier.json;
     ``records``: the checkpoint's evaluated programs, for :func:`timing_check`)."""
@@ -122,7 +155,7 @@ def summarize(result: dict, config: Any, settings: Any, records: Sequence[dict] 
     row: dict[str, Any] = {"config": asdict(config), "name": config.name, "status": "ok",
                            "no_aa_error": plain.get("error") if _ok(plain) else None}
     row["dorn"] = {"error": dorn.get("error"), "time": dorn.get("time")} if _ok(dorn) else None
-    for name in ("gaussian", "box"):
+    for name in ("gaussian", "box", "dorn2015"):
         p = b.get(name)
         row[name] = {"error": p.get("error"), "time": p.get("time")} if _ok(p) else None
     for k in (1, 2, 4):
@@ -131,24 +164,12 @@ def summarize(result: dict, config: Any, settings: Any, records: Sequence[dict] 
     curve = ss_curve(b)
     row["supersampling"] = curve
     best2 = best_under(front, 2.0)
-    if best2 is not None:
-        need = spp_for_error(curve, best2["error"])
-        row["equal_error"] = None if need is None else {
-            "target_error": best2["error"], "our_time": best2["time"], "ss_spp": need["spp"],
-            "ss_time": need["time"], "speedup": need["time"] / best2["time"],
-            "extrapolated": need["extrapolated"]}
-        row["ss_error_at_our_2x_time"] = ss_error_at_time(curve, best2["time"])
-    else:
-        row["equal_error"] = None
-        row["ss_error_at_our_2x_time"] = None
+    row["equal_error"] = equal_error(curve, best2)
+    row["gaussian_equal_error"] = equal_error(curve, row["gaussian"])
+    row["ss_error_at_our_2x_time"] = None if best2 is None else ss_error_at_time(curve, best2["time"])
     row["ss_error_at_2x"] = ss_error_at_time(curve, 2.0)
-    if row["dorn"] is not None:
-        ours = best_under(front, row["dorn"]["time"])
-        row["equal_time"] = None if ours is None else {
-            "our_error": ours["error"], "dorn_error": row["dorn"]["error"], "dorn_time": row["dorn"]["time"],
-            "ratio": ours["error"] / row["dorn"]["error"] if row["dorn"]["error"] else None}
-    else:
-        row["equal_time"] = None
+    row["equal_time"] = equal_time(front, row["dorn"])
+    row["equal_time_2015"] = equal_time(front, row["dorn2015"])
     pick = pick_at(front, 2.0)
     row["chosen"] = None if pick is None else {
         "time": pick["time"], "error": pick["error"], "compile_s": pick.get("compile_s"),
