@@ -131,11 +131,12 @@ def per_pair(frames: np.ndarray) -> list[float]:
 # ---------------------------------------------------------------------------------------
 def tuned_choices(results: Path, shader: str, parallax: str, geometry: str = "plane") -> tuple[dict | None, str]:
     """The choice dict of the tuned frontier program at <= 2x time, and where it came from."""
-    path = Path(results) / "runs" / f"{shader}-{geometry}-{parallax}" / "frontier.json"
-    if not path.exists():
-        return None, "all-gaussian (no tuning result)"
+    from .. import checkpoint
     from ..run import pick_at
-    data = json.loads(path.read_text())
+    path = Path(results) / "runs" / f"{shader}-{geometry}-{parallax}" / "frontier.json"
+    if checkpoint.json_path(path) is None:       # frontier.json, or frontier.json.gz (compact results)
+        return None, "all-gaussian (no tuning result)"
+    data = checkpoint.read_json(path)
     pick = pick_at(data.get("frontier", []), 2.0)
     if pick is None:
         return None, "all-gaussian (empty frontier)"

@@ -115,7 +115,11 @@ def run_config(cfg: Any, settings: Any, out: Path, cache: Path | None = None,
         split = None
         gauss = res["baselines"].get("gaussian") or {}
         if settings.reference_samples and gauss.get("choices"):
-            split = fitness.error_split(gauss["choices"], settings.reference_samples)
+            try:
+                split = fitness.error_split(gauss["choices"], settings.reference_samples)
+            except Exception as e:  # noqa: BLE001 -- the split is a side measurement: recorded, not fatal
+                log.warning("error split of %s failed: %s: %s", cfg.name, type(e).__name__, e)
+                split = {"status": "failed", "message": f"{type(e).__name__}: {e}"}
     except checkpoint.CheckpointMismatch as e:
         raise UsageError(f"{e} (the grid in {out} was run with other settings: pass another --out, "
                          "or the same --width/--height/--gt-spp/--time-measure/--seed)") from None
