@@ -13,8 +13,9 @@
 
 The experiments (:mod:`mi_bandlimit.tuning.experiments`), each with its own ``--help``::
 
-    python -m mi_bandlimit.tuning experiments --short  # the experiment grid
-    python -m mi_bandlimit.tuning report               # docs/RESULTS.md from results/
+    python -m mi_bandlimit.tuning experiments --paper  # the paper's 63 configurations (hours; resumable)
+    python -m mi_bandlimit.tuning experiments --short  # the experiment grid, short tuning
+    python -m mi_bandlimit.tuning report --results tuning/paper_run   # docs/RESULTS.md
     python -m mi_bandlimit.tuning stability            # where each rule breaks
     python -m mi_bandlimit.tuning flicker              # temporal flicker of animated shaders
     python -m mi_bandlimit.tuning bench                # wall time, evaluations, compile time of tunings

@@ -287,17 +287,18 @@ def run_grid(configs: Sequence[Config], settings: Settings, out: Path = DEFAULT_
     out.mkdir(parents=True, exist_ok=True)
     meta = _start_meta(out, settings, configs, command)
     rows, trows, skipped, failed = [], [], 0, 0
-    t_start = _time.perf_counter()
+    t_start = t_pace = _time.perf_counter()     # t_pace: skipped steps' time left out
     plan = groups(configs, transfer)
     steps = [st for _, g in plan for st in g]
     bar = _bar(progress, sum(_weight(st, settings) for st in steps))
     say = _sayer(progress, bar)
-    k = 0
+    k, done_w, left_w = 0, 0, sum(_weight(st, settings) for st in steps)
     try:
         for shader, group in plan:
             for step in group:
                 k += 1
-                where = f"[{k}/{len(steps)}]"
+                where = f"[{k}/{len(steps)}]" + _eta(_time.perf_counter() - t_pace, done_w, left_w)
+                t0 = _time.perf_counter()
                 if isinstance(step, Config):
                     row, was_skipped = tune_step(step, settings, out, cache, progress, images, say, where)
                     rows.append(row)
@@ -307,6 +308,11 @@ def run_grid(configs: Sequence[Config], settings: Settings, out: Path = DEFAULT_
                         trows.append(row)
                 skipped += was_skipped
                 failed += bool(row is not None and row.get("status") != "ok")
+                left_w -= _weight(step, settings)
+                if was_skipped:          # the ETA counts the work of this session only
+                    t_pace += _time.perf_counter() - t0
+                else:
+                    done_w += _weight(step, settings)
                 if bar is not None:
                     bar.update(_weight(step, settings))
             names = {c.name for c in group if isinstance(c, Config)}
@@ -322,6 +328,14 @@ def run_grid(configs: Sequence[Config], settings: Settings, out: Path = DEFAULT_
     meta["elapsed_s"] = _time.perf_counter() - t_start
     checkpoint.write_json(out / "run.json", meta)
     return {"rows": rows, "transfer": trows, "skipped": skipped, "failed": failed}
+
+
+def _eta(elapsed: float, done: int, left: int) -> str:
+    """`` (ETA 2.5 h)`` from this session's pace in weighted evaluations (:func:`_weight`)."""
+    if done <= 0 or elapsed <= 0:
+        return ""
+    s = elapsed / done * left
+    return f" (ETA {s / 3600:.1f} h)" if s >= 5400 else f" (ETA {s / 60:.0f} min)"
 
 
 def _bar(progress: bool, total: int):

@@ -109,9 +109,11 @@ def _missing(meta: dict, rows: Sequence[dict]) -> list[str]:
 
 def build(results: Path = RESULTS / "experiments", docs: Path = DOCS,
           out: Path | None = None, stability: Path | None = RESULTS / "stability",
-          flicker: Path | None = RESULTS / "flicker", max_montage: int = 12, gallery: bool = True) -> Path:
+          flicker: Path | None = RESULTS / "flicker", max_montage: int = 12, gallery: bool = True,
+          cache: Path | None = None) -> Path:
     """Write ``out`` (default ``docs/RESULTS.md``) and its charts; returns its path.
-    ``gallery``: render each configuration's chosen program for the gallery (Mitsuba needed)."""
+    ``gallery``: render each configuration's chosen program for the gallery (Mitsuba needed);
+    ``cache``: the run's cache, where compact results keep their images (default results/.cache)."""
     docs = Path(docs)
     docs.mkdir(parents=True, exist_ok=True)
     out = Path(out) if out else docs / "RESULTS.md"
@@ -236,7 +238,7 @@ def build(results: Path = RESULTS / "experiments", docs: Path = DOCS,
             L.append("One time-error chart per configuration (supplement Fig. 7), a figure per shader: the re-timed "
                      "tuned frontier, supersampling 1..64 spp and the uniform baselines:\n")
             L += [f"![{c.stem}]({_rel_path(c, out.parent)})\n" for c in charts]
-        side = side_folder(Path(results), None)
+        side = side_folder(Path(results), cache)
         ims = [(r["name"], next((p for p in (Path(r["_folder"]) / "images.png", side / "runs" / r["name"] / "images.png")
                                  if p.exists()), Path(r["_folder"]) / "images.png")) for r in ok[:max_montage]]
         m2 = montage(ims, docs / "results_images.png", columns=1, width=9.0)
@@ -359,6 +361,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--docs", default=str(DOCS), help="folder for the charts")
     ap.add_argument("--out", default=None, help="the markdown file (default <docs>/RESULTS.md)")
     ap.add_argument("--no-gallery", action="store_true", help="do not render the chosen programs' gallery")
+    ap.add_argument("--cache", default=None, help="the run's --cache (images of compact results; default "
+                                                  "results/.cache)")
     return ap
 
 
@@ -368,7 +372,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not res.exists():
         print(f"note: {res} does not exist; the report will say so", file=sys.stderr)
     path = build(res, Path(args.docs), Path(args.out) if args.out else None, Path(args.stability), Path(args.flicker),
-                 gallery=not args.no_gallery)
+                 gallery=not args.no_gallery, cache=Path(args.cache) if args.cache else None)
     print(f"wrote {path}")
     return 0
 

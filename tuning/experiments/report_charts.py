@@ -16,13 +16,14 @@ from .report_tables import _num
 
 
 def errors_chart(rows: Sequence[dict], path: Path) -> Path | None:
-    """Grouped bars per configuration: no AA, Dorn, best <= 1x / 2x / 4x, SS at 2x (log y)."""
+    """Grouped bars per configuration: no AA, both Dorns, best <= 1x / 2x / 4x, SS at 2x (log y)."""
     ok = [r for r in rows if r.get("status") == "ok"]
     if not ok:
         return None
     plt = pyplot()
     series = [("no AA", lambda r: r.get("no_aa_error"), "black"),
-              ("Dorn everywhere", lambda r: (r.get("dorn") or {}).get("error"), "tab:red"),
+              ("dorn2015 everywhere", lambda r: (r.get("dorn2015") or {}).get("error"), "darkred"),
+              ("dorn everywhere", lambda r: (r.get("dorn") or {}).get("error"), "tab:red"),
               ("tuned, <= 1x time", lambda r: (r.get("best_1x") or {}).get("error"), "lightsteelblue"),
               ("tuned, <= 2x time", lambda r: (r.get("best_2x") or {}).get("error"), "tab:blue"),
               ("tuned, <= 4x time", lambda r: (r.get("best_4x") or {}).get("error"), "navy"),
@@ -56,14 +57,14 @@ def ratios_chart(rows: Sequence[dict], path: Path) -> Path | None:
     names = [r["name"] for r in ok]
     x = np.arange(len(ok))
     sp = [(r.get("equal_error") or {}).get("speedup") for r in ok]
-    ex = [(r.get("equal_error") or {}).get("extrapolated") for r in ok]
+    ex = [(r.get("equal_error") or {}).get("mark") == ">=" for r in ok]
     et = [(r.get("equal_time") or {}).get("ratio") for r in ok]
     axes[0].bar(x, [v if _num(v) else np.nan for v in sp],
                 color=["tab:cyan" if e else "tab:blue" for e in ex])
     axes[0].axhline(1.0, color="grey", lw=0.8)
     axes[0].set_yscale("log")
     axes[0].set_title("equal-error speed-up vs supersampling\n(SS time at the tuned <= 2x error / tuned time;\n"
-                      "light bars: extrapolated past 64 spp)", fontsize=8)
+                      "light bars: lower bounds, better than 64 spp)", fontsize=8)
     axes[1].bar(x, [v if _num(v) else np.nan for v in et], color="tab:red")
     axes[1].axhline(1.0, color="grey", lw=0.8)
     axes[1].set_title("equal-time error ratio\n(tuned error / Dorn's error, at Dorn's time;\n< 1: the tuned "
@@ -126,7 +127,7 @@ def config_charts(rows: Sequence[dict], docs: Path, prefix: str = "results_chart
             ax.axis("on")
             _config_panel(ax, r, res)
         axes.ravel()[0].legend(fontsize=6, loc="best")
-        fig.suptitle(f"{s}: error vs render time / plain render time (log-log)", fontsize=9)
+        fig.suptitle(f"{s}: error vs time / plain", fontsize=9)
         fig.tight_layout()
         out.append(save(fig, Path(docs) / f"{prefix}_{s}.png"))
     return out
