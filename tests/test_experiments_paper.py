@@ -113,6 +113,8 @@ def test_paper_run_resumes_from_a_copy_without_caches_and_reports_partially(tmp_
     records = len(checkpoint.load(copy / "runs" / "checkerboard-sphere-none")["search"]["records"])
     res = E.run_grid(configs, _settings(), copy, cache=cache2, progress=False, images=False)
     assert res["skipped"] == 3 and res["failed"] == 0
+    sessions = json.loads((copy / "run.json").read_text())["sessions"]
+    assert len(sessions) == 3 and all(x["finished"] and x["host"] for x in sessions)
     again = json.loads((copy / "runs" / "checkerboard-sphere-none" / "summary.json").read_text())
     assert again["tuning"]["evaluations"] == records == rows["checkerboard-sphere-none"]["tuning"]["evaluations"]
     assert again["best_2x"] == rows["checkerboard-sphere-none"]["best_2x"]

@@ -47,6 +47,7 @@ import argparse
 import datetime as _dt
 import json
 import logging
+import platform
 import shlex
 import sys
 import time as _time
@@ -59,7 +60,7 @@ from mi_bandlimit.timing import machine_info
 from .. import checkpoint
 from ..paths import RESULTS, ROOT
 from ..run import UsageError
-from .steps import transfer_step, tune_step
+from .steps import git_commit, transfer_step, tune_step
 from .summary import SUMMARY_VERSION
 
 log = logging.getLogger("tuning.experiments")
@@ -268,7 +269,10 @@ def _start_meta(out: Path, settings: Settings, configs: Sequence[Config], comman
                  "first_started": meta.get("first_started") or meta.get("started") or started,
                  "command": cmd, "commands": list(dict.fromkeys(meta.get("commands", []) + [cmd])),
                  "configs": sorted(set(meta.get("configs", [])) | {c.name for c in configs}),
-                 "groups": meta.get("groups") or {}})
+                 "groups": meta.get("groups") or {},
+                 # one entry per invocation: a multi-session run says where each part ran
+                 "sessions": list(meta.get("sessions") or []) + [{"started": started, "finished": None,
+                                                                  "host": platform.node(), "commit": git_commit()}]})
     checkpoint.write_json(meta_path, meta)
     if settings.compact:
         ignore = out / ".gitignore"
@@ -326,6 +330,7 @@ def run_grid(configs: Sequence[Config], settings: Settings, out: Path = DEFAULT_
             bar.close()
     meta["finished"] = _dt.datetime.now().isoformat(timespec="seconds")
     meta["elapsed_s"] = _time.perf_counter() - t_start
+    meta["sessions"][-1].update(finished=meta["finished"], elapsed_s=meta["elapsed_s"])
     checkpoint.write_json(out / "run.json", meta)
     return {"rows": rows, "transfer": trows, "skipped": skipped, "failed": failed}
 

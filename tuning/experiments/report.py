@@ -159,6 +159,12 @@ def build(results: Path = RESULTS / "experiments", docs: Path = DOCS,
                  f"{meta.get('finished') or 'not finished'}; time spent: genetic search {searched / 60:.1f} min, "
                  f"baselines {based / 60:.1f} min, geometry transfers {moved / 60:.1f} min (ground truths, "
                  "images and charts not counted)")
+        sessions = meta.get("sessions") or []
+        if sessions:
+            L.append(f"- {len(sessions)} session(s): " + "; ".join(
+                f"{x.get('host', '?')} at `{(x.get('commit') or '?')[:12]}` {x.get('started', '?')} to "
+                f"{x.get('finished') or 'interrupted'}" for x in sessions[-6:])
+                     + (f" (the last 6 of {len(sessions)})" if len(sessions) > 6 else ""))
         if len(used) > 1:
             L.append("- the configurations were tuned with different settings (an extended run): "
                      + "; ".join(f"`{u}`" for u in sorted(used)) + ". Each row's own settings are in its summary.json")
