@@ -58,8 +58,10 @@ GT_VERSION = 1            # bump when the ground-truth protocol changes (invalid
 GT_PASS_SPP = 64          # ground truth is rendered in passes of this many samples
 
 
-#: The paper's geometries (docs/protocol.md); each is a bundled scene (:mod:`mi_bandlimit.scenes`) rendered with the
-#: ``footprint`` integrator. Other scenes there (``lit``: path traced) are not tuning targets.
+#: The tuning geometries, each a bundled scene (:mod:`mi_bandlimit.scenes`) rendered with the ``footprint``
+#: integrator: the paper's plane, sphere and saddle (what the paper calls "hyperboloid", docs/protocol.md), and a
+#: true hyperboloid of one sheet (not in the paper's grid). Other scenes there (``lit``: path traced) are not
+#: tuning targets.
 GEOMETRIES = ("plane", "sphere", "saddle", "hyperboloid")
 
 
