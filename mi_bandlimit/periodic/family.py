@@ -76,8 +76,9 @@ def _fit(program: Program, r):
 def node_rules_only() -> Iterator[None]:
     """Within the block, programs smoothed anew use the per-node rules everywhere (no periodic
     regions): for comparisons with the node-by-node smoothing."""
+    from .disc2d import DiscFamily
     from .two_phase import TwoPhaseFamily
-    fams = [family(PeriodicFamily.name), family(TwoPhaseFamily.name)]
+    fams = [family(PeriodicFamily.name), family(TwoPhaseFamily.name), family(DiscFamily.name)]
     for fam in fams:
         unregister_family(fam.name)
     try:

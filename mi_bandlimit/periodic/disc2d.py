@@ -1,0 +1,391 @@
+"""Tiled discs: an indicator of a disc (or axis-aligned ellipse) in each cell of two periodic
+phases, smoothed exactly for the Gaussian (the paper's circles and color_circles).
+
+A *disc region* is a sub-DAG whose root is ``alpha + beta step(g)`` (step: ``sign`` or
+``heaviside``, through affine ops) with ``g = sqrt(x1^2 + y1^2) - r`` (either order),
+x1 = ax fract(X) + bx and y1 = ay fract(Y) + by affine in the fract of two phase nodes X, Y
+(the region's operands), and r a constant or a function of floor(X), floor(Y) alone (a per-cell
+radius). In phase units the cell (i, j) holds the ellipse of centre (i + cx, j + cy) and radii
+r(i, j) / |ax|, r(i, j) / |ay| (cx = -bx / ax); it must lie inside its cell, so
+h = v_out + (v_in - v_out) sum_ij 1[Z in disc_ij] and, for (X, Y) ~ N(m, Sigma),
+
+    E h = v_out + (v_in - v_out) sum_ij P_ij,   E h^2 = v_out^2 + (v_in^2 - v_out^2) sum_ij P_ij.
+
+* Small sigma (largest standard deviation below :data:`S_WIDE` cells): the four cells around the
+  corner nearest the mean. Per disc, in coordinates where it is the unit disc, Z = m + L W
+  (L the Cholesky factor, W standard normal); W = w1 t + w2 n with n along L^T (m - c) (the
+  whitened normal of the nearest boundary point) and t orthogonal. Given w1 the disc is an
+  interval in w2 (a quadratic's roots), so P = E_w1[Phi(w2+) - Phi(w2-)], exact in w2 and
+  :data:`GH_NODES`-node Gauss-Hermite in w1 (the tangential direction: only curvature varies).
+* Wide: the 2-D Fourier series of the disc indicator, c_kl = pi rx ry 2 J1(2 pi q) / (2 pi q)
+  e^{-2 pi i (k cx + l cy)}, q = |(k rx, l ry)| (averaged over the cells' radii where r varies:
+  the coverage averaged over cells), smoothed by the characteristic function,
+  sum_kl c_kl e^{2 pi i (k mx + l my)} e^{-2 pi^2 (k, l) Sigma (k, l)^T}, truncated where
+  |c_kl| e^{-2 pi^2 S_WIDE^2 (k^2 + l^2)} < :data:`COEF_TOL`.
+
+The two are joined by :func:`.branch.choose`. Regions that read a uniform keep the per-node rules.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+from scipy.special import j1
+
+from .. import primitives as P
+from ..families.base import Region, RegionFamily
+from ..ir import Program
+from ..kernels import normal_pdf_cdf
+from .branch import choose
+from .regions import affine_of
+
+S_LOCAL = 0.12              # cells: local form where Sigma's major axis is below this ...
+S_MINOR = 0.06              # ... or its minor axis is below this; the Fourier series elsewhere
+S_WIDE = S_MINOR            # cells: the series is truncated for this sigma
+CELLS = (0.0, 1.0)          # the local form's cells: the four around the mean's nearest corner
+QUAD_NODES = 16
+W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
+COEF_TOL = 2e-5
+KMAX = 12
+SIGMA_FLOOR = 1e-6          # cells: keeps the Cholesky factor invertible at sigma 0
+CELL_SAMPLE = 128           # cells per axis sampled for a per-cell radius (range and average)
+
+
+_GL_S, _GL_W = np.polynomial.legendre.leggauss(QUAD_NODES)
+# Gauss-Legendre in s on [-1, 1], t = sin(pi s / 2): the chord's square-root ends become
+# smooth; (t, weight dt/ds)
+_NODES = [(math.sin(0.5 * math.pi * s), 0.5 * math.pi * w * math.cos(0.5 * math.pi * s))
+          for s, w in zip(_GL_S.tolist(), _GL_W.tolist())]
+STEP_OPS = ("sign", "heaviside")
+
+
+@dataclass
+class DiscFit:
+    """Host data of a disc region (phase units; see the module docstring)."""
+
+    phases: tuple           # (X node, Y node)
+    centre: tuple           # (cx, cy)
+    scale: tuple            # (|ax|, |ay|): radii = r / scale
+    radius: object          # float, or the node of a per-cell radius
+    members: tuple          # topological order
+    rows: tuple             # the radius' members: (node, op, params, ("n", node) | ("c", value))
+    root: int
+    v_in: float
+    v_out: float
+    terms: list             # [(k, l, A_kl)], the cosine series about the centre (l >= 0 half)
+
+
+def _arg(program: Program, i: int) -> int:
+    return program.nodes[i].args[0]
+
+
+def _phase_of(program: Program, i: int):
+    """(a, b, X) with node i = a fract(X) + b, or None."""
+    a, b, base = affine_of(program, i)
+    if a == 0.0 or program.nodes[base].op != "fract":
+        return None
+    return a, b, _arg(program, base)
+
+
+def _square_base(program: Program, i: int):
+    n = program.nodes[i]
+    if n.op == "pow" and n.params == (2.0,):
+        return n.args[0]
+    if n.op == "mul" and n.args[0] == n.args[1]:
+        return n.args[0]
+    return None
+
+
+def _varying_nodes(program: Program, top: int, stop: set) -> set | None:
+    """Op nodes under ``top`` down to the ``stop`` nodes (excluded); None if a member reads a
+    varying leaf (an input or a uniform) other than through ``stop``."""
+    seen, stack = set(), [top]
+    while stack:
+        i = stack.pop()
+        if i in seen or i in stop:
+            continue
+        n = program.nodes[i]
+        if n.op == "const":
+            continue
+        if n.is_leaf:
+            return None
+        seen.add(i)
+        stack.extend(n.args)
+    return seen
+
+
+def _radius(program: Program, r: int, phases: tuple) -> set | None:
+    """Members of a per-cell radius: a function of floor(X), floor(Y) and constants only."""
+    floors = {i for i in program.live if program.nodes[i].op == "floor"
+              and _arg(program, i) in phases}
+    members = _varying_nodes(program, r, set(phases))
+    if members is None or any(program.nodes[m].op != "floor" and
+                              any(a in phases for a in program.nodes[m].args) for m in members):
+        return None
+    return members if members & floors or not members else None
+
+
+def _match(program: Program, step: int):
+    """(phases, centre, scale, radius node or value, members) of ``step(sqrt(..) - r)``."""
+    a = _arg(program, step)
+    n = program.nodes[a]
+    if n.op != "sub":
+        return None
+    for s, r in (n.args, n.args[::-1]):
+        if program.nodes[s].op != "sqrt" or program.nodes[_arg(program, s)].op != "add":
+            continue
+        bases = [_square_base(program, t) for t in program.nodes[_arg(program, s)].args]
+        if None in bases:
+            continue
+        ph = [_phase_of(program, b) for b in bases]
+        if None in ph or ph[0][2] == ph[1][2]:
+            continue
+        phases = (ph[0][2], ph[1][2])
+        members = _varying_nodes(program, step, set(phases))
+        if members is None:
+            continue
+        radius: object
+        if program.nodes[r].op == "const":
+            radius = float(program.nodes[r].value)
+        else:
+            if _radius(program, r, phases) is None:
+                continue
+            radius = r
+        centre = tuple(-b / a_ for a_, b, _ in ph)
+        scale = tuple(abs(a_) for a_, _, _ in ph)
+        return phases, centre, scale, radius, members
+    return None
+
+
+def _rows(program: Program, members) -> tuple:
+    return tuple((m, program.nodes[m].op, program.nodes[m].params,
+                  tuple(("c", program.nodes[a].value) if program.nodes[a].op == "const"
+                        else ("n", a) for a in program.nodes[m].args)) for m in members)
+
+
+def _evaluate(rows: tuple, phases: tuple, x, y, Float) -> dict:
+    """Values of the members (their plain ops, ``rows`` of :func:`_rows`) at X = x, Y = y."""
+    vals = {phases[0]: Float(x), phases[1]: Float(y)}
+    for m, op, params, args in rows:
+        vals[m] = P.get(op).plain(*[vals[a] if kind == "n" else a for kind, a in args], *params)
+    return vals
+
+
+def _terms(centre, scale, radii: np.ndarray) -> list:
+    """[(k, l, A_kl)]: E[disc indicator] = sum A_kl cos(2 pi (k (mx - cx) + l (my - cy))) ...,
+    one of each +-(k, l) pair (l > 0, or l = 0 and k >= 0), the factor 2 included."""
+    rx, ry = radii / scale[0], radii / scale[1]
+    out = []
+    for k in range(-KMAX, KMAX + 1):
+        for l in range(0, KMAX + 1):
+            if l == 0 and k < 0:
+                continue
+            q = 2.0 * math.pi * np.hypot(k * rx, l * ry)
+            jinc = np.where(q > 1e-12, 2.0 * j1(np.maximum(q, 1e-12)) / np.maximum(q, 1e-12), 1.0)
+            c = float(np.mean(math.pi * rx * ry * jinc)) * (1.0 if k == l == 0 else 2.0)
+            if abs(c) * math.exp(-2.0 * math.pi ** 2 * S_WIDE ** 2 * (k * k + l * l)) > COEF_TOL:
+                out.append((k, l, c))
+    return out
+
+
+def build(program: Program, step: int, root: int, members: set) -> DiscFit | None:
+    """The host fit of the disc region rooted at ``root`` (None where it is not one)."""
+    m = _match(program, step)
+    if m is None:
+        return None
+    phases, centre, scale, radius, under = m
+    members = tuple(sorted(set(members) | under))
+    rows = _rows(program, members if isinstance(radius, float)
+                 else sorted(_radius(program, radius, phases)))
+    from drjit.llvm import Float64
+    if isinstance(radius, float):
+        radii = np.array([radius])
+    else:
+        ij = np.arange(CELL_SAMPLE) - CELL_SAMPLE // 2 + 0.5
+        gx, gy = np.meshgrid(ij, ij)
+        vals = _evaluate(rows, phases, gx.ravel(), gy.ravel(), Float64)
+        radii = np.asarray(vals[radius], dtype=np.float64)
+    if not np.all(np.isfinite(radii)) or np.min(radii) <= 0.0:
+        return None
+    for c, s in zip(centre, scale):
+        if c - np.max(radii) / s <= 0.0 or c + np.max(radii) / s >= 1.0:
+            return None         # a disc crossing its cell's edge: not handled
+    probe = _evaluate(_rows(program, members), phases, [0.5 * 1e-3, centre[0]], [0.5 * 1e-3, centre[1]],
+                      Float64)
+    v_out, v_in = (float(v) for v in np.asarray(probe[root], dtype=np.float64))
+    return DiscFit(phases, centre, scale, radius, members, rows, root, v_in, v_out,
+                   _terms(centre, scale, radii))
+
+
+def find_discs(program: Program) -> list[tuple[int, int, set]]:
+    """(step node, root, members) of every disc region: the root is the largest node that is an
+    affine function of the step (``0.5 - 0.5 sign(..)``)."""
+    consumers: dict[int, list[int]] = {i: [] for i in program.live}
+    for i in program.live:
+        for a in program.nodes[i].args:
+            consumers[a].append(i)
+    out = []
+    outputs = set(program.outputs)
+    for s in program.live:
+        if program.nodes[s].op not in STEP_OPS or _match(program, s) is None:
+            continue
+        affine = {i for i in program.live if affine_of(program, i)[2] == s
+                  and affine_of(program, i)[0] != 0.0}
+        for root in sorted(affine):
+            if root in outputs or not all(c in affine for c in consumers[root]):
+                out.append((s, root, _varying_nodes(program, root, {s}) | {s}))
+    return out
+
+
+def _disc_probability(ax, ay, vx, vy, cxy):
+    """P(Z in the unit disc), Z ~ N((ax, ay), [[vx, cxy], [cxy, vy]]): exact along the whitened
+    normal, Gauss-Hermite along the tangent (module docstring)."""
+    l11 = dr.sqrt(vx)
+    l21 = cxy / l11
+    l22 = dr.sqrt(dr.maximum(vy - l21 * l21, 1e-4 * vy))
+    n1, n2 = l11 * ax + l21 * ay, l22 * ay          # L^T a
+    norm = dr.sqrt(n1 * n1 + n2 * n2)
+    tiny = norm < 1e-12
+    inv = 1.0 / dr.maximum(norm, 1e-30)
+    n1, n2 = dr.select(tiny, 1.0, n1 * inv), dr.select(tiny, 0.0, n2 * inv)
+    t1, t2 = -n2, n1
+    A1, A2 = l11 * t1, l21 * t1 + l22 * t2          # L t
+    B1, B2 = l11 * n1, l21 * n1 + l22 * n2          # L n
+    bb = B1 * B1 + B2 * B2
+    inv_bb = 1.0 / bb
+    # the w1 where the line meets the disc: c2 w1^2 + 2 c1 w1 + c0 >= 0, c2 = -det(L)^2
+    ba, bA, aA, AA = B1 * ax + B2 * ay, B1 * A1 + B2 * A2, ax * A1 + ay * A2, A1 * A1 + A2 * A2
+    det2 = dr.maximum(bb * AA - bA * bA, 1e-30)
+    c1 = ba * bA - bb * aA
+    c0 = ba * ba - bb * (ax * ax + ay * ay - 1.0)
+    d = c1 * c1 + det2 * c0
+    sq = dr.sqrt(dr.maximum(d, 0.0))
+    lo = dr.maximum((c1 - sq) / det2, -W_RANGE)
+    hi = dr.minimum((c1 + sq) / det2, W_RANGE)
+    meets = (d > 0.0) & (hi > lo)
+    mid, half = 0.5 * (hi + lo), dr.maximum(0.5 * (hi - lo), 0.0)
+    out, mass = 0.0, 0.0
+    for t, wt in _NODES:             # w1 = mid + half t
+        w = mid + half * t
+        q1, q2 = ax + w * A1, ay + w * A2
+        bq = B1 * q1 + B2 * q2
+        disc = bq * bq - bb * (q1 * q1 + q2 * q2 - 1.0)
+        root = dr.sqrt(dr.maximum(disc, 0.0))
+        _, hi_p = normal_pdf_cdf((root - bq) * inv_bb)
+        _, lo_p = normal_pdf_cdf((-root - bq) * inv_bb)
+        dens = wt * dr.exp(-0.5 * w * w)
+        out, mass = out + dens * (hi_p - lo_p), mass + dens
+    # the quadrature's own error in the density's mass on [lo, hi] cancels in the ratio
+    _, p_hi = normal_pdf_cdf(hi)
+    _, p_lo = normal_pdf_cdf(lo)
+    return dr.select(meets, out / dr.maximum(mass, 1e-30) * (p_hi - p_lo), 0.0)
+
+
+def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float):
+    """sum of the disc probabilities of the four cells around the corner nearest the mean."""
+    ci, cj = dr.round(mx) - 1.0, dr.round(my) - 1.0
+    total = 0.0
+    for di in CELLS:
+        for dj in CELLS:
+            i, j = ci + di, cj + dj
+            if isinstance(fit.radius, float):
+                r = fit.radius
+            else:
+                r = _evaluate(fit.rows, fit.phases, i + 0.5, j + 0.5, Float)[fit.radius]
+            rx, ry = r / fit.scale[0], r / fit.scale[1]
+            ax, ay = (mx - i - fit.centre[0]) / rx, (my - j - fit.centre[1]) / ry
+            total = total + _disc_probability(ax, ay, vx / (rx * rx), vy / (ry * ry),
+                                              cxy / (rx * ry))
+    return total
+
+
+def _wide(fit: DiscFit, mx, my, vx, vy, cxy):
+    """The Fourier series of the cell-averaged disc indicator (module docstring)."""
+    dx, dy = mx - fit.centre[0], my - fit.centre[1]
+    sx, cx = dr.sincos(2.0 * math.pi * dx)
+    sy, cy = dr.sincos(2.0 * math.pi * dy)
+    rot = {}
+    for axis, s1, c1 in (("x", sx, cx), ("y", sy, cy)):     # e^{2 pi i k d} by rotation
+        sn, cs = 0.0, 1.0
+        for k in range(KMAX + 1):
+            rot[(axis, k)] = (cs, sn)
+            sn, cs = sn * c1 + cs * s1, cs * c1 - sn * s1
+    out = 0.0
+    for k, l, c in fit.terms:
+        ckx, skx = rot[("x", abs(k))]
+        skx = skx if k >= 0 else -skx
+        cly, sly = rot[("y", l)]
+        phase = ckx * cly - skx * sly
+        out = out + c * phase * dr.exp(-2.0 * math.pi ** 2 * (k * k * vx + l * l * vy
+                                                               + 2.0 * k * l * cxy))
+    return out
+
+
+def probability(fit: DiscFit, mx, my, vx, vy, cxy, Float):
+    """sum_ij P(Z in disc_ij) for (X, Y) ~ N((mx, my), Sigma), phase units."""
+    floor2 = SIGMA_FLOOR ** 2
+    vx, vy = dr.maximum(vx, floor2), dr.maximum(vy, floor2)
+    lim = dr.sqrt(vx * vy) * 0.9999
+    cxy = dr.clip(cxy, -lim, lim)
+    half_trace = 0.5 * (vx + vy)
+    spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
+    # Sigma's eigenvalues: local where the major axis is short or the minor one too short
+    # for the truncated series (elongated footprints: both forms lose accuracy there)
+    small = (half_trace + spread < S_LOCAL * S_LOCAL) | (half_trace - spread < S_MINOR * S_MINOR)
+    return choose(small, lambda: _local(fit, mx, my, vx, vy, cxy, Float),
+                  lambda: _wide(fit, mx, my, vx, vy, cxy))
+
+
+def _covariance(ctx, phases: tuple, vx, vy):
+    """Cov(X, Y): the correlation of the affine gradients times the operands' own deviations."""
+    gx, gy = ctx.grad(phases[0]), ctx.grad(phases[1])
+    if gx is None or gy is None:
+        return 0.0
+    dot, nx, ny = 0.0, 0.0, 0.0
+    for a, b in zip(gx, gy):
+        dot, nx, ny = dot + a * b, nx + a * a, ny + b * b
+    return dot * dr.rsqrt(dr.maximum(nx * ny, 1e-30)) * dr.sqrt(dr.maximum(vx * vy, 0.0))
+
+
+class DiscFamily(RegionFamily):
+    """Region-only family for the Gaussian rule: tiled discs of two phases."""
+
+    name = "disc2d"
+    order = 199.0           # before the one-phase regions, which would take its squares
+
+    def regions(self, program: Program, choices: dict) -> list[Region]:
+        out = []
+        for step, root, members in find_discs(program):
+            fit = _cached_build(program, step, root, members)
+            if fit is None or any(getattr(choices.get(m), "rule", None) != "gaussian"
+                                  for m in fit.members):
+                continue
+            out.append(Region(self.name, root, frozenset(fit.members), fit.phases, fit))
+        return out
+
+    def region(self, ctx, region: Region, operands, choice):
+        fit = region.data
+        ax, ay = operands
+        p = probability(fit, ax.mean, ay.mean, ax.var, ay.var,
+                        _covariance(ctx, fit.phases, ax.var, ay.var), ctx.Float)
+        m1 = fit.v_out + (fit.v_in - fit.v_out) * p
+        m2 = fit.v_out ** 2 + (fit.v_in ** 2 - fit.v_out ** 2) * p
+        return m1, dr.maximum(m2 - m1 * m1, 0.0)
+
+
+_BUILDS: dict = {}
+
+
+def _cached_build(program: Program, step: int, root: int, members: set):
+    """:func:`build` once per distinct sub-DAG (keyed by its nodes, ops and constants)."""
+    nodes = sorted(members)
+    key = (tuple(nodes), step, root,
+           tuple((program.nodes[m].op, program.nodes[m].params,
+                  tuple((a, program.nodes[a].value if program.nodes[a].op == "const" else None)
+                        for a in program.nodes[m].args)) for m in nodes))
+    if key not in _BUILDS:
+        _BUILDS[key] = build(program, step, root, members)
+    return _BUILDS[key]

@@ -1,0 +1,148 @@
+"""Tiled discs of two phases (circles, color_circles): detection and the Gaussian moments against
+a float64 reference (conditional on u exactly: the disc's chord in v; u by the midpoint rule)."""
+
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+import numpy as np
+import pytest
+from scipy.special import ndtr
+
+import mi_bandlimit as mb
+from conftest import Float
+from mi_bandlimit import ops as o
+from mi_bandlimit import shaders
+from mi_bandlimit.periodic.disc2d import find_discs
+from mi_bandlimit.periodic.family import node_rules_only
+from mi_bandlimit.shaders.paper import CELL, _circle_cell
+
+R0 = 25.0 / 3.0
+
+
+def circle_cell(u, v):
+    rho, r0 = _circle_cell(u, v)
+    return 0.5 - 0.5 * o.sign(rho - r0)
+
+
+def _color_radius(i, j):
+    return R0 * (0.8 + 0.1 * np.sin(i + j) + 0.1 * np.cos(i - j))
+
+
+def color_cell(u, v):
+    rho, r0 = _circle_cell(u, v)
+    i, j = o.floor(u / CELL), o.floor(v / CELL)
+    return 0.5 - 0.5 * o.sign(rho - r0 * (0.8 + 0.1 * o.sin(i + j) + 0.1 * o.cos(i - j)))
+
+
+def _reference(radius, mu, mv, F, n=20001):
+    """E h (h = 1 inside a disc of centre (10, 10) + 20 (i, j), radius radius(i, j)) for
+    (u, v) = (mu, mv) + F W: u = mu + a W1, v | W1 ~ N(mv + b W1, d^2)."""
+    cov = np.asarray(F) @ np.asarray(F).T
+    a = math.sqrt(max(cov[0, 0], 0.0))
+    b = cov[0, 1] / a if a > 0 else 0.0
+    d = math.sqrt(max(cov[1, 1] - b * b, 0.0))
+    w = -9.0 + 18.0 * (np.arange(n) + 0.5) / n
+    pw = np.exp(-0.5 * w * w)
+    pw /= pw.sum()
+    u, vm = mu + a * w, mv + b * w
+    i = np.floor(u / CELL)
+    out = np.zeros_like(u)
+    jc = np.floor(mv / CELL)
+    span = int(math.ceil(9.0 * (abs(b) + d) / CELL)) + 1
+    for j in np.arange(jc - span, jc + span + 1):
+        r = radius(i, j)
+        half = np.sqrt(np.maximum(r * r - (u - CELL * i - 10.0) ** 2, 0.0))
+        lo, hi = CELL * j + 10.0 - half, CELL * j + 10.0 + half
+        if d > 0:
+            out += np.where(half > 0, ndtr((hi - vm) / d) - ndtr((lo - vm) / d), 0.0)
+        else:
+            out += (vm > lo) & (vm < hi)
+    return float(np.sum(pw * out))
+
+
+def _evaluate(sp, mu, mv, F):
+    z = 0.0 * mu
+    out = sp.evaluate([Float(mu), Float(mv)], [[Float(F[0][0] + z), Float(F[0][1] + z)],
+                                                 [Float(F[1][0] + z), Float(F[1][1] + z)]])
+    return np.array(out[0][0], dtype=np.float64), np.array(out[0][1], dtype=np.float64)
+
+
+CASES = [("circle", circle_cell, lambda i, j: R0 + 0.0 * i), ("color", color_cell, _color_radius)]
+
+
+@pytest.mark.parametrize("name,fn,radius", CASES, ids=[c[0] for c in CASES])
+def test_disc_moments_match_the_float64_reference(name, fn, radius):
+    sp = mb.smooth(fn, rule="gaussian")
+    assert [r.family for r in sp.plan.regions.values()] == ["disc2d"]
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for s_cells in (0.005, 0.02, 0.05, 0.1, 0.15, 0.3, 1.0, 3.0):
+        s = s_cells * CELL
+        for F in ([[s, 0.0], [0.0, s]], [[s, 0.0], [0.0, 0.3 * s]],            # anisotropic
+                  [[s, 0.0], [0.6 * s, 0.8 * s]], [[0.5 * s, 0.0], [-0.9 * s, 0.3 * s]]):
+            # near a disc's edge (where the rule matters most) and anywhere
+            ang = rng.uniform(0, 2 * math.pi, 4)
+            mu = np.concatenate([10.0 + R0 * np.cos(ang) + rng.uniform(-2, 2, 4) * s,
+                                 rng.uniform(-40.0, 40.0, 3)])
+            mv = np.concatenate([30.0 + R0 * np.sin(ang) + rng.uniform(-2, 2, 4) * s,
+                                 rng.uniform(-40.0, 40.0, 3)])
+            m, v = _evaluate(sp, mu, mv, F)
+            tol = 1e-3 if name == "circle" or s_cells < 0.12 else 0.03
+            for k in range(len(mu)):
+                e1 = _reference(radius, mu[k], mv[k], F)
+                worst = max(worst, abs(m[k] - e1))
+                assert abs(m[k] - e1) < tol, (s_cells, F, mu[k], mv[k], m[k], e1)
+                assert abs(v[k] - e1 * (1.0 - e1)) < 2 * tol + 1e-4, (s_cells, v[k], e1)
+    print(f"{name}: largest mean error {worst:.2e}")
+
+
+def test_sigma_zero_is_the_plain_value_and_gradients_are_finite():
+    sp = mb.smooth(color_cell, rule="gaussian")
+    rng = np.random.default_rng(5)
+    mu, mv = rng.uniform(-60.0, 60.0, 64), rng.uniform(-60.0, 60.0, 64)
+    m, v = _evaluate(sp, mu, mv, [[0.0, 0.0], [0.0, 0.0]])
+    rho = np.hypot(np.mod(mu, CELL) - 10.0, np.mod(mv, CELL) - 10.0)
+    plain = (rho < _color_radius(np.floor(mu / CELL), np.floor(mv / CELL))) * 1.0
+    assert np.array_equal(m, plain) and np.all(v == 0.0)
+    u, w = Float(mu), Float(mv)
+    dr.enable_grad(u, w)
+    s = Float(0.5 + 0.0 * mu)
+    out = sp.evaluate([u, w], [[s, 0.0], [0.0, s]])
+    dr.backward(dr.sum(out[0][0]))
+    gu, gv = np.array(dr.grad(u)), np.array(dr.grad(w))
+    assert np.all(np.isfinite(gu)) and np.all(np.isfinite(gv)) and np.any(gu != 0.0)
+
+
+@pytest.mark.parametrize("name", ["circles", "color_circles"])
+def test_the_region_is_found_on_the_paper_shaders(name):
+    fn = shaders.get(name)
+    sp = mb.smooth(fn, shapes=shaders.shapes_for(fn))
+    assert "region disc2d" in sp.explain()
+    assert mb.smooth(fn, rule="box", shapes=shaders.shapes_for(fn)).plan.regions.get(
+        next(iter(sp.plan.regions))) is None or "disc2d" not in str(
+        mb.smooth(fn, rule="box", shapes=shaders.shapes_for(fn)).plan)
+
+
+def test_not_a_disc_is_not_claimed():
+    for fn in (lambda u, v: o.sign(o.sqrt(o.fract(u) ** 2 + o.fract(v) ** 2) - 0.3),   # crosses the cell
+               lambda u, v: o.sign(o.sqrt((o.fract(u) - 0.5) ** 2 + (o.fract(u) - 0.5) ** 2) - 0.3),
+               lambda u, v, e=0.3: o.sign(o.sqrt((o.fract(u) - 0.5) ** 2 + (o.fract(v) - 0.5) ** 2) - e)):
+        sp = mb.smooth(fn, rule="gaussian")
+        assert not any(r.family == "disc2d" for r in sp.plan.regions.values())
+    p = mb.trace(lambda u, v: o.sign(o.sqrt((o.fract(u) - 0.5) ** 2 + (o.fract(v) - 0.5) ** 2) - 0.3))
+    assert len(find_discs(p)) == 1
+
+
+def test_the_disc_rule_beats_the_node_rules_near_an_edge():
+    with node_rules_only():
+        per_node = mb.smooth(circle_cell, rule="gaussian")
+    sp = mb.smooth(circle_cell, rule="gaussian")
+    s = 0.05 * CELL
+    F = [[s, 0.0], [0.0, s]]
+    mu, mv = np.array([10.0 + R0, 10.0, 12.0]), np.array([10.0, 10.0 - R0, 12.0])
+    ref = np.array([_reference(CASES[0][2], a, b, F) for a, b in zip(mu, mv)])
+    err_after = np.max(np.abs(_evaluate(sp, mu, mv, F)[0] - ref))
+    err_before = np.max(np.abs(_evaluate(per_node, mu, mv, F)[0] - ref))
+    assert err_after < 1e-3 < 0.02 < err_before
