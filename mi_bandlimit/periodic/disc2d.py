@@ -11,12 +11,15 @@ h = v_out + (v_in - v_out) sum_ij 1[Z in disc_ij] and, for (X, Y) ~ N(m, Sigma),
 
     E h = v_out + (v_in - v_out) sum_ij P_ij,   E h^2 = v_out^2 + (v_in^2 - v_out^2) sum_ij P_ij.
 
-* Small sigma (largest standard deviation below :data:`S_WIDE` cells): the four cells around the
-  corner nearest the mean. Per disc, in coordinates where it is the unit disc, Z = m + L W
-  (L the Cholesky factor, W standard normal); W = w1 t + w2 n with n along L^T (m - c) (the
-  whitened normal of the nearest boundary point) and t orthogonal. Given w1 the disc is an
-  interval in w2 (a quadratic's roots), so P = E_w1[Phi(w2+) - Phi(w2-)], exact in w2 and
-  :data:`GH_NODES`-node Gauss-Hermite in w1 (the tangential direction: only curvature varies).
+* Local (Sigma's major axis below :data:`S_LOCAL` or its minor axis below :data:`S_MINOR`
+  cells): the mean's cell and its eight neighbours. Per disc, in coordinates where it is the
+  unit disc, Z = m + L W (L the Cholesky factor, W standard normal); W = w1 t + w2 n with n along
+  L^T (m - c) (the whitened normal of the nearest boundary point) and t orthogonal. Given w1 the
+  disc is an interval in w2 (a quadratic's roots), so P = int phi(w1) [Phi(w2+) - Phi(w2-)] dw1,
+  exact in w2; w1 runs over the chord's support clipped to +-:data:`W_RANGE`, by
+  :data:`QUAD_NODES`-node Gauss-Legendre in s with w1 = mid + half sin(pi s / 2) (the chord's
+  square-root ends become smooth), divided by the same quadrature of phi alone and multiplied by
+  phi's exact mass there (the density's own quadrature error cancels).
 * Wide: the 2-D Fourier series of the disc indicator, c_kl = pi rx ry 2 J1(2 pi q) / (2 pi q)
   e^{-2 pi i (k cx + l cy)}, q = |(k rx, l ry)| (averaged over the cells' radii where r varies:
   the coverage averaged over cells), smoothed by the characteristic function,
@@ -42,10 +45,10 @@ from ..kernels import normal_pdf_cdf
 from .branch import choose
 from .regions import affine_of
 
-S_LOCAL = 0.12              # cells: local form where Sigma's major axis is below this ...
-S_MINOR = 0.06              # ... or its minor axis is below this; the Fourier series elsewhere
+S_LOCAL = 0.2               # cells: local form where Sigma's major axis is below this ...
+S_MINOR = 0.08              # ... or its minor axis is below this; the Fourier series elsewhere
 S_WIDE = S_MINOR            # cells: the series is truncated for this sigma
-CELLS = (0.0, 1.0)          # the local form's cells: the four around the mean's nearest corner
+CELLS = (-1.0, 0.0, 1.0)    # the local form's cells: the mean's and its eight neighbours
 QUAD_NODES = 16
 W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
 COEF_TOL = 2e-5
@@ -222,7 +225,8 @@ def build(program: Program, step: int, root: int, members: set) -> DiscFit | Non
 
 def find_discs(program: Program) -> list[tuple[int, int, set]]:
     """(step node, root, members) of every disc region: the root is the largest node that is an
-    affine function of the step (``0.5 - 0.5 sign(..)``)."""
+    affine function of the step (``0.5 - 0.5 sign(..)``); members: every op node between the
+    root and the two phases."""
     consumers: dict[int, list[int]] = {i: [] for i in program.live}
     for i in program.live:
         for a in program.nodes[i].args:
@@ -230,19 +234,22 @@ def find_discs(program: Program) -> list[tuple[int, int, set]]:
     out = []
     outputs = set(program.outputs)
     for s in program.live:
-        if program.nodes[s].op not in STEP_OPS or _match(program, s) is None:
+        m = _match(program, s) if program.nodes[s].op in STEP_OPS else None
+        if m is None:
             continue
         affine = {i for i in program.live if affine_of(program, i)[2] == s
                   and affine_of(program, i)[0] != 0.0}
         for root in sorted(affine):
-            if root in outputs or not all(c in affine for c in consumers[root]):
-                out.append((s, root, _varying_nodes(program, root, {s}) | {s}))
+            members = _varying_nodes(program, root, set(m[0]))
+            if members is not None and (root in outputs or
+                                        not all(c in affine for c in consumers[root])):
+                out.append((s, root, members))
     return out
 
 
 def _disc_probability(ax, ay, vx, vy, cxy):
     """P(Z in the unit disc), Z ~ N((ax, ay), [[vx, cxy], [cxy, vy]]): exact along the whitened
-    normal, Gauss-Hermite along the tangent (module docstring)."""
+    normal, Gauss-Legendre along the tangent (module docstring)."""
     l11 = dr.sqrt(vx)
     l21 = cxy / l11
     l22 = dr.sqrt(dr.maximum(vy - l21 * l21, 1e-4 * vy))
@@ -285,8 +292,8 @@ def _disc_probability(ax, ay, vx, vy, cxy):
 
 
 def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float):
-    """sum of the disc probabilities of the four cells around the corner nearest the mean."""
-    ci, cj = dr.round(mx) - 1.0, dr.round(my) - 1.0
+    """Sum of the disc probabilities of the mean's cell and its eight neighbours."""
+    ci, cj = dr.floor(mx), dr.floor(my)
     total = 0.0
     for di in CELLS:
         for dj in CELLS:
