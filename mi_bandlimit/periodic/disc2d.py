@@ -36,7 +36,6 @@ from dataclasses import dataclass
 
 import drjit as dr
 import numpy as np
-from scipy.special import j1
 
 from .. import primitives as P
 from ..families.base import Region, RegionFamily
@@ -177,6 +176,27 @@ def _evaluate(rows: tuple, phases: tuple, x, y, Float) -> dict:
     return vals
 
 
+def _bessel_j1(x: np.ndarray) -> np.ndarray:
+    """Bessel J1(x) = (1 / pi) int_0^pi cos(t - x sin t) dt (Bessel's integral; the midpoint rule
+    on this even, 2 pi-periodic integrand converges geometrically; 256 nodes: |x| <= ~200)."""
+    t = (np.arange(256) + 0.5) * (math.pi / 256)
+    x = np.asarray(x, dtype=np.float64)
+    return np.mean(np.cos(t - x[..., None] * np.sin(t)), axis=-1)
+
+
+_J1_STEP = 1e-3
+_J1_TABLE: list = []
+
+
+def _j1(x: np.ndarray) -> np.ndarray:
+    """J1 by linear interpolation in a table of :func:`_bessel_j1` (step 1e-3: error < 1e-7)."""
+    top = float(np.max(x)) if np.size(x) else 0.0
+    if not _J1_TABLE or _J1_TABLE[0][-1] < top:
+        grid = np.arange(0.0, max(top, 64.0) + 2 * _J1_STEP, _J1_STEP)
+        _J1_TABLE[:] = [grid, np.concatenate([_bessel_j1(c) for c in np.array_split(grid, 64)])]
+    return np.interp(x, *_J1_TABLE)
+
+
 def _terms(centre, scale, radii: np.ndarray) -> list:
     """[(k, l, A_kl)]: E[disc indicator] = sum A_kl cos(2 pi (k (mx - cx) + l (my - cy))) ...,
     one of each +-(k, l) pair (l > 0, or l = 0 and k >= 0), the factor 2 included."""
@@ -187,7 +207,7 @@ def _terms(centre, scale, radii: np.ndarray) -> list:
             if l == 0 and k < 0:
                 continue
             q = 2.0 * math.pi * np.hypot(k * rx, l * ry)
-            jinc = np.where(q > 1e-12, 2.0 * j1(np.maximum(q, 1e-12)) / np.maximum(q, 1e-12), 1.0)
+            jinc = np.where(q > 1e-12, 2.0 * _j1(np.maximum(q, 1e-12)) / np.maximum(q, 1e-12), 1.0)
             c = float(np.mean(math.pi * rx * ry * jinc)) * (1.0 if k == l == 0 else 2.0)
             if abs(c) * math.exp(-2.0 * math.pi ** 2 * S_WIDE ** 2 * (k * k + l * l)) > COEF_TOL:
                 out.append((k, l, c))
