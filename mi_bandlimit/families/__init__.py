@@ -38,9 +38,11 @@ for _f in (NoneFamily(), DornFamily(), Dorn2015Family(), MonteCarloFamily()):
 
 from ..periodic.family import PeriodicFamily  # noqa: E402  (its regions are part of the kernel rules)
 from ..periodic.two_phase import TwoPhaseFamily  # noqa: E402  (the Gaussian rule's, of two phases)
+from ..periodic.jacobi import JacobiFamily  # noqa: E402  (the Gaussian rule's, a perturbed phase)
 
 register_family(PeriodicFamily())
 register_family(TwoPhaseFamily())
+register_family(JacobiFamily())
 
 
 def has_rule(op: str, rule: str) -> bool:

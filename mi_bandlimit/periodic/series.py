@@ -70,7 +70,13 @@ def build(program: Program, region: Region) -> PeriodicFit:
     """Fit region ``region`` of ``program`` (raises fit.FitError if it has too many pieces)."""
     h, _ = fit.evaluator(program, region)
     edges = [0.0, *fit.breakpoints(program, region), 1.0]
-    ps = fit.pieces(h, edges, lambda a, b: fit.breakpoints(program, region, a, b))
+    return build_function(h, edges, lambda a, b: fit.breakpoints(program, region, a, b))
+
+
+def build_function(h, edges: list[float], find_breaks=None) -> PeriodicFit:
+    """The fit of a periodic h (period 1, numpy in and out) with break points ``edges``
+    (0 and 1 included); ``find_breaks(a, b)`` as in :func:`.fit.pieces`."""
+    ps = fit.pieces(h, edges, find_breaks)
     sq = fit.square(ps)
     gauss = lambda t: np.exp(-0.5 * t * t)         # noqa: E731
     c = fit.fourier(h, edges, 40)

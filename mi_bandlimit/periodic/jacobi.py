@@ -1,0 +1,377 @@
+"""Periodic regions whose phase is perturbed by a sinusoid (zigzag, fire), Gaussian.
+
+A one-phase region h(x) (period 1, :mod:`.regions`) whose phase argument is
+x = X + b sin(g Y + d) + c, X = sum_i a_i X_i and Y varying nodes (jointly Gaussian: means,
+variances, covariances from the affine gradients), c constants plus uniform terms, is smoothed
+without the Gaussian model of x (sin of a wide Y is arcsine-like, not Gaussian). With
+h = sum_k c_k e^{2 pi i k x} and Jacobi-Anger, e^{i z sin t} = sum_n J_n(z) e^{i n t}:
+
+    E h = sum_k c_k e^{2 pi i k c} sum_n J_n(2 pi k b) E exp(i (2 pi k X + n (g Y + d)))
+
+and E exp(i (u X + v Y)) = exp(i (u mX + v mY) - (u^2 vX + 2 u v cXY + v^2 vY) / 2) (the joint
+characteristic function). The (k, n) terms are chosen on the host: J_n and c_k are constants
+(b, g, d and the a_i are constants of the program; a phase whose coefficients read a uniform is
+not recognised), dropped where |c_k J_n| e^{-2 pi^2 k^2 S^2} is below :data:`TERM_TOL`,
+S = :data:`S_SWITCH` (periods) the smallest spread of X on the series branch. Below it, the
+moment-matched local form: x as a Gaussian of its exact mean and variance (E sin, Var sin and
+Cov(X, sin) in closed form, Stein's lemma), smoothed by :func:`.series.moments` (exact for a
+Gaussian x; accurate while sin is locally linear over Y's spread). The two are selected by
+:func:`.branch.choose`. E h^2 is the same series with h^2's coefficients. (With X and Y
+strongly correlated the attenuation bound does not hold; measured, the series stays within
+about 0.01 there; docs/fire.md.)
+
+Products w f(z) g(z) of two functions of one phase z times a node w independent of z's inputs
+(zigzag's colour, m (1 - 0.7 k)) are one more such region: q = f g is fitted as a periodic
+function of the slower phase, E = E w E q, E[(w q)^2] = E w^2 E q^2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+from scipy.special import jv
+
+from ..families.base import Region as FamilyRegion, RegionFamily
+from ..ir import Program
+from ..kernels import KERNELS
+from . import series
+from .branch import choose
+from .family import _fit
+from . import fit
+from .regions import MAX_MULTIPLE, _labels, affine_of, find_regions
+from .two_phase import _one_phase
+
+S_SWITCH = 0.08          # spread of X, in periods, below which the local form runs
+TERM_TOL = 1e-5          # (k, n) terms below this bound (at the switch) are dropped
+MAX_TERMS = 320          # regions needing more terms keep the plain periodic rule
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class Perturbed:
+    """x = X + b sin(g Y + d) + c + sum_j w_j U_j, X = sum_i a_i X_i (``xs``: (X_i, a_i)),
+    U_j uniform-only nodes."""
+
+    xs: tuple[tuple[int, float], ...]
+    y: int
+    b: float
+    g: float
+    d: float
+    c: float
+    uniform_terms: tuple[tuple[int, float], ...]
+
+
+def _linear(program: Program, i: int, w: float, acc: dict) -> float:
+    """Add node i times w to ``acc`` (node -> weight) through add/sub/neg and constant scalings;
+    returns the constant part."""
+    n = program.nodes[i]
+    if n.op == "const":
+        return w * n.value
+    alpha, beta, base = affine_of(program, i)
+    if base != i:
+        return w * beta + _linear(program, base, w * alpha, acc)
+    if n.op in ("add", "sub"):
+        sign = 1.0 if n.op == "add" else -1.0
+        return _linear(program, n.args[0], w, acc) + _linear(program, n.args[1], sign * w, acc)
+    acc[i] = acc.get(i, 0.0) + w
+    return 0.0
+
+
+def perturbed(program: Program, arg: int, scale: float) -> Perturbed | None:
+    """x = scale * (node ``arg``) as a sinusoidally perturbed phase, or None."""
+    acc: dict = {}
+    c = _linear(program, arg, scale, acc)
+    uniform, trig, plain = [], [], []
+    for j, w in acc.items():
+        n = program.nodes[j]
+        if not n.deps:
+            uniform.append((j, w))
+        elif n.op in ("sin", "cos"):
+            trig.append((j, w))
+        else:
+            plain.append((j, w))
+    if len(trig) != 1 or not plain:
+        return None
+    (s, b), = trig
+    g, d, y = affine_of(program, program.nodes[s].args[0])
+    if g == 0.0 or not program.nodes[y].deps:
+        return None
+    if program.nodes[s].op == "cos":
+        d += 0.5 * math.pi                # cos t = sin(t + pi / 2)
+    return Perturbed(tuple(plain), y, b, g, d, c, tuple(uniform))
+
+
+@dataclass
+class JacobiFit:
+    """Host data: the phase, the periodic fit (local form) and the series terms
+    (k, n, A, B, A2, B2): Re c_k J_n -> A cos - B sin, for h (A, B) and h^2 (A2, B2)."""
+
+    phase: Perturbed
+    fit: series.PeriodicFit
+    terms: list
+    kmax: int
+    nmax: int
+
+
+def _terms(coef: np.ndarray, coef_sq: np.ndarray, b: float) -> list:
+    K = max(len(coef), len(coef_sq)) - 1
+    c = np.zeros(K + 1, complex)
+    c2 = np.zeros(K + 1, complex)
+    c[:len(coef)], c2[:len(coef_sq)] = coef, coef_sq
+    out = []
+    for k in range(1, K + 1):
+        z = TWO_PI * k * b
+        nmax = int(abs(z)) + 40
+        ns = np.arange(-nmax, nmax + 1)
+        J = jv(ns, z)
+        damp = math.exp(-2.0 * math.pi ** 2 * k * k * S_SWITCH ** 2)
+        for n, j in zip(ns, J):
+            if max(abs(c[k]), abs(c2[k])) * abs(j) * damp < TERM_TOL:
+                continue
+            out.append((k, int(n), *(float(v) for v in (2.0 * j * c[k].real, 2.0 * j * c[k].imag,
+                                                         2.0 * j * c2[k].real, 2.0 * j * c2[k].imag))))
+    return out
+
+
+def build(program: Program, region) -> JacobiFit | None:
+    """The host fit of a perturbed-phase region (None: not one, or too many terms)."""
+    ph = perturbed(program, region.arg, region.scale)
+    return None if ph is None else _with_terms(ph, _fit(program, region))
+
+
+def _with_terms(ph: Perturbed, pf) -> JacobiFit | None:
+    if pf is None:
+        return None
+    terms = _terms(pf.coef, pf.coef_sq, ph.b)
+    if len(terms) > MAX_TERMS:
+        return None
+    kmax = max((t[0] for t in terms), default=0)
+    nmax = max((abs(t[1]) for t in terms), default=0)
+    return JacobiFit(ph, pf, terms, kmax, nmax)
+
+
+# ---- products w * f(z) * g(z) of one phase's functions (zigzag's m * (1 - 0.7 k)) -----------
+def _split(program: Program, i: int, labels: dict):
+    """(scalar node or None, phase node) with node i = scalar * phase, the phase node a function
+    of one phase (label), the scalar independent of its inputs; None otherwise."""
+    lab = labels.get(i)
+    if isinstance(lab, tuple):
+        return None, i
+    n = program.nodes[i]
+    if n.op != "mul":
+        return None
+    for a, b in (n.args, n.args[::-1]):
+        la = labels.get(a)
+        if isinstance(la, tuple) and not isinstance(labels.get(b), tuple) and labels.get(b) != "const" \
+                and not (program.nodes[b].deps & program.nodes[la[0]].deps):
+            return b, a
+    return None
+
+
+def find_products(program: Program) -> list:
+    """(root, scalar node or None, factor nodes) of every mul node w f g: f, g functions of
+    one phase z (their product is one more function of z), w independent of z's inputs."""
+    labels, leaves = _labels(program)
+    out = []
+    for i in program.live:
+        n = program.nodes[i]
+        if n.op != "mul" or isinstance(labels.get(i), tuple) or labels.get(i) == "const":
+            continue
+        parts = [_split(program, a, labels) for a in n.args]
+        if any(p is None for p in parts):
+            continue
+        (w1, f1), (w2, f2) = parts
+        if (w1 is not None and w2 is not None) or labels[f1][0] != labels[f2][0]:
+            continue
+        out.append((i, w1 if w1 is not None else w2,
+                    (_one_phase(program, f1, labels, leaves), _one_phase(program, f2, labels, leaves))))
+    return out
+
+
+def build_product(program: Program, factors) -> JacobiFit | None:
+    """The fit of q(x) = prod_j h_j(x_j), x = f z the slowest factor's phase, x_j = r_j x + o_j."""
+    maps = []
+    for r in factors:
+        alpha, beta, z = affine_of(program, r.arg)
+        maps.append((r.scale * alpha, r.scale * beta, z))
+    if len({m[2] for m in maps}) != 1:
+        return None
+    f = min(abs(m[0]) for m in maps)
+    ratios = [m[0] / f for m in maps]
+    if any(abs(q - round(q)) > 1e-9 or abs(q) > MAX_MULTIPLE for q in ratios):
+        return None
+    ph = perturbed(program, maps[0][2], f)
+    if ph is None:
+        return None
+    hs = [fit.evaluator(program, r)[0] for r in factors]
+
+    def q(x):
+        out = np.ones(len(x))
+        for h, ratio, (_, off, _) in zip(hs, ratios, maps):
+            out = out * h(np.mod(ratio * x + off, 1.0))
+        return out
+    edges = {0.0, 1.0}
+    for r, ratio, (_, off, _) in zip(factors, ratios, maps):
+        bps = fit.breakpoints(program, r)
+        for j in range(int(abs(round(ratio))) + 1):
+            edges.update(((b + j - off) / ratio) % 1.0 for b in [0.0, *bps])
+    edges = sorted(edges)
+    edges = [e for k, e in enumerate(edges) if k == 0 or e - edges[k - 1] > 1e-9]
+    if edges[-1] != 1.0:
+        edges.append(1.0)
+    try:
+        pf = series.build_function(q, edges)
+    except fit.FitError:
+        return None
+    return _with_terms(ph, pf)
+
+
+def _rotations(theta, top: int) -> list:
+    """[(cos j theta, sin j theta)] for j = 0..top by repeated rotation."""
+    s1, c1 = dr.sincos(theta)
+    out = [(1.0, 0.0)]
+    cs, sn = c1, s1
+    for _ in range(top):
+        out.append((cs, sn))
+        cs, sn = cs * c1 - sn * s1, sn * c1 + cs * s1
+    return out
+
+
+def series_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, shared: dict | None = None):
+    """(E h, E h^2) by the Jacobi-Anger double series (module docstring).
+
+    ``shared``: a dict kept across the regions of one evaluation; regions of one phase (a
+    colour's channels; phases that differ by a constant) then share the rotation tables and
+    the per-term attenuations instead of emitting them again."""
+    ph = jf.phase
+    shared = {} if shared is None else shared
+    base = (ph.xs, ph.y, ph.g)
+
+    def once(key, make):
+        if key not in shared:
+            shared[key] = make()
+        return shared[key]
+    tx = once((base, "x", ph.c, ph.uniform_terms, jf.kmax),
+              lambda: _rotations(TWO_PI * (c + mx), jf.kmax))
+    ty = once((base, "y", ph.d, jf.nmax), lambda: _rotations(ph.g * my + ph.d, jf.nmax))
+    P = TWO_PI ** 2 * vx
+    Q = 2.0 * TWO_PI * ph.g * cxy
+    R = ph.g ** 2 * vy
+    m1 = float(jf.fit.coef[0].real)
+    m2 = float(jf.fit.coef_sq[0].real)
+    for k, n, A, B, A2, B2 in jf.terms:
+        def angle(k=k, n=n):
+            ck, sk = tx[k]
+            cn, sn = ty[abs(n)]
+            sn = sn if n >= 0 else -sn
+            return ck * cn - sk * sn, sk * cn + ck * sn
+        cos_t, sin_t = once((base, "t", ph.c, ph.uniform_terms, ph.d, k, n), angle)
+        att = once((base, "att", k, n),
+                   lambda k=k, n=n: dr.exp(-0.5 * (k * k * P + (k * n) * Q + (n * n) * R)))
+        m1 = m1 + att * (A * cos_t - B * sin_t)
+        m2 = m2 + att * (A2 * cos_t - B2 * sin_t)
+    return m1, m2
+
+
+def local_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c):
+    """(mean, var) of h of the Gaussian with x's exact mean and variance."""
+    ph = jf.phase
+    t = ph.g * my + ph.d
+    e1 = dr.exp(-0.5 * ph.g ** 2 * vy)
+    st, ct = dr.sincos(t)
+    es = e1 * st
+    var_s = 0.5 * (1.0 - e1 ** 4 * (ct * ct - st * st)) - es * es
+    cov = ph.g * cxy * e1 * ct
+    mean = mx + ph.b * es + c
+    var = vx + ph.b ** 2 * dr.maximum(var_s, 0.0) + 2.0 * ph.b * cov
+    return series.moments(jf.fit, KERNELS["gaussian"], mean, dr.maximum(var, 0.0))
+
+
+def moments(jf: JacobiFit, mx, my, vx, vy, cxy, c=0.0, shared: dict | None = None):
+    """(E h(x), Var h(x)) for x = X + b sin(g Y + d) + c, (X, Y) jointly Gaussian
+    (``shared``: see :func:`series_moments`)."""
+    ph = jf.phase
+    small = vx < S_SWITCH ** 2
+    c = c + ph.c
+
+    def wide():
+        m1, m2 = series_moments(jf, mx, my, vx, vy, cxy, c, shared)
+        return m1, dr.maximum(m2 - m1 * m1, 0.0)
+    return choose(small, lambda: tuple(local_moments(jf, mx, my, vx, vy, cxy, c)), wide)
+
+
+def covariance(ctx, i: int, j: int, vi, vj):
+    """Cov of nodes i and j: the correlation of their affine gradients, scaled to their own
+    variances (0 where a gradient is unknown)."""
+    gi, gj = ctx.grad(i), ctx.grad(j)
+    if gi is None or gj is None:
+        return 0.0
+    dot, ni, nj = 0.0, 0.0, 0.0
+    for a, b in zip(gi, gj):
+        dot, ni, nj = dot + a * b, ni + a * a, nj + b * b
+    rho = dr.clip(dot * dr.rsqrt(dr.maximum(ni * nj, 1e-30)), -1.0, 1.0)
+    return rho * dr.sqrt(dr.maximum(vi * vj, 0.0))
+
+
+class JacobiFamily(RegionFamily):
+    """Region-only family for the Gaussian rule: periodic regions of a perturbed phase."""
+
+    name = "jacobi"
+    order = 199.0            # before the plain periodic family: it takes these regions
+
+    def regions(self, program: Program, choices: dict) -> list[FamilyRegion]:
+        out = []
+        gauss = lambda ms: all(getattr(choices.get(m), "rule", None) == "gaussian" for m in ms)  # noqa: E731
+        for r in find_regions(program):
+            jf = _cached(program, ("one", r.root), lambda: build(program, r)) if gauss(r.members) else None
+            if jf is not None:
+                out.append(self._region(r.root, r.members, jf, None))
+        for root, scalar, factors in find_products(program):
+            members = {root, *program.nodes[root].args, *factors[0].members, *factors[1].members}
+            members -= {scalar}
+            if not gauss(members):
+                continue
+            jf = _cached(program, ("product", root), lambda: build_product(program, factors))
+            if jf is not None:
+                out.append(self._region(root, members, jf, scalar))
+        return out
+
+    def _region(self, root: int, members, jf: JacobiFit, scalar: int | None) -> FamilyRegion:
+        ph = jf.phase
+        boundary = tuple(dict.fromkeys([j for j, _ in ph.xs] + [ph.y] + ([scalar] if scalar is not None else [])))
+        return FamilyRegion(self.name, root, frozenset(members), boundary, (jf, scalar))
+
+    def region(self, ctx, region: FamilyRegion, operands, choice):
+        jf, scalar = region.data
+        ph = jf.phase
+        rv = dict(zip(region.boundary, operands))
+        Y = rv[ph.y]
+
+        def cov(i, j):
+            return rv[i].var if i == j else covariance(ctx, i, j, rv[i].var, rv[j].var)
+        mx = sum(w * rv[j].mean for j, w in ph.xs)
+        vx = sum(wi * wj * cov(i, j) for i, wi in ph.xs for j, wj in ph.xs)
+        cxy = sum(w * cov(j, ph.y) for j, w in ph.xs)
+        c = sum(w * ctx.plain(j) for j, w in ph.uniform_terms)
+        shared = ctx.__dict__.setdefault("_jacobi_tables", {})    # lives as long as ctx
+        mean, var = moments(jf, mx, Y.mean, vx, Y.var, cxy, c, shared)
+        if scalar is None:
+            return mean, var
+        w = rv[scalar]          # independent of the phase: E[w q] = E w E q
+        sq = (var + mean * mean) * (w.var + w.mean * w.mean)
+        mean = mean * w.mean
+        return mean, dr.maximum(sq - mean * mean, 0.0)
+
+
+_BUILDS: dict = {}
+
+
+def _cached(program: Program, key: tuple, make):
+    """``make()`` once per program structure and region (the fits name nodes by index)."""
+    key = (program.fingerprint(), *key)
+    if key not in _BUILDS:
+        _BUILDS[key] = make()
+    return _BUILDS[key]
