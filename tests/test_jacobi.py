@@ -75,12 +75,13 @@ def _smoothed(fn, mx, my, sx, sy, rho):
                                              ("square", 0.5, 0.3), ("ramp", 1.0, 0.25)])
 @pytest.mark.parametrize("rho", [0.0, -0.8])
 def test_moments_match_quadrature(name, alpha, beta, rho):
-    """Within 1e-3 where the forms are exact: the local form while Y's spread keeps sin linear,
-    the series from 0.1 period of alpha X up (Y's sd is 2 pi times that, in radians)."""
+    """Within 1e-3 where the forms are exact: the local form while Y's spread keeps sin
+    linear, the series above its switch (<= 0.15 period of alpha X; Y's sd is 2 pi times
+    that, in radians)."""
     h, h_np, breaks = H[name]
     fn = _fn(h, alpha, beta)
     rng = np.random.default_rng(7)
-    for s in (0.002, 0.1, 0.3, 1.0, 3.0):            # sd of alpha X in periods
+    for s in (0.002, 0.15, 0.3, 1.0, 3.0):           # sd of alpha X in periods
         mx, my = rng.uniform(0, 3, 3), rng.uniform(0, 7, 3)
         sx, sy = s / alpha + 0 * mx, s * TWO_PI + 0 * my
         sp, mean, var = _smoothed(fn, mx, my, sx, sy, rho)

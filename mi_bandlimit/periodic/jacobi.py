@@ -12,11 +12,12 @@ and E exp(i (u X + v Y)) = exp(i (u mX + v mY) - (u^2 vX + 2 u v cXY + v^2 vY) /
 characteristic function). The (k, n) terms are chosen on the host: J_n and c_k are constants
 (b, g, d and the a_i are constants of the program; a phase whose coefficients read a uniform is
 not recognised), dropped where |c_k J_n| e^{-2 pi^2 k^2 S^2} is below :data:`TERM_TOL`,
-S = :data:`S_SWITCH` (periods) the smallest spread of X on the series branch. Below it, the
-moment-matched local form: x as a Gaussian of its exact mean and variance (E sin, Var sin and
-Cov(X, sin) in closed form, Stein's lemma), smoothed by :func:`.series.moments` (exact for a
-Gaussian x; accurate while sin is locally linear over Y's spread). The two are selected by
-:func:`.branch.choose`. E h^2 is the same series with h^2's coefficients. (With X and Y
+S (periods) the smallest spread of X on the series branch: the first of :data:`SWITCHES`
+whose series needs at most :data:`TERM_BUDGET` terms (else the region is left to the
+others). Below it, the moment-matched local form: x as a Gaussian of its exact mean and
+variance (E sin, Var sin and Cov(X, sin) in closed form, Stein's lemma), smoothed by
+:func:`.series.moments` (exact for a Gaussian x; accurate while sin is locally linear over Y's
+spread). The two are selected by :func:`.branch.choose`. E h^2 is the same series with h^2's coefficients. (With X and Y
 strongly correlated the attenuation bound does not hold; measured, the series stays within
 about 0.01 there; docs/fire.md.)
 
@@ -44,9 +45,9 @@ from . import fit
 from .regions import MAX_MULTIPLE, _labels, affine_of, find_regions
 from .two_phase import _one_phase
 
-S_SWITCH = 0.08          # spread of X, in periods, below which the local form runs
+SWITCHES = (0.08, 0.1, 0.12, 0.15)   # spread of X (periods) below which the local form runs:
+TERM_BUDGET = 80         # the smallest whose series needs at most this many terms
 TERM_TOL = 1e-5          # (k, n) terms below this bound (at the switch) are dropped
-MAX_TERMS = 320          # regions needing more terms keep the plain periodic rule
 TWO_PI = 2.0 * math.pi
 
 
@@ -114,9 +115,10 @@ class JacobiFit:
     terms: list
     kmax: int
     nmax: int
+    switch: float
 
 
-def _terms(coef: np.ndarray, coef_sq: np.ndarray, b: float) -> list:
+def _terms(coef: np.ndarray, coef_sq: np.ndarray, b: float, switch: float) -> list:
     K = max(len(coef), len(coef_sq)) - 1
     c = np.zeros(K + 1, complex)
     c2 = np.zeros(K + 1, complex)
@@ -127,7 +129,7 @@ def _terms(coef: np.ndarray, coef_sq: np.ndarray, b: float) -> list:
         nmax = int(abs(z)) + 40
         ns = np.arange(-nmax, nmax + 1)
         J = jv(ns, z)
-        damp = math.exp(-2.0 * math.pi ** 2 * k * k * S_SWITCH ** 2)
+        damp = math.exp(-2.0 * math.pi ** 2 * k * k * switch ** 2)
         for n, j in zip(ns, J):
             if max(abs(c[k]), abs(c2[k])) * abs(j) * damp < TERM_TOL:
                 continue
@@ -145,12 +147,13 @@ def build(program: Program, region) -> JacobiFit | None:
 def _with_terms(ph: Perturbed, pf) -> JacobiFit | None:
     if pf is None:
         return None
-    terms = _terms(pf.coef, pf.coef_sq, ph.b)
-    if len(terms) > MAX_TERMS:
-        return None
-    kmax = max((t[0] for t in terms), default=0)
-    nmax = max((abs(t[1]) for t in terms), default=0)
-    return JacobiFit(ph, pf, terms, kmax, nmax)
+    for switch in SWITCHES:
+        terms = _terms(pf.coef, pf.coef_sq, ph.b, switch)
+        if len(terms) <= TERM_BUDGET:
+            kmax = max((t[0] for t in terms), default=0)
+            nmax = max((abs(t[1]) for t in terms), default=0)
+            return JacobiFit(ph, pf, terms, kmax, nmax, switch)
+    return None
 
 
 # ---- products w * f(z) * g(z) of one phase's functions (zigzag's m * (1 - 0.7 k)) -----------
@@ -294,7 +297,7 @@ def moments(jf: JacobiFit, mx, my, vx, vy, cxy, c=0.0, shared: dict | None = Non
     """(E h(x), Var h(x)) for x = X + b sin(g Y + d) + c, (X, Y) jointly Gaussian
     (``shared``: see :func:`series_moments`)."""
     ph = jf.phase
-    small = vx < S_SWITCH ** 2
+    small = vx < jf.switch ** 2
     c = c + ph.c
 
     def wide():
@@ -324,9 +327,12 @@ class JacobiFamily(RegionFamily):
 
     def regions(self, program: Program, choices: dict) -> list[FamilyRegion]:
         out = []
-        gauss = lambda ms: all(getattr(choices.get(m), "rule", None) == "gaussian" for m in ms)  # noqa: E731
+        def gauss(ms) -> bool:
+            return all(getattr(choices.get(m), "rule", None) == "gaussian" for m in ms)
         for r in find_regions(program):
-            jf = _cached(program, ("one", r.root), lambda: build(program, r)) if gauss(r.members) else None
+            if not gauss(r.members):
+                continue
+            jf = _cached(program, ("one", r.root), lambda: build(program, r))
             if jf is not None:
                 out.append(self._region(r.root, r.members, jf, None))
         for root, scalar, factors in find_products(program):
@@ -341,7 +347,8 @@ class JacobiFamily(RegionFamily):
 
     def _region(self, root: int, members, jf: JacobiFit, scalar: int | None) -> FamilyRegion:
         ph = jf.phase
-        boundary = tuple(dict.fromkeys([j for j, _ in ph.xs] + [ph.y] + ([scalar] if scalar is not None else [])))
+        extra = [scalar] if scalar is not None else []
+        boundary = tuple(dict.fromkeys([j for j, _ in ph.xs] + [ph.y] + extra))
         return FamilyRegion(self.name, root, frozenset(members), boundary, (jf, scalar))
 
     def region(self, ctx, region: FamilyRegion, operands, choice):
