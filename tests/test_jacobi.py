@@ -143,3 +143,11 @@ def test_gradients_are_finite():
         dr.backward(dr.sum(mean))
         for g in (dr.grad(mx), dr.grad(my)):
             assert np.all(np.isfinite(np.asarray(g)))
+
+
+def test_bessel_j_matches_scipy():
+    from scipy.special import jv
+    from mi_bandlimit.periodic.jacobi import bessel_j
+    ns = np.arange(-60, 61)
+    for z in (0.0, 0.3, 2.09, 17.0, -25.1):
+        assert np.max(np.abs(bessel_j(ns, z) - jv(ns, z))) < 1e-13

@@ -33,7 +33,6 @@ from dataclasses import dataclass
 
 import drjit as dr
 import numpy as np
-from scipy.special import jv
 
 from ..families.base import Region as FamilyRegion, RegionFamily
 from ..ir import Program
@@ -118,6 +117,14 @@ class JacobiFit:
     switch: float
 
 
+def bessel_j(ns: np.ndarray, z: float) -> np.ndarray:
+    """J_n(z) for integers n: (1 / 2 pi) int_0^{2 pi} cos(n t - z sin t) dt by the trapezoid
+    rule, exact to rounding for more than |n| + |z| + 30 points (periodic analytic integrand)."""
+    m = 2 * (int(np.max(np.abs(ns))) + int(abs(z))) + 64
+    t = TWO_PI * np.arange(m) / m
+    return np.cos(np.outer(ns, t) - z * np.sin(t)[None, :]).mean(axis=1)
+
+
 def _terms(coef: np.ndarray, coef_sq: np.ndarray, b: float, switch: float) -> list:
     K = max(len(coef), len(coef_sq)) - 1
     c = np.zeros(K + 1, complex)
@@ -128,7 +135,7 @@ def _terms(coef: np.ndarray, coef_sq: np.ndarray, b: float, switch: float) -> li
         z = TWO_PI * k * b
         nmax = int(abs(z)) + 40
         ns = np.arange(-nmax, nmax + 1)
-        J = jv(ns, z)
+        J = bessel_j(ns, z)
         damp = math.exp(-2.0 * math.pi ** 2 * k * k * switch ** 2)
         for n, j in zip(ns, J):
             if max(abs(c[k]), abs(c2[k])) * abs(j) * damp < TERM_TOL:
