@@ -381,7 +381,7 @@ class DiscFamily(RegionFamily):
     """Region-only family for the Gaussian rule: tiled discs of two phases."""
 
     name = "disc2d"
-    order = 199.0           # before the one-phase regions, which would take its squares
+    order = 198.0           # before the one-phase (and perturbed-phase) regions, which would take its squares
 
     def regions(self, program: Program, choices: dict) -> list[Region]:
         out = []
