@@ -35,8 +35,11 @@ def flatten_means(program: Program, means: Sequence) -> list:
     return flat
 
 
-def normalise(program: Program, means: Sequence, sigma: Any = None, cov: Any = None) -> tuple[list, list]:
-    """(flat means, factor rows) from per-parameter means and ``sigma=`` or ``cov=``."""
+def normalise(program: Program, means: Sequence, sigma: Any = None, cov: Any = None) -> tuple[list, list, Any]:
+    """(flat means, factor rows, ok) from per-parameter means and ``sigma=`` or ``cov=``.
+
+    ``ok``: None, or the lanes whose Dr.Jit sigma arrays are >= 0 (those :func:`check_sigma`
+    left to the kernel); the caller makes the other lanes' results NaN."""
     flat = flatten_means(program, means)
     n = len(flat)
     if sigma is not None and cov is not None:
@@ -44,19 +47,21 @@ def normalise(program: Program, means: Sequence, sigma: Any = None, cov: Any = N
     if cov is not None:
         if len(cov) != n or any(len(r) != n for r in cov):
             raise ValueError(f"cov must be {n} x {n} (inputs {', '.join(program.inputs)})")
-        return flat, cholesky(cov)
+        return flat, cholesky(cov), None
     if sigma is None:
-        return flat, [None] * n
+        return flat, [None] * n, None
     if not isinstance(sigma, (list, tuple)):
         sigma = (sigma,)
     if len(sigma) != len(program.params):
         raise ValueError(f"shader {program.name!r} has {len(program.params)} input(s) "
                          f"({', '.join(nm for nm, _ in program.params)}); got {len(sigma)} sigma(s)")
-    sig_flat = []
+    sig_flat, ok = [], None
     for (name, width), s in zip(program.params, sigma):
         comps = [s] if width == 1 else (list(s) if isinstance(s, (list, tuple)) else [s] * 3)
         for c in comps:
-            check_sigma(name, c)
+            if not check_sigma(name, c):
+                good = c >= 0                   # False for NaN too
+                ok = good if ok is None else ok & good
             sig_flat.append(c)
     factor = []
     for i, s in enumerate(sig_flat):
@@ -64,23 +69,31 @@ def normalise(program: Program, means: Sequence, sigma: Any = None, cov: Any = N
             factor.append(None)
         else:
             factor.append([s if j == i else 0.0 for j in range(n)])
-    return flat, factor
+    return flat, factor, ok
 
 
-def check_sigma(name: str, s: Any) -> None:
-    """A ValueError for a negative or NaN sigma (a Dr.Jit array is checked where possible)."""
+HOST_CHECK_LANES = 64     # an evaluated sigma array this short is read back and checked here
+
+
+def check_sigma(name: str, s: Any) -> bool:
+    """A ValueError for a negative or NaN sigma known here: a Python number, a Dr.Jit literal
+    or an evaluated array of at most :data:`HOST_CHECK_LANES` lanes (a read of a few bytes).
+    Returns False for a Dr.Jit array left to the kernel (a longer or unevaluated one: reading
+    it back would launch a kernel and wait for it on every call)."""
     if s is None:
-        return
+        return True
     if isinstance(s, (int, float)):
         if not math.isfinite(s) or s < 0:
             raise ValueError(f"sigma of input {name!r} must be finite and >= 0, got {s}")
-        return
-    try:
-        bad = dr.any(~(s >= 0)) if dr.is_array_v(s) else False
-    except Exception:
-        return   # inside a symbolic computation: cannot check
-    if bad:
-        raise ValueError(f"sigma of input {name!r} has negative or NaN entries")
+        return True
+    if not dr.is_jit_v(s):
+        return True
+    state = s.state
+    if state == dr.VarState.Literal or (state == dr.VarState.Evaluated and dr.width(s) <= HOST_CHECK_LANES):
+        if dr.any(~(s >= 0)):
+            raise ValueError(f"sigma of input {name!r} has negative or NaN entries")
+        return True
+    return False
 
 
 def cholesky(cov: Sequence[Sequence]) -> list:

@@ -151,14 +151,17 @@ class Interpreter:
             return self.region(i)
         prim = P.get(node.op)
         args = [self.rv[a] for a in node.args]
-        plain = prim.plain(*[a.mean for a in args], *node.params)
-        if i in self.plan.clipped:      # x^8 at 1e6, 1/0^2: the plain op may overflow
-            plain = dr.clip(plain, -BIG, BIG)
+
+        def plain_of(args=args):
+            v = prim.plain(*[a.mean for a in args], *node.params)
+            return dr.clip(v, -BIG, BIG) if i in self.plan.clipped else v   # x^8 at 1e6, 1/0^2
         if all(a.exact for a in args):
-            return RV(plain, 0.0)
+            return RV(plain_of(), 0.0)
         choice = self.sp.choices[i]
         fam = family(choice.rule)
         by_plain = self.plan.plain_mean(i)
+        # a costly plain op that the rule does not return: only the guards read it (in a branch)
+        plain = plain_of() if by_plain or not prim.costly_plain else None
         if prim.singular is not None and fam.reach is not None and not by_plain:
             args = self.limit_sigma(prim, node, args, fam.reach)
         cov, rho = (0.0, None)
@@ -166,7 +169,7 @@ class Interpreter:
             cov, rho = covariance(self, i, choice, args[0], args[1])
         need_var = i in self.plan.var_live
         mean, var = fam.node(Site(i, node, prim, args, cov, rho, plain, choice, self, need_var))
-        return self.finish(i, prim, args, plain, mean, var if need_var else None)
+        return self.finish(i, prim, args, plain, mean, var if need_var else None, plain_of)
 
     def region(self, i: int) -> RV:
         region = self.plan.regions[i]
@@ -203,8 +206,12 @@ class Interpreter:
         args[j] = RV(a.mean, dr.minimum(a.var, smax * smax))
         return args
 
-    def finish(self, i: int, prim, args, plain, mean, var) -> RV:
-        """The node's guards (those the passes did not prove unnecessary: ``plan.guards``)."""
+    def finish(self, i: int, prim, args, plain, mean, var, plain_of=None) -> RV:
+        """The node's guards (those the passes did not prove unnecessary: ``plan.guards``).
+
+        ``plain`` None: the plain value is costly (``Primitive.costly_plain``); the guards that
+        need it (NaN, sigma 0) call ``plain_of()`` in a branch (:func:`periodic.branch.choose`)
+        that only SIMD packets with a NaN or sigma-0 lane run."""
         g = self.plan.guards[i]
         F = self.Float
         mean = F(mean) if not dr.is_array_v(mean) else mean
@@ -219,24 +226,34 @@ class Interpreter:
             var = dr.minimum(var, (0.5 * (lo_hi[1] - lo_hi[0])) ** 2)
         if g.clip_mean:
             mean = dr.clip(mean, -BIG, BIG)
-        if g.nan_mean:      # (after the clip: where mean is plain, the clip is the plain's clip)
+        lazy = plain is None
+        if g.nan_mean and not lazy:      # (after the clip: where mean is plain, the clip is the plain's clip)
             mean = dr.select(dr.isnan(mean), plain, mean)
         if g.var and var is not None:
             # a NaN variance comes from inf - inf (overflowing squares): saturate it
             top = BIG * BIG if lo_hi is None else min(BIG * BIG, (0.5 * (lo_hi[1] - lo_hi[0])) ** 2)
             var = dr.maximum(var, 0.0) if top < BIG * BIG else dr.clip(var, 0.0, BIG * BIG)
             var = dr.select(dr.isnan(var), top, var)
+        zero = None
         if g.zero_mean or (g.zero_var and var is not None):
-            zero = None
             for a in args:
                 if not a.exact:
                     z = a.var == 0.0
                     zero = z if zero is None else zero & z
             if zero is not None:
-                if g.zero_mean:
+                if g.zero_mean and not lazy:
                     mean = dr.select(zero, plain, mean)
                 if g.zero_var and var is not None:
                     var = dr.select(zero, 0.0, var)
+        if lazy:
+            fix = dr.isnan(mean) if g.nan_mean else None
+            if g.zero_mean and zero is not None:
+                fix = zero if fix is None else fix | zero
+            if fix is not None:
+                from .periodic.branch import choose
+                rule_mean = mean
+                mean = choose(fix, lambda: dr.select(fix, plain_of(), rule_mean), lambda: rule_mean,
+                              like=(rule_mean, *[a.mean for a in args]))
         return RV(mean, var)
 
     def run(self, costs: dict | None = None) -> list[tuple[Any, Any]]:

@@ -148,6 +148,9 @@ class Primitive:
         bounds: (lo, hi) range of the op's values, None where unbounded.
         correlated: binary op whose rules take a correlation (rho rule).
         doc: one line for listings.
+        costly_plain: the plain op is costly (a loop over noise impulses): where a rule's
+            mean is not the plain op, the interpreter's sigma-0 and NaN guards evaluate the
+            plain op in a branch that only SIMD packets with such lanes run.
     """
 
     name: str
@@ -160,6 +163,7 @@ class Primitive:
     singular_arg: int = 0
     doc: str = ""
     params: tuple[str, ...] = field(default_factory=tuple)
+    costly_plain: bool = False
 
 
 def _p(name, arity, plain, deriv, **kw) -> Primitive:

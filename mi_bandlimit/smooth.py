@@ -11,6 +11,7 @@ rules are calibrated by :mod:`mi_bandlimit.calibration`.
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import asdict
 from typing import Any, Callable, Sequence
@@ -110,17 +111,21 @@ class SmoothedProgram:
     def __call__(self, *means, sigma=None, cov=None, uniforms=None):
         """The smoothed shader's mean for inputs ``means`` with per-input ``sigma`` or ``cov``.
 
-        Checking that Dr.Jit sigma arrays are >= 0 evaluates them (a sync); inside a
-        texture or any symbolic computation use :meth:`evaluate`, which checks nothing.
+        A negative or NaN sigma raises a ValueError where it is known without a kernel (a
+        number, a short evaluated array: :func:`mi_bandlimit.inputs.check_sigma`); in a longer
+        or unevaluated Dr.Jit array it makes those lanes' results NaN, checked in the same
+        kernel (no read-back, no sync). :meth:`evaluate` checks nothing.
         """
-        flat, factor = normalise(self.program, means, sigma, cov)
-        return pack([m for m, _ in self.evaluate(flat, factor, uniforms, want_var=False)])
+        flat, factor, ok = normalise(self.program, means, sigma, cov)
+        out = [m for m, _ in self.evaluate(flat, factor, uniforms, want_var=False)]
+        return pack(_nan_where_bad(out, ok))
 
     def stats(self, *means, sigma=None, cov=None, uniforms=None):
-        """(mean, variance) of the shader's output (3-vectors for a colour shader)."""
-        flat, factor = normalise(self.program, means, sigma, cov)
+        """(mean, variance) of the shader's output (3-vectors for a colour shader); sigmas are
+        checked as in :meth:`__call__`."""
+        flat, factor, ok = normalise(self.program, means, sigma, cov)
         out = self.evaluate(flat, factor, uniforms)
-        return pack([m for m, _ in out]), pack([v for _, v in out])
+        return pack(_nan_where_bad([m for m, _ in out], ok)), pack(_nan_where_bad([v for _, v in out], ok))
 
     def evaluate(self, means: Sequence, factor: Sequence | None = None,
                  uniforms: dict | None = None, want_var: bool = True) -> list[tuple[Any, Any]]:
@@ -195,7 +200,7 @@ class SmoothedProgram:
         ``means`` (with ``sigma`` or ``cov``) are input points drawn from the scene:
         see :meth:`calibrate_flat`.
         """
-        flat, factor = normalise(self.program, means, sigma, cov)
+        flat, factor, _ = normalise(self.program, means, sigma, cov)
         return self.calibrate_flat(flat, factor, uniforms, samples)
 
     def calibrate_flat(self, means: Sequence, factor: Sequence, uniforms: dict | None = None,
@@ -209,3 +214,10 @@ class SmoothedProgram:
         rhos = sampled_rhos(self.program, targets, means, factor, uniforms, samples, seed)
         self.rho_values.update(rhos)
         return {f"n{i}": rhos[i] for i in targets}
+
+
+def _nan_where_bad(values: list, ok) -> list:
+    """``values`` with NaN in the lanes where ``ok`` (a mask, or None: every lane) is False."""
+    if ok is None:
+        return values
+    return [dr.select(ok, v, math.nan) for v in values]

@@ -300,7 +300,8 @@ def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None):
     r = mean - dr.round(mean)
     s_wide = dr.maximum(s, s_switch)
     m1, m2 = choose(s < s_switch, lambda: tuple(local(pf, kernel, r, dr.minimum(s, s_switch))),
-                    lambda: (kernel.expect_periodic(r, s_wide, pf.h), kernel.expect_periodic(r, s_wide, pf.h_sq)))
+                    lambda: (kernel.expect_periodic(r, s_wide, pf.h), kernel.expect_periodic(r, s_wide, pf.h_sq)),
+                    like=(r, s))
     v = dr.maximum(m2 - m1 * m1, 0.0)
     if plain is None:
         return m1, v

@@ -318,7 +318,7 @@ def _expect(terms: dict, corr: list, jumps, means: dict, mx, my, vx, vy, cxy):
     rho = dr.clip(cxy / dr.maximum(sx * sy, 1e-30), -RHO_MAX, RHO_MAX)
     return out + choose(dr.maximum(sx, sy) < S_LOCAL,
                         lambda: _local_cov(jumps, mx, my, dr.maximum(sx, 1e-20), dr.maximum(sy, 1e-20), rho),
-                        lambda: _fourier_cov(corr, mx, my, vx, vy, cxy))
+                        lambda: _fourier_cov(corr, mx, my, vx, vy, cxy), like=(mx, my, vx, vy, cxy))
 
 
 def _fourier_cov(corr: list, mx, my, vx, vy, cxy):

@@ -109,13 +109,64 @@ def clamped_moment(mu, var, p: float):
     return dr.clip(integral + tail, 0.0, 1.0)
 
 
+SERIES_TERMS = 6      # r^0 .. r^6 of the moment series
+SERIES_Z = 0.5        # the series where 2 p s <= SERIES_Z mu (and mu + WINDOW s < 1)
+
+
+def _series_coefs(q: float) -> list[float]:
+    """c_j = binom(q, 2j) (2j - 1)!! = q (q - 1) ... (q - 2j + 1) / (2^j j!), j = 0..SERIES_TERMS."""
+    out, c = [1.0], 1.0
+    for j in range(1, SERIES_TERMS + 1):
+        c = c * (q - 2 * j + 2) * (q - 2 * j + 1) / (2.0 * j)
+        out.append(c)
+    return out
+
+
+def _horner(coefs: list[float], r):
+    out = coefs[-1]
+    for c in reversed(coefs[:-1]):
+        out = out * r + c
+    return out
+
+
+def series_moments(mu, var, p: float):
+    """(E X^p, Var X^p) for X ~ N(mu, s^2) with the window mu +- WINDOW s inside (0, 1), where
+    clamp(x, 0, 1)^p = x^p: E X^q = mu^q sum_j c_j(q) r^j, r = s^2 / mu^2 (the Gaussian's
+    moments E Z^2j = (2j - 1)!!). The variance mu^2p sum_j (c_j(2p) - sum_(a+b=j) c_a c_b) r^j
+    has its cancellation done in float64 on the coefficients (its r^1 coefficient is p^2: the
+    delta method). For 2 p s <= SERIES_Z mu every omitted term is below
+    (SERIES_Z / 2)^(2J+2) / (2^(J+1) (J+1)!) ~ 1e-8 of the leading one (J = SERIES_TERMS)."""
+    cp, c2p = _series_coefs(p), _series_coefs(2.0 * p)
+    d = [c2p[j] - sum(cp[a] * cp[j - a] for a in range(j + 1)) for j in range(SERIES_TERMS + 1)]
+    m = dr.maximum(mu, 1e-30)
+    r = var / (m * m)
+    mp = dr.power(m, int(p)) if float(p).is_integer() else dr.power(m, p)
+    return mp * _horner(cp, r), dr.maximum(mp * mp * _horner(d, r), 0.0)
+
+
 def _gaussian(kernel, args, cov, params):
-    """clamp(X, 0, 1)^p under the Gaussian: windowed Gauss-Legendre for p and 2p."""
+    """clamp(X, 0, 1)^p under the Gaussian. Per SIMD packet (:func:`mi_bandlimit.periodic.branch.choose`):
+    where the window mu +- WINDOW s lies below 0 or above 1, the constant (0 or 1, variance 0);
+    where it lies inside (0, 1) and 2 p s <= SERIES_Z mu, :func:`series_moments`; elsewhere
+    windowed Gauss-Legendre for p and 2p."""
+    from ..periodic.branch import choose
+
     p = _check_p(params[0])
     x = args[0]
-    mean = clamped_moment(x.mean, x.var, p)
-    square = clamped_moment(x.mean, x.var, 2.0 * p)
-    return mean, dr.maximum(square - mean * mean, 0.0)
+    s = dr.sqrt(dr.maximum(x.var, 0.0))
+    below, above = x.mean + WINDOW * s <= 0.0, x.mean - WINDOW * s >= 1.0
+    inside = (x.mean + WINDOW * s < 1.0) & (2.0 * p * s <= SERIES_Z * x.mean)
+
+    def easy():
+        mean, var = series_moments(x.mean, x.var, p)
+        flat = below | above
+        return dr.select(below, 0.0, dr.select(above, 1.0, mean)), dr.select(flat, 0.0, var)
+
+    def quadrature():
+        mean = clamped_moment(x.mean, x.var, p)
+        square = clamped_moment(x.mean, x.var, 2.0 * p)
+        return mean, dr.maximum(square - mean * mean, 0.0)
+    return choose(below | above | inside, easy, quadrature, like=(x.mean, x.var))
 
 
 def _antiderivative(n: int, x, p: float):

@@ -376,11 +376,11 @@ def _noise_deriv(layout_of):
 
 
 GABOR = P.Primitive(
-    "gabor", 2, _noise_plain(gabor_layout), _noise_deriv(gabor_layout), correlated=True,
+    "gabor", 2, _noise_plain(gabor_layout), _noise_deriv(gabor_layout), correlated=True, costly_plain=True,
     params=("K", "a", "F0", "omega0", "impulses", "period", "seed"),
     doc="Gabor noise of (u, v) (Lagae et al. 2009), about [-1, 1]; analytic filtered mean")
 VNOISE = P.Primitive(
-    "vnoise", 2, _noise_plain(vnoise_layout), _noise_deriv(vnoise_layout), correlated=True,
+    "vnoise", 2, _noise_plain(vnoise_layout), _noise_deriv(vnoise_layout), correlated=True, costly_plain=True,
     params=("period", "seed"),
     doc="lattice Gaussian-bump value noise of (u, v), period-1 cells, about [-1, 1]")
 
