@@ -183,3 +183,33 @@ def test_call_checks_long_sigma_arrays_in_the_kernel_without_a_read_back():
     assert np.allclose(good, np.delete(ref, [7, 9]))
     with pytest.raises(ValueError, match=r"sigma of input 'x' has negative or NaN entries"):
         g(x[:4], x[:4], sigma=(Float(s[6:10]), 0.1))
+
+
+def test_costly_plain_op_is_traced_only_inside_the_guard_branch(monkeypatch):
+    """Gabor noise's plain op (a loop over impulses) is what the sigma-0 and NaN guards return;
+    under a kernel rule it is traced only inside their branch, and the result is still the
+    plain value exactly at sigma 0 and the rule's elsewhere."""
+    from mi_bandlimit import primitives as P
+    from mi_bandlimit.shaders import noise
+
+    prim = P.get("gabor")
+    assert prim.costly_plain
+    scopes = []
+    plain = prim.plain
+
+    def recording(*a):
+        scopes.append(dr.flag(dr.JitFlag.SymbolicScope))
+        return plain(*a)
+    import dataclasses
+    monkeypatch.setitem(P.PRIMITIVES, "gabor", dataclasses.replace(prim, plain=recording))
+    g = mb.smooth(lambda u, v: noise.gabor(u, v))
+    u = Float(np.linspace(0.0, 40.0, 32).astype(np.float32))
+    s = np.full(32, 2.0, np.float32)
+    s[::4] = 0.0
+    mean = np.array(g(u, u * 0.7, sigma=(Float(s), Float(s))))
+    assert scopes and all(scopes)
+    want_plain = np.array(plain(u, u * 0.7, *g.program.nodes[g.program.outputs[0]].params))
+    assert np.array_equal(mean[::4], want_plain[::4])
+    wide = np.array(g(u, u * 0.7, sigma=(Float(np.full(32, 2.0, np.float32)),) * 2))
+    keep = s > 0
+    assert np.allclose(mean[keep], wide[keep], atol=1e-6) and not np.allclose(mean[keep], want_plain[keep])
