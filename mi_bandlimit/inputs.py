@@ -90,7 +90,11 @@ def check_sigma(name: str, s: Any) -> bool:
         return True
     state = s.state
     if state == dr.VarState.Literal or (state == dr.VarState.Evaluated and dr.width(s) <= HOST_CHECK_LANES):
-        if dr.any(~(s >= 0)):
+        try:
+            bad = bool(dr.any(~(s >= 0)))
+        except RuntimeError:
+            return False    # inside a symbolic computation: no read-back, the kernel checks
+        if bad:
             raise ValueError(f"sigma of input {name!r} has negative or NaN entries")
         return True
     return False
