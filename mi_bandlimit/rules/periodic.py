@@ -5,7 +5,8 @@ exact sums over the pieces through the kernel's partial moments. Above, each op 
 period-1 function h (:class:`~mi_bandlimit.kernels.Periodic`: its Fourier series and its
 antiderivatives, supplement eqs. 17-19) smoothed by ``Kernel.expect_periodic``: the Gaussian
 attenuates the series by exp(-2 pi^2 k^2 s^2), an antiderivative kernel takes the divided
-differences of the antiderivatives (eqs. 20-21). floor's variance above 1/8 is the one
+differences of the antiderivatives (eqs. 20-21). The two forms are picked per SIMD packet
+(:func:`mi_bandlimit.periodic.branch.choose`). floor's variance above 1/8 is the one
 kernel-specific piece (:data:`FLOOR_VAR`): the Gaussian's Stein covariance, or the
 antiderivatives of floor^2 in the local frame.
 
@@ -23,6 +24,7 @@ import math
 import drjit as dr
 
 from ..kernels import FOURIER_TERMS, Kernel, Periodic
+from ..periodic.branch import choose
 from .base import std, unary_mv, var_from_square
 
 TWO_PI = 2.0 * math.pi
@@ -102,9 +104,12 @@ def _fract_step(k: Kernel, mu, var, params):
 
     def G(x):
         return k.cdf_moments((x - r) * inv, 0)[0]
-    win = (G(0.0) - G(c - 1.0)) + (G(1.0) - G(c)) + (1.0 - G(1.0 + c))
-    large = k.expect_periodic(r, dr.maximum(s, SMALL_SIGMA), square_wave(c))
-    m = dr.clip(dr.select(s < SMALL_SIGMA, win, large), 0.0, 1.0)
+
+    def window():
+        return (G(0.0) - G(c - 1.0)) + (G(1.0) - G(c)) + (1.0 - G(1.0 + c))
+    m = choose(s < SMALL_SIGMA, window,
+               lambda: k.expect_periodic(r, dr.maximum(s, SMALL_SIGMA), square_wave(c)), like=(r, s))
+    m = dr.clip(m, 0.0, 1.0)
     if not above:
         m = 1.0 - m
     return m, m * (1.0 - m)
@@ -113,12 +118,12 @@ def _fract_step(k: Kernel, mu, var, params):
 def _fract(k: Kernel, mu, var, params):
     """fract: exact window sum below sigma 1/8, the periodic forms of fract and fract^2 above."""
     s = std(var)
-    _, w1, w2, _, _ = window_fract_floor(k, mu, dr.minimum(s, SMALL_SIGMA))
     sl = dr.maximum(s, SMALL_SIGMA)
     r = mu - dr.floor(mu)
-    l1, l2 = k.expect_periodic(r, sl, FRACT), k.expect_periodic(r, sl, FRACT_SQUARE)
-    small = s < SMALL_SIGMA
-    return var_from_square(dr.clip(dr.select(small, w1, l1), 0.0, 1.0), dr.select(small, w2, l2))
+    m1, m2 = choose(s < SMALL_SIGMA, lambda: window_fract_floor(k, mu, dr.minimum(s, SMALL_SIGMA))[1:3],
+                    lambda: (k.expect_periodic(r, sl, FRACT), k.expect_periodic(r, sl, FRACT_SQUARE)),
+                    like=(mu, s))
+    return var_from_square(dr.clip(m1, 0.0, 1.0), m2)
 
 
 def floor_square_antiderivative(n: int, y):
@@ -166,11 +171,16 @@ def _floor_rule(large_var):
         frame Y = X - m (m = floor mu, floor X = m + floor Y, Var floor X = Var floor Y), the
         kernel form's variance (:data:`FLOOR_VAR`)."""
         s = std(var)
-        m, _, _, f1, fvar = window_fract_floor(k, mu, dr.minimum(s, SMALL_SIGMA))
         sl = dr.maximum(s, SMALL_SIGMA)
-        l1, big_var = large_var(k, mu - dr.floor(mu), sl)
-        small = s < SMALL_SIGMA
-        return dr.select(small, m + f1, mu - l1), dr.select(small, fvar, big_var)
+
+        def window():
+            m, _, _, f1, fvar = window_fract_floor(k, mu, dr.minimum(s, SMALL_SIGMA))
+            return m + f1, fvar
+
+        def wide():
+            l1, big_var = large_var(k, mu - dr.floor(mu), sl)
+            return mu - l1, big_var
+        return choose(s < SMALL_SIGMA, window, wide, like=(mu, s))
     return unary_mv(_floor)
 
 
