@@ -213,3 +213,21 @@ def test_costly_plain_op_is_traced_only_inside_the_guard_branch(monkeypatch):
     wide = np.array(g(u, u * 0.7, sigma=(Float(np.full(32, 2.0, np.float32)),) * 2))
     keep = s > 0
     assert np.allclose(mean[keep], wide[keep], atol=1e-6) and not np.allclose(mean[keep], want_plain[keep])
+
+
+@pytest.mark.parametrize("op", ["fract", "floor", "fract_step"])
+def test_periodic_op_rules_branch_like_the_per_lane_select(op, monkeypatch):
+    """fract, floor and fract_step pick their window (sigma < 1/8) or periodic form per packet:
+    the same values as evaluating both and selecting per lane, on sigmas on both sides."""
+    from mi_bandlimit.rules import periodic as rp
+
+    fns = {"fract": lambda x: o.fract(x), "floor": lambda x: o.floor(x),
+           "fract_step": lambda x: o.select(o.fract(x) < 0.3, 1.0, 0.0)}
+    g = mb.smooth(fns[op])
+    assert op in {n.op for n in g.program.nodes}
+    mu = Float(np.linspace(-1.3, 2.1, SIGMAS.size).astype(np.float32))
+    got = g.stats(mu, sigma=(Float(SIGMAS),))
+    monkeypatch.setattr(rp, "choose", _select)
+    ref = mb.smooth(fns[op]).stats(mu, sigma=(Float(SIGMAS),))
+    for a, b in zip(got, ref):
+        assert np.allclose(np.array(a), np.array(b), atol=1e-6)
