@@ -55,9 +55,16 @@ def test_choose_runs_one_thunk_for_a_python_bool_and_traces_both_under_a_symboli
         scopes.append(dr.flag(dr.JitFlag.SymbolicScope))
         return 2.0                                    # a bare number becomes an array
     x = Float(0.1, 0.9)
-    out = choose(x < 0.5, local, wide)
+    out = choose(x < 0.5, local, wide, like=(x,))
     assert scopes == [True, True]
     assert np.allclose(np.array(out), [1.0, 2.0])
+    scopes.clear()                                   # inputs not declared: both, selected
+    assert np.allclose(np.array(choose(x < 0.5, local, wide)), [1.0, 2.0]) and scopes == [False, False]
+    scopes.clear()                                   # derivatives flow: both, selected
+    xg = Float(0.1, 0.9)
+    dr.enable_grad(xg)
+    assert np.allclose(np.array(choose(xg < 0.5, local, wide, like=(xg,))), [1.0, 2.0])
+    assert scopes == [False, False]
 
 
 def test_each_side_is_skipped_by_a_packet_whose_lanes_do_not_need_it():
@@ -67,7 +74,7 @@ def test_each_side_is_skipped_by_a_packet_whose_lanes_do_not_need_it():
         x = dr.arange(Float, 64) * 0.01
         dr.eval(x)
         dr.kernel_history()
-        y = choose(x < 0.3, lambda: dr.exp(dr.sin(x)), lambda: dr.cos(x) * 2.0)
+        y = choose(x < 0.3, lambda: dr.exp(dr.sin(x)), lambda: dr.cos(x) * 2.0, like=(x,))
         dr.eval(y)
         irs = [k.get("ir", "") for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT]
         ir = "\n".join(x.getvalue() if hasattr(x, "getvalue") else str(x) for x in irs)

@@ -44,7 +44,8 @@ def choose(small, local: Callable[[], T], wide: Callable[[], T], like: Sequence 
     Both thunks return the same structure (an array or a tuple of arrays; a bare Python number
     becomes an array). ``small`` is a Dr.Jit mask (then a symbolic ``dr.if_stmt``, which
     ``dr.freeze`` records and replays), a Python bool (only one thunk runs) or another array
-    type such as NumPy's (both run, selected per lane). ``like``: the arrays the thunks read.
+    type such as NumPy's (both run, selected per lane). ``like``: the Dr.Jit arrays the thunks
+    read; without them both forms run and a select picks, as where derivatives flow.
     The mask is broadcast to their width (a width-1 sigma with many means: ``dr.if_stmt``
     needs a condition as wide as what its sides return), a NaN lane counting as small; where
     one of them carries derivatives, both forms run and a select picks (``dr.if_stmt`` tracks
@@ -55,8 +56,8 @@ def choose(small, local: Callable[[], T], wide: Callable[[], T], like: Sequence 
     if not dr.is_jit_v(small):
         return _both(small, local, wide, dr.select if dr.is_array_v(small) else np.where)
     arrays = [x for x in like if dr.is_jit_v(x)]
-    if any(dr.grad_enabled(x) for x in arrays):
-        return _both(small, local, wide, dr.select)      # derivatives: see above
+    if not arrays or any(dr.grad_enabled(x) for x in arrays):
+        return _both(small, local, wide, dr.select)      # undeclared inputs, derivatives: see above
     for x in arrays:
         small = small | (x != x)
     mask = type(small)
