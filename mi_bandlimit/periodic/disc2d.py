@@ -363,7 +363,7 @@ def probability(fit: DiscFit, mx, my, vx, vy, cxy, Float):
     # for the truncated series (elongated footprints: both forms lose accuracy there)
     small = (half_trace + spread < S_LOCAL * S_LOCAL) | (half_trace - spread < S_MINOR * S_MINOR)
     return choose(small, lambda: _local(fit, mx, my, vx, vy, cxy, Float),
-                  lambda: _wide(fit, mx, my, vx, vy, cxy))
+                  lambda: _wide(fit, mx, my, vx, vy, cxy), like=(mx, my, vx, vy, cxy))
 
 
 def _covariance(ctx, phases: tuple, vx, vy):

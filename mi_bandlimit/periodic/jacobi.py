@@ -264,9 +264,7 @@ def series_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, shared: dict | None = 
         if key not in shared:
             shared[key] = make()
         return shared[key]
-    tx = once((base, "x", ph.c, ph.uniform_terms, jf.kmax),
-              lambda: _rotations(TWO_PI * (c + mx), jf.kmax))
-    ty = once((base, "y", ph.d, jf.nmax), lambda: _rotations(ph.g * my + ph.d, jf.nmax))
+    tx, ty = rotation_tables(jf, mx, my, c, shared)
     P = TWO_PI ** 2 * vx
     Q = 2.0 * TWO_PI * ph.g * cxy
     R = ph.g ** 2 * vy
@@ -284,6 +282,19 @@ def series_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, shared: dict | None = 
         m1 = m1 + att * (A * cos_t - B * sin_t)
         m2 = m2 + att * (A2 * cos_t - B2 * sin_t)
     return m1, m2
+
+
+def rotation_tables(jf: JacobiFit, mx, my, c, shared: dict) -> tuple[list, list]:
+    """The rotations (cos, sin) of j 2 pi (c + mx) and of j (g my + d), kept in ``shared``
+    for the other regions of the same phase."""
+    ph = jf.phase
+    base = (ph.xs, ph.y, ph.g)
+    kx, ky = (base, "x", ph.c, ph.uniform_terms, jf.kmax), (base, "y", ph.d, jf.nmax)
+    if kx not in shared:
+        shared[kx] = _rotations(TWO_PI * (c + mx), jf.kmax)
+    if ky not in shared:
+        shared[ky] = _rotations(ph.g * my + ph.d, jf.nmax)
+    return shared[kx], shared[ky]
 
 
 def local_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c):
@@ -306,11 +317,16 @@ def moments(jf: JacobiFit, mx, my, vx, vy, cxy, c=0.0, shared: dict | None = Non
     ph = jf.phase
     small = vx < jf.switch ** 2
     c = c + ph.c
+    shared = {} if shared is None else shared
+    rotation_tables(jf, mx, my, c, shared)      # outside the branch: shared by the phase's regions
 
     def wide():
-        m1, m2 = series_moments(jf, mx, my, vx, vy, cxy, c, shared)
+        # a copy: what the series makes inside this branch stays in it (a symbolic branch's
+        # variables cannot be read by another region's branch)
+        m1, m2 = series_moments(jf, mx, my, vx, vy, cxy, c, dict(shared))
         return m1, dr.maximum(m2 - m1 * m1, 0.0)
-    return choose(small, lambda: tuple(local_moments(jf, mx, my, vx, vy, cxy, c)), wide)
+    return choose(small, lambda: tuple(local_moments(jf, mx, my, vx, vy, cxy, c)), wide,
+                  like=(mx, my, vx, vy, cxy, c))
 
 
 def covariance(ctx, i: int, j: int, vi, vj):
