@@ -38,10 +38,14 @@ for _f in (NoneFamily(), DornFamily(), Dorn2015Family(), MonteCarloFamily()):
 
 from ..periodic.family import PeriodicFamily  # noqa: E402  (its regions are part of the kernel rules)
 from ..periodic.two_phase import TwoPhaseFamily  # noqa: E402  (the Gaussian rule's, of two phases)
+from ..periodic.disc2d import DiscFamily  # noqa: E402  (the Gaussian rule's, tiled discs)
+from ..periodic.jacobi import JacobiFamily  # noqa: E402  (the Gaussian rule's, a perturbed phase)
 from ..periodic.perturbed import PerturbedFamily  # noqa: E402  (the Gaussian rule's, parallax normals)
 
 register_family(PeriodicFamily())
 register_family(TwoPhaseFamily())
+register_family(DiscFamily())
+register_family(JacobiFamily())
 register_family(PerturbedFamily())
 
 
