@@ -226,7 +226,7 @@ def _grid_1d(phase: int, m, var, period: float | None):
                                      for j, e in zip((1, 2, 3), damp)) for x in d)
 
     small = True if period is None else s < 0.25 * period
-    w = choose(small, local, wide)
+    w = choose(small, local, wide, like=(m, var))
     total = sum(w)
     total = dr.select(total > 0.0, total, 1.0)
     return [{phase: m + x} for x in d], [wk / total for wk in w]
@@ -272,6 +272,6 @@ def _lattice_2d(ctx, phases, means, cov, period: float | None):
     else:   # wide: the smallest variance along any direction >= (0.4 P)^2, harmonics <= e^-3.2
         half = 0.5 * (a - c)
         small = 0.5 * (a + c) - dr.sqrt(half * half + b * b) < (0.4 * period) ** 2
-    res = choose(small, local, wide)
+    res = choose(small, local, wide, like=(means[0], means[1], a, b, c, s1, s2))
     pts = [{phases[0]: res[2 * k], phases[1]: res[2 * k + 1]} for k in range(n)]
     return pts, list(res[2 * n:])
