@@ -124,6 +124,7 @@ def tuned_choice(folder: str, shader: str, parallax: str = "none") -> dict | Non
     """The best program at <= 2x time of a tuning run for ``shader`` (through parallax mapping
     ``parallax``) under ``folder``: ``folder/frontier.json`` if it was tuned for ``shader``, else
     ``folder/<shader>*/frontier.json``. Returns ``{"path", "time", "error"}`` or None."""
+    from mi_bandlimit.tuning.checkpoint import read_json
     from mi_bandlimit.tuning.run import pick_at
 
     candidates = [os.path.join(folder, "frontier.json")]
@@ -131,17 +132,18 @@ def tuned_choice(folder: str, shader: str, parallax: str = "none") -> dict | Non
         candidates += [os.path.join(folder, d, "frontier.json") for d in sorted(os.listdir(folder))
                        if d == shader or d.startswith(shader + "-")]
     for path in candidates:
-        if not os.path.isfile(path):
+        try:
+            data = read_json(path)           # frontier.json or the compact runs' frontier.json.gz
+        except FileNotFoundError:
             continue
-        with open(path) as f:
-            data = json.load(f)
         cfg = data.get("config", {})
         if cfg.get("shader") != shader or cfg.get("parallax", "none") != parallax:
             continue
         p = pick_at(data.get("frontier", []), TUNED_MAX_TIME)
         if p is not None and p.get("time", math.inf) <= TUNED_MAX_TIME:
-            return {"path": os.path.join(os.path.dirname(path), p["choices_file"]),
-                    "time": p["time"], "error": p["error"]}
+            choice = os.path.join(os.path.dirname(path), p["choices_file"])
+            if os.path.isfile(choice):       # a compact run keeps only the picked programs' files
+                return {"path": choice, "time": p["time"], "error": p["error"]}
     return None
 
 

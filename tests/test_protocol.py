@@ -76,9 +76,27 @@ def test_tuned_choice_picks_the_best_at_2x(tmp_path):
                 {"time": 3.0, "error": 0.01, "choices_file": "choices/002.json"}]
     (run / "frontier.json").write_text(json.dumps({"config": {"shader": "zigzag", "parallax": "none"},
                                                    "frontier": frontier}))
+    (run / "choices").mkdir()
+    for p in frontier:
+        (run / p["choices_file"]).write_text("{}")
     got = protocol.tuned_choice(str(tmp_path), "zigzag")
     assert got["error"] == 0.03 and got["path"].endswith("choices/001.json")
     assert protocol.tuned_choice(str(tmp_path), "bricks") is None
+
+
+def test_tuned_choice_reads_a_compact_run(tmp_path):
+    import gzip
+
+    run = tmp_path / "circles-plane-none"
+    (run / "choices").mkdir(parents=True)
+    frontier = [{"time": 1.5, "error": 0.02, "choices_file": "choices/003.json"},
+                {"time": 1.8, "error": 0.01, "choices_file": "choices/004.json"}]
+    (run / "frontier.json.gz").write_bytes(gzip.compress(json.dumps(
+        {"config": {"shader": "circles", "parallax": "none"}, "frontier": frontier}).encode()))
+    assert protocol.tuned_choice(str(tmp_path), "circles") is None      # its choice file is not kept
+    (run / "choices" / "004.json").write_text("{}")
+    got = protocol.tuned_choice(str(tmp_path), "circles")
+    assert got["error"] == 0.01 and got["path"].endswith("choices/004.json")
 
 
 def test_summary_verdicts():
