@@ -314,19 +314,32 @@ def local_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c):
 def moments(jf: JacobiFit, mx, my, vx, vy, cxy, c=0.0, shared: dict | None = None):
     """(E h(x), Var h(x)) for x = X + b sin(g Y + d) + c, (X, Y) jointly Gaussian
     (``shared``: see :func:`series_moments`)."""
-    ph = jf.phase
-    small = vx < jf.switch ** 2
-    c = c + ph.c
+    return group_moments([jf], [c], mx, my, vx, vy, cxy, shared)[0]
+
+
+def group_moments(jfs: list, cs: list, mx, my, vx, vy, cxy, shared: dict | None = None) -> list:
+    """[(E h_j, Var h_j)] of regions of one phase (the same X, Y, g and switch; constants c_j
+    apart: a colour's channels, s1 and s2 = s1 + 1.5) in one :func:`.branch.choose`, so that
+    the series branch emits the per-term attenuations and rotations once for all of them."""
+    small = vx < jfs[0].switch ** 2
+    cs = [c + jf.phase.c for jf, c in zip(jfs, cs)]
     shared = {} if shared is None else shared
-    rotation_tables(jf, mx, my, c, shared)      # outside the branch: shared by the phase's regions
+    for jf, c in zip(jfs, cs):
+        rotation_tables(jf, mx, my, c, shared)  # outside the branch: shared by the phase's regions
+
+    def local():
+        return tuple(v for jf, c in zip(jfs, cs) for v in local_moments(jf, mx, my, vx, vy, cxy, c))
 
     def wide():
         # a copy: what the series makes inside this branch stays in it (a symbolic branch's
-        # variables cannot be read by another region's branch)
-        m1, m2 = series_moments(jf, mx, my, vx, vy, cxy, c, dict(shared))
-        return m1, dr.maximum(m2 - m1 * m1, 0.0)
-    return choose(small, lambda: tuple(local_moments(jf, mx, my, vx, vy, cxy, c)), wide,
-                  like=(mx, my, vx, vy, cxy, c))
+        # variables cannot be read by another branch)
+        inner, out = dict(shared), []
+        for jf, c in zip(jfs, cs):
+            m1, m2 = series_moments(jf, mx, my, vx, vy, cxy, c, inner)
+            out += [m1, dr.maximum(m2 - m1 * m1, 0.0)]
+        return tuple(out)
+    flat = choose(small, local, wide, like=(mx, my, vx, vy, cxy, *cs))
+    return [(flat[2 * j], flat[2 * j + 1]) for j in range(len(jfs))]
 
 
 def covariance(ctx, i: int, j: int, vi, vj):
@@ -352,12 +365,18 @@ class JacobiFamily(RegionFamily):
         out = []
         def gauss(ms) -> bool:
             return all(getattr(choices.get(m), "rule", None) == "gaussian" for m in ms)
+        ones = []
         for r in find_regions(program):
             if not gauss(r.members):
                 continue
             jf = _cached(program, ("one", r.root), lambda: build(program, r))
             if jf is not None:
-                out.append(self._region(r.root, r.members, jf, None))
+                ones.append((r, jf))
+        groups: dict = {}
+        for r, jf in ones:
+            groups.setdefault(_group_key(jf), []).append((r.root, jf))
+        for r, jf in ones:
+            out.append(self._region(r.root, r.members, jf, None, tuple(groups[_group_key(jf)])))
         for root, scalar, factors in find_products(program):
             members = {root, *program.nodes[root].args, *factors[0].members, *factors[1].members}
             members -= {scalar}
@@ -368,14 +387,15 @@ class JacobiFamily(RegionFamily):
                 out.append(self._region(root, members, jf, scalar))
         return out
 
-    def _region(self, root: int, members, jf: JacobiFit, scalar: int | None) -> FamilyRegion:
+    def _region(self, root: int, members, jf: JacobiFit, scalar: int | None,
+                group: tuple = ()) -> FamilyRegion:
         ph = jf.phase
         extra = [scalar] if scalar is not None else []
         boundary = tuple(dict.fromkeys([j for j, _ in ph.xs] + [ph.y] + extra))
-        return FamilyRegion(self.name, root, frozenset(members), boundary, (jf, scalar))
+        return FamilyRegion(self.name, root, frozenset(members), boundary, (jf, scalar, group))
 
     def region(self, ctx, region: FamilyRegion, operands, choice):
-        jf, scalar = region.data
+        jf, scalar, group = region.data
         ph = jf.phase
         rv = dict(zip(region.boundary, operands))
         Y = rv[ph.y]
@@ -385,15 +405,32 @@ class JacobiFamily(RegionFamily):
         mx = sum(w * rv[j].mean for j, w in ph.xs)
         vx = sum(wi * wj * cov(i, j) for i, wi in ph.xs for j, wj in ph.xs)
         cxy = sum(w * cov(j, ph.y) for j, w in ph.xs)
-        c = sum(w * ctx.plain(j) for j, w in ph.uniform_terms)
         shared = ctx.__dict__.setdefault("_jacobi_tables", {})    # lives as long as ctx
-        mean, var = moments(jf, mx, Y.mean, vx, Y.var, cxy, c, shared)
+        if scalar is None and len(group) > 1:       # the group's regions at once, kept in ctx
+            done = ctx.__dict__.setdefault("_jacobi_groups", {})
+            key = tuple(root for root, _ in group)
+            if key not in done:
+                cs = [_uniform_part(ctx, g.phase) for _, g in group]
+                res = group_moments([g for _, g in group], cs, mx, Y.mean, vx, Y.var, cxy, shared)
+                done[key] = dict(zip(key, res))
+            return done[key][region.root]
+        mean, var = moments(jf, mx, Y.mean, vx, Y.var, cxy, _uniform_part(ctx, ph), shared)
         if scalar is None:
             return mean, var
         w = rv[scalar]          # independent of the phase: E[w q] = E w E q
         sq = (var + mean * mean) * (w.var + w.mean * w.mean)
         mean = mean * w.mean
         return mean, dr.maximum(sq - mean * mean, 0.0)
+
+
+def _uniform_part(ctx, ph: Perturbed):
+    """sum_j w_j U_j, the phase's uniform terms at their values."""
+    return sum(w * ctx.plain(j) for j, w in ph.uniform_terms)
+
+
+def _group_key(jf: JacobiFit) -> tuple:
+    """Regions with equal keys share X, Y, g and the switch: one :func:`group_moments`."""
+    return (jf.phase.xs, jf.phase.y, jf.phase.g, jf.switch)
 
 
 _BUILDS: dict = {}
