@@ -117,7 +117,7 @@ def test_product_of_one_phase_functions_times_an_independent_factor():
 
 
 def test_regions_found_on_zigzag_and_fire():
-    for name, want in (("zigzag", 2), ("fire", 7)):
+    for name, want in (("zigzag", 2), ("fire", 10)):     # fire: 7 phase regions, 3 selects
         fn = shaders.get(name)
         sp = mb.smooth(fn, shapes=shaders.shapes_for(fn))
         text = sp.explain()

@@ -42,11 +42,12 @@ from .branch import choose
 from .family import _fit
 from . import fit
 from .regions import MAX_MULTIPLE, _labels, affine_of, find_regions
+from .select_mix import SelectMix, combine, find_selects, mixture
 from .two_phase import _one_phase
 
 SWITCHES = (0.08, 0.1, 0.12, 0.15)   # spread of X (periods) below which the local form runs:
 TERM_BUDGET = 80         # the smallest whose series needs at most this many terms
-TERM_TOL = 1e-5          # (k, n) terms below this bound (at the switch) are dropped
+TERM_TOL = 1e-3          # (k, n) terms below this bound (at the switch) are dropped
 TWO_PI = 2.0 * math.pi
 
 
@@ -250,8 +251,10 @@ def _rotations(theta, top: int) -> list:
     return out
 
 
-def series_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, shared: dict | None = None):
-    """(E h, E h^2) by the Jacobi-Anger double series (module docstring).
+def series_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, shared: dict | None = None,
+                   slopes: bool = False):
+    """(E h, E h^2) by the Jacobi-Anger double series (module docstring); with ``slopes``
+    also (d E h / d mX, d E h / d mY): each term's angle 2 pi k mX + n (g mY + d) differentiated.
 
     ``shared``: a dict kept across the regions of one evaluation; regions of one phase (a
     colour's channels; phases that differ by a constant) then share the rotation tables and
@@ -270,6 +273,7 @@ def series_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, shared: dict | None = 
     R = ph.g ** 2 * vy
     m1 = float(jf.fit.coef[0].real)
     m2 = float(jf.fit.coef_sq[0].real)
+    dx = dy = 0.0
     for k, n, A, B, A2, B2 in jf.terms:
         def angle(k=k, n=n):
             ck, sk = tx[k]
@@ -281,7 +285,10 @@ def series_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, shared: dict | None = 
                    lambda k=k, n=n: dr.exp(-0.5 * (k * k * P + (k * n) * Q + (n * n) * R)))
         m1 = m1 + att * (A * cos_t - B * sin_t)
         m2 = m2 + att * (A2 * cos_t - B2 * sin_t)
-    return m1, m2
+        if slopes:
+            d_angle = att * (A * sin_t + B * cos_t)     # - d term / d angle
+            dx, dy = dx - (TWO_PI * k) * d_angle, dy - (n * ph.g) * d_angle
+    return (m1, m2, dx, dy) if slopes else (m1, m2)
 
 
 def rotation_tables(jf: JacobiFit, mx, my, c, shared: dict) -> tuple[list, list]:
@@ -297,8 +304,10 @@ def rotation_tables(jf: JacobiFit, mx, my, c, shared: dict) -> tuple[list, list]
     return shared[kx], shared[ky]
 
 
-def local_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c):
-    """(mean, var) of h of the Gaussian with x's exact mean and variance."""
+def local_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, slopes: bool = False):
+    """(mean, var) of h of the Gaussian with x's exact mean M and variance V; with ``slopes``
+    also (d / d mX, d / d mY) of the mean: dF/dM by a central difference of half V's sd,
+    dM/dmX = 1, dM/dmY = b g e^{-g^2 vY / 2} cos(g mY + d) (V's own slope left out)."""
     ph = jf.phase
     t = ph.g * my + ph.d
     e1 = dr.exp(-0.5 * ph.g ** 2 * vy)
@@ -307,8 +316,14 @@ def local_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c):
     var_s = 0.5 * (1.0 - e1 ** 4 * (ct * ct - st * st)) - es * es
     cov = ph.g * cxy * e1 * ct
     mean = mx + ph.b * es + c
-    var = vx + ph.b ** 2 * dr.maximum(var_s, 0.0) + 2.0 * ph.b * cov
-    return series.moments(jf.fit, KERNELS["gaussian"], mean, dr.maximum(var, 0.0))
+    var = dr.maximum(vx + ph.b ** 2 * dr.maximum(var_s, 0.0) + 2.0 * ph.b * cov, 0.0)
+    gauss = KERNELS["gaussian"]
+    out = tuple(series.moments(jf.fit, gauss, mean, var))
+    if not slopes:
+        return out
+    step = 0.5 * dr.sqrt(var) + 1e-6
+    d_mean = (series.moments(jf.fit, gauss, mean + step, var)[0] - out[0]) / step
+    return (*out, d_mean, d_mean * (ph.b * ph.g) * e1 * ct)
 
 
 def moments(jf: JacobiFit, mx, my, vx, vy, cxy, c=0.0, shared: dict | None = None):
@@ -317,10 +332,12 @@ def moments(jf: JacobiFit, mx, my, vx, vy, cxy, c=0.0, shared: dict | None = Non
     return group_moments([jf], [c], mx, my, vx, vy, cxy, shared)[0]
 
 
-def group_moments(jfs: list, cs: list, mx, my, vx, vy, cxy, shared: dict | None = None) -> list:
+def group_moments(jfs: list, cs: list, mx, my, vx, vy, cxy, shared: dict | None = None,
+                  slopes: bool = False) -> list:
     """[(E h_j, Var h_j)] of regions of one phase (the same X, Y, g and switch; constants c_j
     apart: a colour's channels, s1 and s2 = s1 + 1.5) in one :func:`.branch.choose`, so that
-    the series branch emits the per-term attenuations and rotations once for all of them."""
+    the series branch emits the per-term attenuations and rotations once for all of them
+    (with ``slopes``: (E h_j, Var h_j, d E h_j / d mX, d E h_j / d mY))."""
     small = vx < jfs[0].switch ** 2
     cs = [c + jf.phase.c for jf, c in zip(jfs, cs)]
     shared = {} if shared is None else shared
@@ -328,18 +345,20 @@ def group_moments(jfs: list, cs: list, mx, my, vx, vy, cxy, shared: dict | None 
         rotation_tables(jf, mx, my, c, shared)  # outside the branch: shared by the phase's regions
 
     def local():
-        return tuple(v for jf, c in zip(jfs, cs) for v in local_moments(jf, mx, my, vx, vy, cxy, c))
+        return tuple(v for jf, c in zip(jfs, cs)
+                     for v in local_moments(jf, mx, my, vx, vy, cxy, c, slopes))
 
     def wide():
         # a copy: what the series makes inside this branch stays in it (a symbolic branch's
         # variables cannot be read by another branch)
         inner, out = dict(shared), []
         for jf, c in zip(jfs, cs):
-            m1, m2 = series_moments(jf, mx, my, vx, vy, cxy, c, inner)
-            out += [m1, dr.maximum(m2 - m1 * m1, 0.0)]
+            m1, m2, *d = series_moments(jf, mx, my, vx, vy, cxy, c, inner, slopes)
+            out += [m1, dr.maximum(m2 - m1 * m1, 0.0), *d]
         return tuple(out)
     flat = choose(small, local, wide, like=(mx, my, vx, vy, cxy, *cs))
-    return [(flat[2 * j], flat[2 * j + 1]) for j in range(len(jfs))]
+    w = 4 if slopes else 2
+    return [flat[w * j:w * j + w] for j in range(len(jfs))]
 
 
 def covariance(ctx, i: int, j: int, vi, vj):
@@ -372,11 +391,17 @@ class JacobiFamily(RegionFamily):
             jf = _cached(program, ("one", r.root), lambda: build(program, r))
             if jf is not None:
                 ones.append((r, jf))
+        selects = find_selects(program, choices, {r.root for r, _ in ones})
+        read = {j for sm in selects for j in (sm.cond, sm.a, sm.b)}     # their slopes are read
         groups: dict = {}
         for r, jf in ones:
             groups.setdefault(_group_key(jf), []).append((r.root, jf))
         for r, jf in ones:
-            out.append(self._region(r.root, r.members, jf, None, tuple(groups[_group_key(jf)])))
+            group = tuple(groups[_group_key(jf)])
+            slopes = any(root in read for root, _ in group)
+            out.append(self._region(r.root, r.members, jf, None, (group, slopes)))
+        out += [FamilyRegion(self.name, sm.root, frozenset({sm.root}), (sm.cond, sm.a, sm.b), sm)
+                for sm in selects]
         for root, scalar, factors in find_products(program):
             members = {root, *program.nodes[root].args, *factors[0].members, *factors[1].members}
             members -= {scalar}
@@ -388,14 +413,17 @@ class JacobiFamily(RegionFamily):
         return out
 
     def _region(self, root: int, members, jf: JacobiFit, scalar: int | None,
-                group: tuple = ()) -> FamilyRegion:
+                group: tuple = ((), False)) -> FamilyRegion:
         ph = jf.phase
         extra = [scalar] if scalar is not None else []
         boundary = tuple(dict.fromkeys([j for j, _ in ph.xs] + [ph.y] + extra))
         return FamilyRegion(self.name, root, frozenset(members), boundary, (jf, scalar, group))
 
     def region(self, ctx, region: FamilyRegion, operands, choice):
-        jf, scalar, group = region.data
+        slopes = ctx.__dict__.setdefault("_jacobi_slopes", {})     # node -> G (select_mix)
+        if isinstance(region.data, SelectMix):
+            return mixture(ctx, region.data, operands, slopes)
+        jf, scalar, (group, want_slopes) = region.data
         ph = jf.phase
         rv = dict(zip(region.boundary, operands))
         Y = rv[ph.y]
@@ -406,17 +434,19 @@ class JacobiFamily(RegionFamily):
         vx = sum(wi * wj * cov(i, j) for i, wi in ph.xs for j, wj in ph.xs)
         cxy = sum(w * cov(j, ph.y) for j, w in ph.xs)
         shared = ctx.__dict__.setdefault("_jacobi_tables", {})    # lives as long as ctx
-        if scalar is None and len(group) > 1:       # the group's regions at once, kept in ctx
+        if scalar is None:              # the group's regions at once, kept in ctx
             done = ctx.__dict__.setdefault("_jacobi_groups", {})
             key = tuple(root for root, _ in group)
             if key not in done:
                 cs = [_uniform_part(ctx, g.phase) for _, g in group]
-                res = group_moments([g for _, g in group], cs, mx, Y.mean, vx, Y.var, cxy, shared)
-                done[key] = dict(zip(key, res))
-            return done[key][region.root]
-        mean, var = moments(jf, mx, Y.mean, vx, Y.var, cxy, _uniform_part(ctx, ph), shared)
-        if scalar is None:
+                done[key] = dict(zip(key, group_moments([g for _, g in group], cs, mx, Y.mean, vx,
+                                                        Y.var, cxy, shared, want_slopes)))
+            mean, var, *d = done[key][region.root]
+            if d:                       # G = dEh/dmX F^T grad X + dEh/dmY F^T grad Y
+                grad_x = combine([(w, ctx.grad(j)) for j, w in ph.xs])
+                slopes[region.root] = combine([(d[0], grad_x), (d[1], ctx.grad(ph.y))])
             return mean, var
+        mean, var = moments(jf, mx, Y.mean, vx, Y.var, cxy, _uniform_part(ctx, ph), shared)
         w = rv[scalar]          # independent of the phase: E[w q] = E w E q
         sq = (var + mean * mean) * (w.var + w.mean * w.mean)
         mean = mean * w.mean

@@ -1,0 +1,82 @@
+"""Fire's select on a correlated condition (periodic/select_mix.py) and the regions of one
+phase evaluated together (periodic/jacobi.py group_moments): against float64 Monte Carlo."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import mi_bandlimit as mb
+from conftest import Float
+from mi_bandlimit import ops as o
+from mi_bandlimit.shaders._util import selectc
+from mi_bandlimit.shaders.paper import FIRE_PALETTE, _palette
+
+PAL = np.array(FIRE_PALETTE, float)
+
+
+def _palette_np(s):
+    m = np.mod(s, 6.0)
+    i = np.floor(m).astype(int)
+    f = m - i
+    return PAL[i] * (1 - f)[..., None] + PAL[(i + 1) % 6] * f[..., None]
+
+
+def _phase(u, v):
+    return 2.0 * o.sin(0.005 * u ** 2 + 0.3) + v + 56.5
+
+
+def _fire_colour(u, v):
+    """Fire's colour: both palettes and the condition read v, the palettes' phase also u."""
+    s = _phase(u, v)
+    return selectc(o.greater(o.sin(u + 0.8 * o.sin(v + 55.0)), 0.0), _palette(s), _palette(s + 1.5))
+
+
+def _fire_colour_np(u, v):
+    s = 2.0 * np.sin(0.005 * u ** 2 + 0.3) + v + 56.5
+    pick = np.sin(u + 0.8 * np.sin(v + 55.0)) > 0.0
+    return np.where(pick[:, None], _palette_np(s), _palette_np(s + 1.5))
+
+
+def _rms_against_mc(sp, su, sv=0.2, n=200, samples=8000):
+    rng = np.random.default_rng(11)
+    mu, mv, z = rng.uniform(50, 150, n), rng.uniform(0, 6, n), np.zeros(n)
+    out = sp.evaluate([Float(mu), Float(mv)], [[Float(su + z), Float(z)], [Float(z), Float(sv + z)]])
+    mean = np.stack([np.asarray(c[0], float) for c in out], 1)
+    err = []
+    for i in range(n):
+        w = rng.standard_normal((2, samples))
+        err.append(mean[i] - _fire_colour_np(mu[i] + su * w[0], mv[i] + sv * w[1]).mean(0))
+    return float(np.sqrt(np.mean(np.square(err))))
+
+
+def test_fire_select_takes_the_correlation():
+    """The mixture p E a + (1 - p) E b alone gives 0.034 and 0.092 RMS here (sd(u) 0.3 and 1, 200
+    footprints; Monte Carlo noise ~0.004); with Cov(c, a - b) 0.016 and 0.072."""
+    sp = mb.smooth(_fire_colour)
+    selects = [r for r in sp.plan.regions.values() if r.members == frozenset({r.root})]
+    assert len(selects) == 3 and all(sp.program.nodes[r.root].op == "select" for r in selects)
+    assert _rms_against_mc(sp, 0.3) < 0.024
+    assert _rms_against_mc(sp, 1.0) < 0.082
+
+
+def test_channels_of_one_phase_share_the_series():
+    """A colour's three channels in one branch: well under three times one channel's ops."""
+    one = mb.smooth(lambda u, v: _palette(_phase(u, v))[1])
+    three = mb.smooth(lambda u, v: _palette(_phase(u, v)))
+    assert [r.family for r in three.plan.regions.values()] == ["jacobi"] * 3
+    assert three.kernel_ops() < 2.4 * one.kernel_ops()
+
+
+def test_grouped_channels_equal_each_channel_alone():
+    from mi_bandlimit.periodic import jacobi
+    sp = mb.smooth(lambda u, v: _palette(_phase(u, v)))
+    jfs = [r.data[0] for r in sp.plan.regions.values()]
+    rng = np.random.default_rng(2)
+    mx, my = Float(rng.uniform(0, 3, 64)), Float(rng.uniform(0, 7, 64))
+    for sx in (0.01, 0.3):              # local form and series
+        vx, vy, cxy = Float(sx * sx + 0 * mx), Float(4 * sx * sx + 0 * mx), Float(0.5 * sx * sx + 0 * mx)
+        grouped = jacobi.group_moments(jfs, [0.1] * 3, mx, my, vx, vy, cxy, {})
+        for jf, (m, v) in zip(jfs, grouped):
+            m1, v1 = jacobi.moments(jf, mx, my, vx, vy, cxy, 0.1)
+            assert np.allclose(np.asarray(m), np.asarray(m1), atol=1e-6)
+            assert np.allclose(np.asarray(v), np.asarray(v1), atol=1e-6)
