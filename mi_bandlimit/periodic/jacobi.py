@@ -47,7 +47,7 @@ from .two_phase import _one_phase
 
 SWITCHES = (0.08, 0.1, 0.12, 0.15)   # spread of X (periods) below which the local form runs:
 TERM_BUDGET = 80         # the smallest whose series needs at most this many terms
-TERM_TOL = 1e-3          # (k, n) terms below this bound (at the switch) are dropped
+TERM_TOL = 1e-4          # (k, n) terms below this bound (at the switch) are dropped
 TWO_PI = 2.0 * math.pi
 
 
