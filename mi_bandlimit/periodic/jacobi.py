@@ -24,6 +24,9 @@ about 0.01 there; docs/fire.md.)
 Products w f(z) g(z) of two functions of one phase z times a node w independent of z's inputs
 (zigzag's colour, m (1 - 0.7 k)) are one more such region: q = f g is fitted as a periodic
 function of the slower phase, E = E w E q, E[(w q)^2] = E w^2 E q^2.
+
+Regions of one phase are evaluated together (:func:`group_moments`, one branch); where a select
+reads them (:mod:`.select_mix`) they also give the slopes of their means in mX and mY.
 """
 
 from __future__ import annotations
@@ -306,7 +309,7 @@ def rotation_tables(jf: JacobiFit, mx, my, c, shared: dict) -> tuple[list, list]
 
 def local_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, slopes: bool = False):
     """(mean, var) of h of the Gaussian with x's exact mean M and variance V; with ``slopes``
-    also (d / d mX, d / d mY) of the mean: dF/dM by a central difference of half V's sd,
+    also (d / d mX, d / d mY) of the mean: dF/dM by a forward difference of half V's sd,
     dM/dmX = 1, dM/dmY = b g e^{-g^2 vY / 2} cos(g mY + d) (V's own slope left out)."""
     ph = jf.phase
     t = ph.g * my + ph.d
