@@ -48,6 +48,7 @@ S_LOCAL = 0.2               # cells: local form where Sigma's major axis is belo
 S_MINOR = 0.08              # ... or its minor axis is below this; the Fourier series elsewhere
 S_WIDE = S_MINOR            # cells: the series is truncated for this sigma
 CELLS = (-1.0, 0.0, 1.0)    # the local form's cells: the mean's and its eight neighbours
+GATE_SIGMAS = 6.0           # a cell's disc further than this many major-axis sigmas is skipped
 QUAD_NODES = 16
 W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
 COEF_TOL = 2e-5
@@ -72,6 +73,7 @@ class DiscFit:
     centre: tuple           # (cx, cy)
     scale: tuple            # (|ax|, |ay|): radii = r / scale
     radius: object          # float, or the node of a per-cell radius
+    radius_max: float       # the largest radius (of the cells sampled)
     members: tuple          # topological order
     rows: tuple             # the radius' members: (node, op, params, ("n", node) | ("c", value))
     root: int
@@ -239,7 +241,7 @@ def build(program: Program, step: int, root: int, members: set) -> DiscFit | Non
     probe = _evaluate(_rows(program, members), phases, [0.5 * 1e-3, centre[0]], [0.5 * 1e-3, centre[1]],
                       Float64)
     v_out, v_in = (float(v) for v in np.asarray(probe[root], dtype=np.float64))
-    return DiscFit(phases, centre, scale, radius, members, rows, root, v_in, v_out,
+    return DiscFit(phases, centre, scale, radius, float(np.max(radii)), members, rows, root, v_in, v_out,
                    _terms(centre, scale, radii))
 
 
@@ -311,21 +313,34 @@ def _disc_probability(ax, ay, vx, vy, cxy):
     return dr.select(meets, out / dr.maximum(mass, 1e-30) * (p_hi - p_lo), 0.0)
 
 
-def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float):
-    """Sum of the disc probabilities of the mean's cell and its eight neighbours."""
+def _cell_probability(fit: DiscFit, i, j, dx, dy, vx, vy, cxy, Float):
+    """P(Z in the disc of cell (i, j)), (dx, dy) the mean less the disc's centre."""
+    if isinstance(fit.radius, float):
+        r = fit.radius
+    else:
+        r = _evaluate(fit.rows, fit.phases, i + 0.5, j + 0.5, Float)[fit.radius]
+    rx, ry = r / fit.scale[0], r / fit.scale[1]
+    return _disc_probability(dx / rx, dy / ry, vx / (rx * rx), vy / (ry * ry), cxy / (rx * ry))
+
+
+def _local(fit: DiscFit, mx, my, vx, vy, cxy, major, Float):
+    """Sum of the disc probabilities of the mean's cell and its eight neighbours; a cell whose
+    disc's bounding box (at the largest radius) is over :data:`GATE_SIGMAS` of Sigma's major
+    axis (variance ``major``) from the mean adds P <= Phi(-GATE_SIGMAS) and is skipped (per SIMD
+    packet, by choose)."""
     ci, cj = dr.floor(mx), dr.floor(my)
+    bx, by = fit.radius_max / fit.scale[0], fit.radius_max / fit.scale[1]
+    reach = GATE_SIGMAS ** 2 * major
     total = 0.0
     for di in CELLS:
         for dj in CELLS:
             i, j = ci + di, cj + dj
-            if isinstance(fit.radius, float):
-                r = fit.radius
-            else:
-                r = _evaluate(fit.rows, fit.phases, i + 0.5, j + 0.5, Float)[fit.radius]
-            rx, ry = r / fit.scale[0], r / fit.scale[1]
-            ax, ay = (mx - i - fit.centre[0]) / rx, (my - j - fit.centre[1]) / ry
-            total = total + _disc_probability(ax, ay, vx / (rx * rx), vy / (ry * ry),
-                                              cxy / (rx * ry))
+            dx, dy = mx - i - fit.centre[0], my - j - fit.centre[1]
+            gx, gy = dr.maximum(dr.abs(dx) - bx, 0.0), dr.maximum(dr.abs(dy) - by, 0.0)
+            cell = (i, j, dx, dy, vx, vy, cxy)
+            total = total + choose(gx * gx + gy * gy < reach,
+                                   lambda c=cell: _cell_probability(fit, *c, Float), lambda: 0.0,
+                                   like=cell)
     return total
 
 
@@ -362,7 +377,7 @@ def probability(fit: DiscFit, mx, my, vx, vy, cxy, Float):
     # Sigma's eigenvalues: local where the major axis is short or the minor one too short
     # for the truncated series (elongated footprints: both forms lose accuracy there)
     small = (half_trace + spread < S_LOCAL * S_LOCAL) | (half_trace - spread < S_MINOR * S_MINOR)
-    return choose(small, lambda: _local(fit, mx, my, vx, vy, cxy, Float),
+    return choose(small, lambda: _local(fit, mx, my, vx, vy, cxy, half_trace + spread, Float),
                   lambda: _wide(fit, mx, my, vx, vy, cxy), like=(mx, my, vx, vy, cxy))
 
 
