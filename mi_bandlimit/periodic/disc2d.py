@@ -62,6 +62,11 @@ _GL_S, _GL_W = np.polynomial.legendre.leggauss(QUAD_NODES)
 # smooth; (t, weight dt/ds)
 _NODES = [(math.sin(0.5 * math.pi * s), 0.5 * math.pi * w * math.cos(0.5 * math.pi * s))
           for s, w in zip(_GL_S.tolist(), _GL_W.tolist())]
+HERMITE_NODES = 8
+HERMITE_CHORD = 6.0         # Gauss-Hermite where the chord's ends are beyond +-6 in w1
+_HE_X, _HE_W = np.polynomial.hermite_e.hermegauss(HERMITE_NODES)
+# probabilists' Gauss-Hermite: sum wt f(x) = E f(W), W standard normal
+_HERMITE = [(float(x), float(w) / math.sqrt(2.0 * math.pi)) for x, w in zip(_HE_X, _HE_W)]
 STEP_OPS = ("sign", "heaviside")
 
 
@@ -292,21 +297,45 @@ def _disc_probability(ax, ay, vx, vy, cxy):
     c0 = ba * ba - bb * (ax * ax + ay * ay - 1.0)
     d = c1 * c1 + det2 * c0
     sq = dr.sqrt(dr.maximum(d, 0.0))
-    lo = dr.maximum((c1 - sq) / det2, -W_RANGE)
-    hi = dr.minimum((c1 + sq) / det2, W_RANGE)
+    lo, hi = (c1 - sq) / det2, (c1 + sq) / det2
+    line = (ax, ay, A1, A2, B1, B2, bb, inv_bb)
+    long_chord = (d > 0.0) & (lo < -HERMITE_CHORD) & (hi > HERMITE_CHORD)
+    return choose(long_chord, lambda: _hermite(line),
+                  lambda: _clipped(line, dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE), d),
+                  like=line + (lo, hi, d))
+
+
+def _chord_mass(line, w):
+    """P(w2 in the disc's interval | w1 = w) = Phi(w2+) - Phi(w2-) (module docstring)."""
+    ax, ay, A1, A2, B1, B2, bb, inv_bb = line
+    q1, q2 = ax + w * A1, ay + w * A2
+    bq = B1 * q1 + B2 * q2
+    disc = bq * bq - bb * (q1 * q1 + q2 * q2 - 1.0)
+    root = dr.sqrt(dr.maximum(disc, 0.0))
+    _, hi_p = normal_pdf_cdf((root - bq) * inv_bb)
+    _, lo_p = normal_pdf_cdf((-root - bq) * inv_bb)
+    return hi_p - lo_p
+
+
+def _hermite(line):
+    """The w1 integral by :data:`HERMITE_NODES`-node Gauss-Hermite where the chord holds all
+    the nodes (a footprint small against the disc: the chord mass is smooth there)."""
+    out = 0.0
+    for x, wt in _HERMITE:
+        out = out + wt * _chord_mass(line, x)
+    return out
+
+
+def _clipped(line, lo, hi, d):
+    """The w1 integral over the chord [lo, hi] (clipped to +-W_RANGE) by Gauss-Legendre in s,
+    w1 = mid + half sin(pi s / 2), over the same quadrature of phi alone times phi's mass."""
     meets = (d > 0.0) & (hi > lo)
     mid, half = 0.5 * (hi + lo), dr.maximum(0.5 * (hi - lo), 0.0)
     out, mass = 0.0, 0.0
     for t, wt in _NODES:             # w1 = mid + half t
         w = mid + half * t
-        q1, q2 = ax + w * A1, ay + w * A2
-        bq = B1 * q1 + B2 * q2
-        disc = bq * bq - bb * (q1 * q1 + q2 * q2 - 1.0)
-        root = dr.sqrt(dr.maximum(disc, 0.0))
-        _, hi_p = normal_pdf_cdf((root - bq) * inv_bb)
-        _, lo_p = normal_pdf_cdf((-root - bq) * inv_bb)
         dens = wt * dr.exp(-0.5 * w * w)
-        out, mass = out + dens * (hi_p - lo_p), mass + dens
+        out, mass = out + dens * _chord_mass(line, w), mass + dens
     # the quadrature's own error in the density's mass on [lo, hi] cancels in the ratio
     _, p_hi = normal_pdf_cdf(hi)
     _, p_lo = normal_pdf_cdf(lo)
@@ -325,12 +354,13 @@ def _cell_probability(fit: DiscFit, i, j, dx, dy, vx, vy, cxy, Float):
 
 def _local(fit: DiscFit, mx, my, vx, vy, cxy, major, Float):
     """Sum of the disc probabilities of the mean's cell and its eight neighbours; a cell whose
-    disc's bounding box (at the largest radius) is over :data:`GATE_SIGMAS` of Sigma's major
-    axis (variance ``major``) from the mean adds P <= Phi(-GATE_SIGMAS) and is skipped (per SIMD
-    packet, by choose)."""
+    disc's bounding box (at the largest radius) is over :data:`GATE_SIGMAS` sigmas from the mean
+    along x, along y or along the line to the mean (bounded by Sigma's major axis, variance
+    ``major``) adds P <= Phi(-GATE_SIGMAS) (a half-plane holding the box) and is skipped, per
+    SIMD packet (choose)."""
     ci, cj = dr.floor(mx), dr.floor(my)
     bx, by = fit.radius_max / fit.scale[0], fit.radius_max / fit.scale[1]
-    reach = GATE_SIGMAS ** 2 * major
+    reach, reach_x, reach_y = (GATE_SIGMAS ** 2 * v for v in (major, vx, vy))
     total = 0.0
     for di in CELLS:
         for dj in CELLS:
@@ -338,7 +368,9 @@ def _local(fit: DiscFit, mx, my, vx, vy, cxy, major, Float):
             dx, dy = mx - i - fit.centre[0], my - j - fit.centre[1]
             gx, gy = dr.maximum(dr.abs(dx) - bx, 0.0), dr.maximum(dr.abs(dy) - by, 0.0)
             cell = (i, j, dx, dy, vx, vy, cxy)
-            total = total + choose(gx * gx + gy * gy < reach,
+            gx2, gy2 = gx * gx, gy * gy
+            near = (gx2 + gy2 < reach) & (gx2 < reach_x) & (gy2 < reach_y)
+            total = total + choose(near,
                                    lambda c=cell: _cell_probability(fit, *c, Float), lambda: 0.0,
                                    like=cell)
     return total
@@ -374,9 +406,12 @@ def probability(fit: DiscFit, mx, my, vx, vy, cxy, Float):
     cxy = dr.clip(cxy, -lim, lim)
     half_trace = 0.5 * (vx + vy)
     spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
-    # Sigma's eigenvalues: local where the major axis is short or the minor one too short
-    # for the truncated series (elongated footprints: both forms lose accuracy there)
-    small = (half_trace + spread < S_LOCAL * S_LOCAL) | (half_trace - spread < S_MINOR * S_MINOR)
+    # Sigma's eigenvalues: local where the minor axis is too short for the truncated series
+    # (elongated footprints: both forms lose accuracy there) or, for a per-cell radius (whose
+    # series averages the cells), where the major axis is short
+    small = half_trace - spread < S_MINOR * S_MINOR
+    if not isinstance(fit.radius, float):
+        small = small | (half_trace + spread < S_LOCAL * S_LOCAL)
     return choose(small, lambda: _local(fit, mx, my, vx, vy, cxy, half_trace + spread, Float),
                   lambda: _wide(fit, mx, my, vx, vy, cxy), like=(mx, my, vx, vy, cxy))
 
