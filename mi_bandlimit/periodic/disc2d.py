@@ -11,12 +11,16 @@ h = v_out + (v_in - v_out) sum_ij 1[Z in disc_ij] and, for (X, Y) ~ N(m, Sigma),
 
     E h = v_out + (v_in - v_out) sum_ij P_ij,   E h^2 = v_out^2 + (v_in^2 - v_out^2) sum_ij P_ij.
 
-* Local (Sigma's major axis below :data:`S_LOCAL` or its minor axis below :data:`S_MINOR`
-  cells): the mean's cell and its eight neighbours. Per disc, in coordinates where it is the
+* Local (Sigma's minor axis below :data:`S_MINOR` cells, or, for a per-cell radius, its major
+  axis below :data:`S_LOCAL`): the mean's cell and its eight neighbours; a cell whose disc's box
+  is over :data:`GATE_SIGMAS` sigmas away (along x, y or the line to the mean) is skipped per
+  SIMD packet. Per disc, in coordinates where it is the
   unit disc, Z = m + L W (L the Cholesky factor, W standard normal); W = w1 t + w2 n with n along
   L^T (m - c) (the whitened normal of the nearest boundary point) and t orthogonal. Given w1 the
   disc is an interval in w2 (a quadratic's roots), so P = int phi(w1) [Phi(w2+) - Phi(w2-)] dw1,
-  exact in w2; w1 runs over the chord's support clipped to +-:data:`W_RANGE`, by
+  exact in w2. Where the chord (the w1 with an interval) reaches past +-:data:`HERMITE_CHORD`
+  both ways the integrand is smooth over the density's mass: :data:`HERMITE_NODES`-node
+  Gauss-Hermite. Elsewhere w1 runs over the chord clipped to +-:data:`W_RANGE`, by
   :data:`QUAD_NODES`-node Gauss-Legendre in s with w1 = mid + half sin(pi s / 2) (the chord's
   square-root ends become smooth), divided by the same quadrature of phi alone and multiplied by
   phi's exact mass there (the density's own quadrature error cancels).
@@ -361,18 +365,29 @@ def _local(fit: DiscFit, mx, my, vx, vy, cxy, major, Float):
     ci, cj = dr.floor(mx), dr.floor(my)
     bx, by = fit.radius_max / fit.scale[0], fit.radius_max / fit.scale[1]
     reach, reach_x, reach_y = (GATE_SIGMAS ** 2 * v for v in (major, vx, vy))
-    total = 0.0
-    for di in CELLS:
-        for dj in CELLS:
-            i, j = ci + di, cj + dj
-            dx, dy = mx - i - fit.centre[0], my - j - fit.centre[1]
-            gx, gy = dr.maximum(dr.abs(dx) - bx, 0.0), dr.maximum(dr.abs(dy) - by, 0.0)
-            cell = (i, j, dx, dy, vx, vy, cxy)
-            gx2, gy2 = gx * gx, gy * gy
-            near = (gx2 + gy2 < reach) & (gx2 < reach_x) & (gy2 < reach_y)
-            total = total + choose(near,
-                                   lambda c=cell: _cell_probability(fit, *c, Float), lambda: 0.0,
-                                   like=cell)
+
+    def cell_term(di, dj):
+        i, j = ci + di, cj + dj
+        dx, dy = mx - i - fit.centre[0], my - j - fit.centre[1]
+        gx, gy = dr.maximum(dr.abs(dx) - bx, 0.0), dr.maximum(dr.abs(dy) - by, 0.0)
+        gx2, gy2 = gx * gx, gy * gy
+        cell = (i, j, dx, dy, vx, vy, cxy)
+        return choose((gx2 + gy2 < reach) & (gx2 < reach_x) & (gy2 < reach_y),
+                      lambda: _cell_probability(fit, *cell, Float), lambda: 0.0, like=cell)
+
+    inputs = (mx, my, vx, vy, cxy)
+    if not all(dr.is_jit_v(x) for x in inputs) or any(dr.grad_enabled(x) for x in inputs):
+        return sum(cell_term(di, dj) for di in CELLS for dj in CELLS)   # unrolled (AD, NumPy)
+    # one symbolic loop over the nine cells: the kernel holds one cell's code
+    width = max(dr.width(x) for x in inputs)
+    kind = type(mx)
+
+    def body(k, total):
+        row = dr.floor(k / len(CELLS))
+        return k + 1.0, total + cell_term(row + CELLS[0], k - len(CELLS) * row + CELLS[0])
+
+    _, total = dr.while_loop((dr.zeros(kind, width), dr.zeros(kind, width)),
+                             lambda k, total: k < len(CELLS) ** 2, body, label="disc cells")
     return total
 
 
