@@ -153,3 +153,21 @@ def test_the_disc_rule_beats_the_node_rules_near_an_edge():
     err_after = np.max(np.abs(_evaluate(sp, mu, mv, F)[0] - ref))
     err_before = np.max(np.abs(_evaluate(per_node, mu, mv, F)[0] - ref))
     assert err_after < 1e-3 < 0.01 < err_before
+
+
+def test_the_cell_loop_matches_the_unrolled_cells_under_ad():
+    """Without derivatives the nine cells run as one symbolic loop with a per-packet gate; with
+    them, unrolled with a select: the same values (local form, small and elongated footprints)."""
+    sp = mb.smooth(color_cell, rule="gaussian")
+    rng = np.random.default_rng(11)
+    mu, mv = rng.uniform(-60.0, 60.0, 256), rng.uniform(-60.0, 60.0, 256)
+    for F in ([[0.4, 0.0], [0.0, 0.4]], [[0.3, 0.0], [0.0, 6.0]], [[1.0, 0.0], [1.4, 0.8]]):
+        plain = _evaluate(sp, mu, mv, F)[0]
+        u, w = Float(mu), Float(mv)
+        dr.enable_grad(u, w)
+        z = 0.0 * mu
+        out = sp.evaluate([u, w], [[Float(F[0][0] + z), Float(F[0][1] + z)],
+                                   [Float(F[1][0] + z), Float(F[1][1] + z)]])
+        traced = np.array(dr.detach(out[0][0]), dtype=np.float64)
+        assert np.max(np.abs(plain - traced)) < 1e-6, F
+        assert np.any((plain > 1e-3) & (plain < 1.0 - 1e-3))
