@@ -11,12 +11,16 @@ h = v_out + (v_in - v_out) sum_ij 1[Z in disc_ij] and, for (X, Y) ~ N(m, Sigma),
 
     E h = v_out + (v_in - v_out) sum_ij P_ij,   E h^2 = v_out^2 + (v_in^2 - v_out^2) sum_ij P_ij.
 
-* Local (Sigma's major axis below :data:`S_LOCAL` or its minor axis below :data:`S_MINOR`
-  cells): the mean's cell and its eight neighbours. Per disc, in coordinates where it is the
+* Local (Sigma's minor axis below :data:`S_MINOR` cells, or, for a per-cell radius, its major
+  axis below :data:`S_LOCAL`): the mean's cell and its eight neighbours; a cell whose disc's box
+  is over :data:`GATE_SIGMAS` sigmas away (along x, y or the line to the mean) is skipped per
+  SIMD packet. Per disc, in coordinates where it is the
   unit disc, Z = m + L W (L the Cholesky factor, W standard normal); W = w1 t + w2 n with n along
   L^T (m - c) (the whitened normal of the nearest boundary point) and t orthogonal. Given w1 the
   disc is an interval in w2 (a quadratic's roots), so P = int phi(w1) [Phi(w2+) - Phi(w2-)] dw1,
-  exact in w2; w1 runs over the chord's support clipped to +-:data:`W_RANGE`, by
+  exact in w2. Where the chord (the w1 with an interval) reaches past +-:data:`HERMITE_CHORD`
+  both ways the integrand is smooth over the density's mass: :data:`HERMITE_NODES`-node
+  Gauss-Hermite. Elsewhere w1 runs over the chord clipped to +-:data:`W_RANGE`, by
   :data:`QUAD_NODES`-node Gauss-Legendre in s with w1 = mid + half sin(pi s / 2) (the chord's
   square-root ends become smooth), divided by the same quadrature of phi alone and multiplied by
   phi's exact mass there (the density's own quadrature error cancels).
@@ -48,6 +52,7 @@ S_LOCAL = 0.2               # cells: local form where Sigma's major axis is belo
 S_MINOR = 0.08              # ... or its minor axis is below this; the Fourier series elsewhere
 S_WIDE = S_MINOR            # cells: the series is truncated for this sigma
 CELLS = (-1.0, 0.0, 1.0)    # the local form's cells: the mean's and its eight neighbours
+GATE_SIGMAS = 5.0           # a cell's disc further than this many major-axis sigmas is skipped
 QUAD_NODES = 16
 W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
 COEF_TOL = 2e-5
@@ -61,6 +66,11 @@ _GL_S, _GL_W = np.polynomial.legendre.leggauss(QUAD_NODES)
 # smooth; (t, weight dt/ds)
 _NODES = [(math.sin(0.5 * math.pi * s), 0.5 * math.pi * w * math.cos(0.5 * math.pi * s))
           for s, w in zip(_GL_S.tolist(), _GL_W.tolist())]
+HERMITE_NODES = 8
+HERMITE_CHORD = 6.0         # Gauss-Hermite where the chord's ends are beyond +-6 in w1
+_HE_X, _HE_W = np.polynomial.hermite_e.hermegauss(HERMITE_NODES)
+# probabilists' Gauss-Hermite: sum wt f(x) = E f(W), W standard normal
+_HERMITE = [(float(x), float(w) / math.sqrt(2.0 * math.pi)) for x, w in zip(_HE_X, _HE_W)]
 STEP_OPS = ("sign", "heaviside")
 
 
@@ -72,6 +82,7 @@ class DiscFit:
     centre: tuple           # (cx, cy)
     scale: tuple            # (|ax|, |ay|): radii = r / scale
     radius: object          # float, or the node of a per-cell radius
+    radius_max: float       # the largest radius (of the cells sampled)
     members: tuple          # topological order
     rows: tuple             # the radius' members: (node, op, params, ("n", node) | ("c", value))
     root: int
@@ -239,7 +250,7 @@ def build(program: Program, step: int, root: int, members: set) -> DiscFit | Non
     probe = _evaluate(_rows(program, members), phases, [0.5 * 1e-3, centre[0]], [0.5 * 1e-3, centre[1]],
                       Float64)
     v_out, v_in = (float(v) for v in np.asarray(probe[root], dtype=np.float64))
-    return DiscFit(phases, centre, scale, radius, members, rows, root, v_in, v_out,
+    return DiscFit(phases, centre, scale, radius, float(np.max(radii)), members, rows, root, v_in, v_out,
                    _terms(centre, scale, radii))
 
 
@@ -290,42 +301,93 @@ def _disc_probability(ax, ay, vx, vy, cxy):
     c0 = ba * ba - bb * (ax * ax + ay * ay - 1.0)
     d = c1 * c1 + det2 * c0
     sq = dr.sqrt(dr.maximum(d, 0.0))
-    lo = dr.maximum((c1 - sq) / det2, -W_RANGE)
-    hi = dr.minimum((c1 + sq) / det2, W_RANGE)
+    lo, hi = (c1 - sq) / det2, (c1 + sq) / det2
+    line = (ax, ay, A1, A2, B1, B2, bb, inv_bb)
+    long_chord = (d > 0.0) & (lo < -HERMITE_CHORD) & (hi > HERMITE_CHORD)
+    return choose(long_chord, lambda: _hermite(line),
+                  lambda: _clipped(line, dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE), d),
+                  like=line + (lo, hi, d))
+
+
+def _chord_mass(line, w):
+    """P(w2 in the disc's interval | w1 = w) = Phi(w2+) - Phi(w2-) (module docstring)."""
+    ax, ay, A1, A2, B1, B2, bb, inv_bb = line
+    q1, q2 = ax + w * A1, ay + w * A2
+    bq = B1 * q1 + B2 * q2
+    disc = bq * bq - bb * (q1 * q1 + q2 * q2 - 1.0)
+    root = dr.sqrt(dr.maximum(disc, 0.0))
+    _, hi_p = normal_pdf_cdf((root - bq) * inv_bb)
+    _, lo_p = normal_pdf_cdf((-root - bq) * inv_bb)
+    return hi_p - lo_p
+
+
+def _hermite(line):
+    """The w1 integral by :data:`HERMITE_NODES`-node Gauss-Hermite where the chord holds all
+    the nodes (a footprint small against the disc: the chord mass is smooth there)."""
+    out = 0.0
+    for x, wt in _HERMITE:
+        out = out + wt * _chord_mass(line, x)
+    return out
+
+
+def _clipped(line, lo, hi, d):
+    """The w1 integral over the chord [lo, hi] (clipped to +-W_RANGE) by Gauss-Legendre in s,
+    w1 = mid + half sin(pi s / 2), over the same quadrature of phi alone times phi's mass."""
     meets = (d > 0.0) & (hi > lo)
     mid, half = 0.5 * (hi + lo), dr.maximum(0.5 * (hi - lo), 0.0)
     out, mass = 0.0, 0.0
     for t, wt in _NODES:             # w1 = mid + half t
         w = mid + half * t
-        q1, q2 = ax + w * A1, ay + w * A2
-        bq = B1 * q1 + B2 * q2
-        disc = bq * bq - bb * (q1 * q1 + q2 * q2 - 1.0)
-        root = dr.sqrt(dr.maximum(disc, 0.0))
-        _, hi_p = normal_pdf_cdf((root - bq) * inv_bb)
-        _, lo_p = normal_pdf_cdf((-root - bq) * inv_bb)
         dens = wt * dr.exp(-0.5 * w * w)
-        out, mass = out + dens * (hi_p - lo_p), mass + dens
+        out, mass = out + dens * _chord_mass(line, w), mass + dens
     # the quadrature's own error in the density's mass on [lo, hi] cancels in the ratio
     _, p_hi = normal_pdf_cdf(hi)
     _, p_lo = normal_pdf_cdf(lo)
     return dr.select(meets, out / dr.maximum(mass, 1e-30) * (p_hi - p_lo), 0.0)
 
 
-def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float):
-    """Sum of the disc probabilities of the mean's cell and its eight neighbours."""
+def _cell_probability(fit: DiscFit, i, j, dx, dy, vx, vy, cxy, Float):
+    """P(Z in the disc of cell (i, j)), (dx, dy) the mean less the disc's centre."""
+    if isinstance(fit.radius, float):
+        r = fit.radius
+    else:
+        r = _evaluate(fit.rows, fit.phases, i + 0.5, j + 0.5, Float)[fit.radius]
+    rx, ry = r / fit.scale[0], r / fit.scale[1]
+    return _disc_probability(dx / rx, dy / ry, vx / (rx * rx), vy / (ry * ry), cxy / (rx * ry))
+
+
+def _local(fit: DiscFit, mx, my, vx, vy, cxy, major, Float):
+    """Sum of the disc probabilities of the mean's cell and its eight neighbours; a cell whose
+    disc's bounding box (at the largest radius) is over :data:`GATE_SIGMAS` sigmas from the mean
+    along x, along y or along the line to the mean (bounded by Sigma's major axis, variance
+    ``major``) adds P <= Phi(-GATE_SIGMAS) (a half-plane holding the box) and is skipped, per
+    SIMD packet (choose)."""
     ci, cj = dr.floor(mx), dr.floor(my)
-    total = 0.0
-    for di in CELLS:
-        for dj in CELLS:
-            i, j = ci + di, cj + dj
-            if isinstance(fit.radius, float):
-                r = fit.radius
-            else:
-                r = _evaluate(fit.rows, fit.phases, i + 0.5, j + 0.5, Float)[fit.radius]
-            rx, ry = r / fit.scale[0], r / fit.scale[1]
-            ax, ay = (mx - i - fit.centre[0]) / rx, (my - j - fit.centre[1]) / ry
-            total = total + _disc_probability(ax, ay, vx / (rx * rx), vy / (ry * ry),
-                                              cxy / (rx * ry))
+    bx, by = fit.radius_max / fit.scale[0], fit.radius_max / fit.scale[1]
+    reach, reach_x, reach_y = (GATE_SIGMAS ** 2 * v for v in (major, vx, vy))
+
+    def cell_term(di, dj):
+        i, j = ci + di, cj + dj
+        dx, dy = mx - i - fit.centre[0], my - j - fit.centre[1]
+        gx, gy = dr.maximum(dr.abs(dx) - bx, 0.0), dr.maximum(dr.abs(dy) - by, 0.0)
+        gx2, gy2 = gx * gx, gy * gy
+        cell = (i, j, dx, dy, vx, vy, cxy)
+        return choose((gx2 + gy2 < reach) & (gx2 < reach_x) & (gy2 < reach_y),
+                      lambda: _cell_probability(fit, *cell, Float), lambda: 0.0, like=cell)
+
+    inputs = (mx, my, vx, vy, cxy)
+    if not all(dr.is_jit_v(x) for x in inputs) or any(dr.grad_enabled(x) for x in inputs):
+        return sum(cell_term(di, dj) for di in CELLS for dj in CELLS)   # unrolled (AD, NumPy)
+    # one symbolic loop over the nine cells: the kernel holds one cell's code
+    width = max(dr.width(x) for x in inputs)
+    kind = type(mx)
+
+    def body(k, total):
+        row = dr.floor(k / len(CELLS))
+        return k + 1.0, total + cell_term(row + CELLS[0], k - len(CELLS) * row + CELLS[0])
+
+    _, total = dr.while_loop((dr.zeros(kind, width), dr.zeros(kind, width)),
+                             lambda k, total: k < len(CELLS) ** 2, body, label="disc cells")
     return total
 
 
@@ -359,10 +421,13 @@ def probability(fit: DiscFit, mx, my, vx, vy, cxy, Float):
     cxy = dr.clip(cxy, -lim, lim)
     half_trace = 0.5 * (vx + vy)
     spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
-    # Sigma's eigenvalues: local where the major axis is short or the minor one too short
-    # for the truncated series (elongated footprints: both forms lose accuracy there)
-    small = (half_trace + spread < S_LOCAL * S_LOCAL) | (half_trace - spread < S_MINOR * S_MINOR)
-    return choose(small, lambda: _local(fit, mx, my, vx, vy, cxy, Float),
+    # Sigma's eigenvalues: local where the minor axis is too short for the truncated series
+    # (elongated footprints: both forms lose accuracy there) or, for a per-cell radius (whose
+    # series averages the cells), where the major axis is short
+    small = half_trace - spread < S_MINOR * S_MINOR
+    if not isinstance(fit.radius, float):
+        small = small | (half_trace + spread < S_LOCAL * S_LOCAL)
+    return choose(small, lambda: _local(fit, mx, my, vx, vy, cxy, half_trace + spread, Float),
                   lambda: _wide(fit, mx, my, vx, vy, cxy), like=(mx, my, vx, vy, cxy))
 
 
