@@ -297,6 +297,14 @@ class Program:
         """Indices of the nodes the outputs need, in topological order."""
         return self._live
 
+    def consumers(self) -> dict[int, list[int]]:
+        """Per live node, the live nodes that read it (in topological order)."""
+        out: dict[int, list[int]] = {i: [] for i in self.live}
+        for i in self.live:
+            for a in self.nodes[i].args:
+                out[a].append(i)
+        return out
+
     def approximable(self) -> list[NodeChoices]:
         """Every op node that depends on a varying input, with the rules it may take.
 

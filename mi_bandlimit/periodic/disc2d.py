@@ -258,10 +258,7 @@ def find_discs(program: Program) -> list[tuple[int, int, set]]:
     """(step node, root, members) of every disc region: the root is the largest node that is an
     affine function of the step (``0.5 - 0.5 sign(..)``); members: every op node between the
     root and the two phases."""
-    consumers: dict[int, list[int]] = {i: [] for i in program.live}
-    for i in program.live:
-        for a in program.nodes[i].args:
-            consumers[a].append(i)
+    consumers = program.consumers()
     out = []
     outputs = set(program.outputs)
     for s in program.live:

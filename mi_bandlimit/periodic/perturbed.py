@@ -102,10 +102,7 @@ def find_perturbed(program: Program) -> list[Perturbed]:
         if i in feeds and any(a in smooth for a in varying):
             continue
         members.add(i)
-    consumers: dict[int, set] = {}
-    for i in live:
-        for a in nodes[i].args:
-            consumers.setdefault(a, set()).add(i)
+    consumers = program.consumers()
     roots = [i for i in live if i in members and i not in leaves and (
         i in program.outputs or any(c not in members for c in consumers.get(i, ())))]
     found = {}

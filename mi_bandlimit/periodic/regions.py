@@ -161,10 +161,7 @@ def find_regions(program: Program, trig_only: bool = False) -> list[Region]:
 
     ``trig_only``: also smooth functions of sin / cos alone (off by default)."""
     labels, leaves = _labels(program)
-    consumers: dict[int, list[int]] = {i: [] for i in program.live}
-    for i in program.live:
-        for a in program.nodes[i].args:
-            consumers[a].append(i)
+    consumers = program.consumers()
     outputs = set(program.outputs)
     regions = []
     for i in program.live:

@@ -133,10 +133,7 @@ def _two_phase(expansion) -> bool:
 def find_products(program: Program) -> list[tuple[int, tuple, dict, list]]:
     """(root, phase regions per factor, expansion, members) of every two-phase product region."""
     labels, leaves = _labels(program)
-    consumers: dict[int, list[int]] = {i: [] for i in program.live}
-    for i in program.live:
-        for a in program.nodes[i].args:
-            consumers[a].append(i)
+    consumers = program.consumers()
     found, exps = [], {}
     for i in program.live:
         if isinstance(labels.get(i), tuple) or program.nodes[i].op not in LINEAR_OPS:
