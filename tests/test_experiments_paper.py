@@ -144,3 +144,10 @@ def test_paper_run_resumes_from_a_copy_without_caches_and_reports_partially(tmp_
             assert n == cells, l
         else:
             cells = None
+
+    # a group is done only when every planned configuration of its shader is (run.json's plan
+    # spans invocations: the mappings may run after the shader's configurations without one)
+    res = E.run_grid(configs, _settings(), copy, cache=cache2, progress=False, images=False)
+    assert res["skipped"] == 4 and res["failed"] == 0
+    group = json.loads((copy / "run.json").read_text())["groups"]["checkerboard"]
+    assert group["done"] is False and group["missing"] == ["checkerboard-saddle-none"]

@@ -60,7 +60,7 @@ from mi_bandlimit.timing import machine_info
 from .. import checkpoint
 from ..paths import RESULTS, ROOT
 from ..run import UsageError
-from .steps import git_commit, transfer_step, tune_step
+from .steps import git_commit, summary_fresh, transfer_step, tune_step
 from .summary import SUMMARY_VERSION
 
 log = logging.getLogger("tuning.experiments")
@@ -321,10 +321,14 @@ def run_grid(configs: Sequence[Config], settings: Settings, out: Path = DEFAULT_
                     bar.update(_weight(step, settings))
             names = {c.name for c in group if isinstance(c, Config)}
             ok = all(r.get("status") == "ok" for r in rows if r.get("name") in names)
-            meta["groups"][shader] = {"done": ok, "finished": _dt.datetime.now().isoformat(timespec="seconds")}
+            missing = _group_missing(out, shader, meta["configs"], settings)
+            meta["groups"][shader] = {"done": ok and not missing, "missing": missing,
+                                      "finished": _dt.datetime.now().isoformat(timespec="seconds")}
             checkpoint.write_json(out / "run.json", meta)
-            say(f"group {shader} {'done' if ok else 'finished with failures'}: its results in {out} can be "
-                "committed now")
+            state = "finished with failures" if not ok else (
+                f"finished this invocation's part ({len(missing)} planned configurations not run yet)"
+                if missing else "done")
+            say(f"group {shader} {state}: its results in {out} can be committed now")
     finally:
         if bar is not None:
             bar.close()
@@ -333,6 +337,20 @@ def run_grid(configs: Sequence[Config], settings: Settings, out: Path = DEFAULT_
     meta["sessions"][-1].update(finished=meta["finished"], elapsed_s=meta["elapsed_s"])
     checkpoint.write_json(out / "run.json", meta)
     return {"rows": rows, "transfer": trows, "skipped": skipped, "failed": failed}
+
+
+def _group_missing(out: Path, shader: str, planned: Sequence[str], settings: Settings) -> list[str]:
+    """The planned configurations of ``shader`` (names in run.json's ``configs``, from every
+    invocation) without a fresh summary: a group run with ``--parallax none`` now and its
+    mappings later is done only when all of them are."""
+    missing = []
+    for name in planned:
+        parts = name.split("-")
+        if len(parts) != 3 or parts[0] != shader:
+            continue
+        if summary_fresh(out / "runs" / name / "summary.json", settings.key_for(Config(*parts))) is None:
+            missing.append(name)
+    return missing
 
 
 def _eta(elapsed: float, done: int, left: int) -> str:
