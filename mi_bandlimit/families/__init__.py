@@ -41,12 +41,14 @@ from ..periodic.two_phase import TwoPhaseFamily  # noqa: E402  (the Gaussian rul
 from ..periodic.disc2d import DiscFamily  # noqa: E402  (the Gaussian rule's, tiled discs)
 from ..periodic.jacobi import JacobiFamily  # noqa: E402  (the Gaussian rule's, a perturbed phase)
 from ..periodic.perturbed import PerturbedFamily  # noqa: E402  (the Gaussian rule's, parallax normals)
+from ..periodic.quadratic import QuadraticFamily  # noqa: E402  (the Gaussian rule's, a quadratic phase)
 
 register_family(PeriodicFamily())
 register_family(TwoPhaseFamily())
 register_family(DiscFamily())
 register_family(JacobiFamily())
 register_family(PerturbedFamily())
+register_family(QuadraticFamily())
 
 
 def has_rule(op: str, rule: str) -> bool:

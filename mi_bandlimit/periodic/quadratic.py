@@ -1,0 +1,483 @@
+"""Periodic functions of a quadratic phase (sin_quadratic), Gaussian, exact.
+
+A one-phase function h (period 1: a :mod:`.regions` region, or one ``fract`` / ``fract_step`` /
+``sin`` / ``cos`` node) whose phase is a polynomial of degree <= 2 in at most two varying
+inputs x, optionally plus a sinusoid as in :mod:`.jacobi`,
+
+    p = x^T A x + b^T x + c + beta sin(g^T x + d),     x ~ N(m, S)
+
+(A, b, c may read uniforms: products of uniform nodes, evaluated per call, differentiable;
+beta, g, d constants), is smoothed without a Gaussian model of p. With h = sum_k c_k
+e^{2 pi i k p} and Jacobi-Anger, e^{i z sin t} = sum_n J_n(z) e^{i n t}:
+
+    E h = sum_k c_k e^{2 pi i k c} sum_n J_n(2 pi k beta) e^{i n d} Phi(2 pi k A, 2 pi k b + n g)
+
+with the characteristic function of a Gaussian quadratic form (complete the square; float64
+check in tests/test_quadratic_phase.py):
+
+    Phi(A, b) = E e^{i (x^T A x + b^T x)}
+              = det(I - 2i S A)^(-1/2) exp(i (m^T A m + b^T m) - l^T (I - 2i S A)^(-1) S l / 2),
+    l = b + 2 A m.
+
+In two dimensions the principal square root of det(I - 2i S A) = prod_j (1 - 2i lambda_j)
+(lambda_j the real eigenvalues of S^(1/2) A S^(1/2)) is the product of the factors' principal
+roots (the argument stays within (-pi, pi)), and (I - 2i S A)^(-1) S = (S - 2i det(S) adj(A))
+/ det(I - 2i S A) (2 x 2: adj(I - X) = I - adj(X), adj(S A) S = det(S) adj(A)). For one k the
+exponent is a quadratic in n: the n terms are a complex recurrence (two products per term;
+a start below float32's range counts as 0, a step above e^80 is clamped).
+
+The (k, n) terms are chosen on the host as in :mod:`.jacobi` (dropped where |c_k J_n|
+e^{-2 pi^2 k^2 s^2} < :data:`TERM_TOL`, s the switch): the series runs where the spread of the
+quadratic part, Var q = l^T S l + 2 tr((S A)^2), is at least :data:`SWITCH`^2 periods^2.
+Below it, the local form: p as a Gaussian of its exact mean and variance (Stein's lemma for
+Cov(q, sin)), smoothed by :func:`.series.moments` (exact while the footprint sees p as affine;
+the curvature and the sinusoid's bend over it are what it leaves out). The truncation bound
+assumes the footprint's spread comes through the gradient l: where a footprint wider than
+:data:`SWITCH` periods holds the phase's stationary point (l S l small against the curvature
+term) the series' tail decays only like 1/k^2 and is cut. E h^2 is the same series with h^2's
+coefficients (the same Phi).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+
+from ..families.base import Region as FamilyRegion, RegionFamily
+from ..ir import Program
+from ..kernels import KERNELS
+from . import series
+from .branch import choose
+from .family import _fit
+from .jacobi import bessel_j, covariance
+from .regions import PHASE_OPS, Region, find_regions
+
+SWITCH = 0.15         # spread of the quadratic part (periods) above which the series runs
+TERM_TOL = 1e-4       # (k, n) terms below this bound (at the switch) are dropped
+MAX_BASES = 2         # varying inputs of the phase
+TWO_PI = 2.0 * math.pi
+STEP_CAP = 80.0       # largest exponent of one recurrence step (float32 range)
+
+Coef = tuple          # ((uniform nodes...), constant) pairs: sum const * prod uniforms
+
+
+@dataclass(frozen=True)
+class QuadraticPhase:
+    """p = sum over ``terms`` coef * monomial + beta sin(g . x + d), x = ``bases`` (inputs).
+
+    ``terms``: (monomial, coef), monomial a tuple of base positions (0, 1 or 2 of them),
+    coef a :data:`Coef`; ``trig``: (beta, (g_0, g_1), d) or None; ``nodes``: the varying
+    nodes of the expansion (the region's members below the periodic function); ``atoms``:
+    the varying nodes the coefficients read (independent of the bases; their smoothed means
+    are used, exact for exact inputs such as the time)."""
+
+    bases: tuple[int, ...]
+    terms: tuple
+    trig: tuple | None
+    nodes: frozenset
+    atoms: tuple[int, ...] = ()
+
+
+def _mul_coef(a: dict, b: dict) -> dict:
+    out: dict = {}
+    for ua, ca in a.items():
+        for ub, cb in b.items():
+            key = tuple(sorted(ua + ub))
+            out[key] = out.get(key, 0.0) + ca * cb
+    return out
+
+
+def _add_poly(p: dict, q: dict, sign: float) -> dict:
+    out = {k: dict(v) for k, v in p.items()}
+    for key, coef in q.items():
+        acc = out.setdefault(key, {})
+        for u, c in coef.items():
+            acc[u] = acc.get(u, 0.0) + sign * c
+    return out
+
+
+def _is_trig(key: tuple) -> bool:
+    return bool(key) and key[0] == "sin"
+
+
+def _mul_poly(p: dict, q: dict) -> dict | None:
+    out: dict = {}
+    for kp, cp in p.items():
+        for kq, cq in q.items():
+            if _is_trig(kp) or _is_trig(kq):
+                (kt, _), (ko, co) = ((kp, cp), (kq, cq)) if _is_trig(kp) else ((kq, cq), (kp, cp))
+                if ko != () or set(co) != {()}:
+                    return None      # a sinusoid times anything but a constant
+                key = kt
+            else:
+                key = tuple(sorted(kp + kq))
+                if len(key) > 2:
+                    return None
+            out = _add_poly(out, {key: _mul_coef(cp, cq)}, 1.0)
+    return out
+
+
+def _expand(program: Program, i: int, names: frozenset, memo: dict, nodes: set) -> dict | None:
+    """Node i as {monomial: coef}: monomials are tuples of the input nodes whose names are
+    ``names`` (degree <= 2) or ("sin", node) for a sinusoid of an affine function of them;
+    coefs {atoms: const}, atoms the nodes that read none of ``names`` (uniforms, the time)."""
+    if i in memo:
+        return memo[i]
+    n = program.nodes[i]
+    out: dict | None = None
+    if n.op == "const":
+        out = {(): {(): float(n.value)}}
+    elif not (n.deps & names):
+        out = {(): {(i,): 1.0}}
+    elif n.is_leaf:
+        out = {(i,): {(): 1.0}}
+    elif n.op in ("add", "sub", "neg", "mul", "div", "pow", "sin", "cos"):
+        args = [_expand(program, a, names, memo, nodes) for a in n.args]
+        if all(a is not None for a in args):
+            if n.op in ("add", "sub"):
+                out = _add_poly(args[0], args[1], 1.0 if n.op == "add" else -1.0)
+            elif n.op == "neg":
+                out = _add_poly({}, args[0], -1.0)
+            elif n.op == "mul":
+                out = _mul_poly(args[0], args[1])
+            elif n.op == "div":
+                den = args[1]
+                if set(den) == {()} and set(den[()]) == {()} and den[()][()] != 0.0:
+                    out = _mul_poly(args[0], {(): {(): 1.0 / den[()][()]}})
+            elif n.op == "pow" and n.params and n.params[0] in (1.0, 2.0):
+                out = args[0] if n.params[0] == 1.0 else _mul_poly(args[0], args[0])
+            else:
+                out = _trig(n.op, args[0], i)
+        if out is not None:
+            nodes.add(i)
+    memo[i] = out
+    return out
+
+
+def _trig(op: str, arg: dict, i: int) -> dict | None:
+    """sin / cos of an affine function of inputs with constant coefficients, as a monomial."""
+    if any(len(k) > 1 or _is_trig(k) for k in arg) or any(
+            set(c) != {()} for c in arg.values()):
+        return None
+    if not any(arg.keys() - {()}):
+        return None
+    return {("sin", i): {(): 1.0}}
+
+
+def quadratic_phase(program: Program, arg: int, scale: float) -> QuadraticPhase | None:
+    """p = scale * (node ``arg``) as a :class:`QuadraticPhase` with a genuine x^2 / xy term
+    (None otherwise: affine phases are the other families'). The bases are the first one or
+    two of the inputs that ``arg`` reads (largest sets first) that give such an expansion."""
+    inputs = {program.nodes[j].name: j for j in program.live
+              if program.nodes[j].is_leaf and program.nodes[j].deps}
+    read = [inputs[d] for d in sorted(program.nodes[arg].deps) if d in inputs]
+    for size in range(min(MAX_BASES, len(read)), 0, -1):
+        for chosen in itertools.combinations(read, size):
+            ph = _phase_of(program, arg, scale, chosen)
+            if ph is not None:
+                return ph
+    return None
+
+
+def _phase_of(program: Program, arg: int, scale: float, chosen: tuple) -> QuadraticPhase | None:
+    names = frozenset(d for j in chosen for d in program.nodes[j].deps)
+    memo: dict = {}
+    nodes: set = set()
+    poly = _expand(program, arg, names, memo, nodes)
+    if poly is None:
+        return None
+    poly = {k: {u: scale * c for u, c in v.items() if c != 0.0} for k, v in poly.items()}
+    poly = {k: v for k, v in poly.items() if v}
+    trig = [k for k in poly if _is_trig(k)]
+    if len(trig) > 1 or not any(len(k) == 2 and not _is_trig(k) for k in poly):
+        return None
+    if trig and set(poly[trig[0]]) != {()}:
+        return None          # the sinusoid's amplitude reads an atom (host Bessel terms)
+    bases = tuple(chosen)
+    pos = {b: j for j, b in enumerate(bases)}
+    trig_data = None
+    if trig:
+        sn = program.nodes[trig[0][1]]
+        affine = memo[sn.args[0]]
+        d = affine.get((), {}).get((), 0.0) + (0.5 * math.pi if sn.op == "cos" else 0.0)
+        g = tuple(affine.get((b,), {}).get((), 0.0) for b in bases)
+        trig_data = (poly[trig[0]][()], g, d)
+    terms = tuple((tuple(pos[b] for b in k), tuple(sorted(v.items())))
+                  for k, v in sorted(poly.items(), key=str) if not _is_trig(k))
+    atoms = sorted({u for _, cf in terms for us, _ in cf for u in us if program.nodes[u].deps})
+    return QuadraticPhase(bases, terms, trig_data, frozenset(nodes), tuple(atoms))
+
+
+@dataclass
+class QuadraticFit:
+    """Host data: the phase, h's periodic fit (local form) and per harmonic k the series
+    terms (k, nmax, J_n for n = -nmax..nmax, c_k, c2_k)."""
+
+    phase: QuadraticPhase
+    fit: series.PeriodicFit
+    harmonics: list
+
+
+def _harmonics(pf: series.PeriodicFit, beta: float, switch: float) -> list:
+    K = max(len(pf.coef), len(pf.coef_sq)) - 1
+    c = np.zeros(K + 1, complex)
+    c2 = np.zeros(K + 1, complex)
+    c[:len(pf.coef)], c2[:len(pf.coef_sq)] = pf.coef, pf.coef_sq
+    out = []
+    for k in range(1, K + 1):
+        z = TWO_PI * k * beta
+        top = int(abs(z)) + 40 if beta else 0
+        ns = np.arange(-top, top + 1)
+        J = bessel_j(ns, z)
+        damp = math.exp(-2.0 * math.pi ** 2 * k * k * switch ** 2)
+        keep = np.abs(J) * max(abs(c[k]), abs(c2[k])) * damp >= TERM_TOL
+        if not keep.any():
+            continue
+        nmax = int(np.max(np.abs(ns[keep])))
+        Js = tuple(float(j) for j in J[top - nmax: top + nmax + 1])
+        out.append((k, nmax, Js, complex(c[k]), complex(c2[k])))
+    return out
+
+
+def build(program: Program, region: Region) -> QuadraticFit | None:
+    """The host fit of a quadratic-phase region (None: not one)."""
+    ph = quadratic_phase(program, region.arg, region.scale)
+    if ph is None:
+        return None
+    pf = _fit(program, region)
+    if pf is None:
+        return None
+    return QuadraticFit(ph, pf, _harmonics(pf, ph.trig[0] if ph.trig else 0.0, SWITCH))
+
+
+# ---- evaluation ---------------------------------------------------------------------------------
+@dataclass
+class Footprint:
+    """The phase at one lane set: quadratic part q = y^T A y + l^T y + p0 around the mean
+    (y = x - m), its moments against S, and the sinusoid's (theta = g . m + d, reduced)."""
+
+    p0: object
+    l: tuple
+    A: tuple               # (A00, A01, A11)
+    S: tuple               # (S00, S01, S11)
+    theta: object = 0.0
+    g: tuple = (0.0, 0.0)
+    beta: float = 0.0
+
+
+def _quad(M: tuple, x: tuple, y: tuple):
+    """x^T M y for a symmetric 2 x 2 M = (M00, M01, M11)."""
+    return M[0] * x[0] * y[0] + M[1] * (x[0] * y[1] + x[1] * y[0]) + M[2] * x[1] * y[1]
+
+
+def footprint(ph: QuadraticPhase, m: list, S: tuple, coef) -> Footprint:
+    """Expand the phase around the mean ``m`` (``coef(c)`` evaluates a :data:`Coef`)."""
+    m = list(m) + [0.0] * (2 - len(m))
+    A = [0.0, 0.0, 0.0]
+    b = [0.0, 0.0]
+    c = 0.0
+    for mono, cf in ph.terms:
+        v = coef(cf)
+        if len(mono) == 0:
+            c = c + v
+        elif len(mono) == 1:
+            b[mono[0]] = b[mono[0]] + v
+        elif mono[0] == mono[1]:
+            A[2 * mono[0]] = A[2 * mono[0]] + v
+        else:
+            A[1] = A[1] + 0.5 * v
+    A = tuple(A)
+    Am = (A[0] * m[0] + A[1] * m[1], A[1] * m[0] + A[2] * m[1])
+    p0 = Am[0] * m[0] + Am[1] * m[1] + b[0] * m[0] + b[1] * m[1] + c
+    l = (b[0] + 2.0 * Am[0], b[1] + 2.0 * Am[1])
+    fp = Footprint(p0, l, A, S)
+    if ph.trig is not None:
+        beta, g, d = ph.trig
+        g = tuple(g) + (0.0,) * (2 - len(g))
+        theta = g[0] * m[0] + g[1] * m[1] + d
+        fp.theta, fp.g, fp.beta = theta - TWO_PI * dr.round(theta * (1.0 / TWO_PI)), g, beta
+    return fp
+
+
+def _sa(fp: Footprint) -> tuple:
+    """P = S A (2 x 2, row-major)."""
+    (s00, s01, s11), (a00, a01, a11) = fp.S, fp.A
+    return (s00 * a00 + s01 * a01, s00 * a01 + s01 * a11,
+            s01 * a00 + s11 * a01, s01 * a01 + s11 * a11)
+
+
+def quadratic_variance(fp: Footprint):
+    """Var q = l^T S l + 2 tr((S A)^2), periods^2."""
+    P = _sa(fp)
+    return _quad(fp.S, fp.l, fp.l) + 2.0 * (P[0] * P[0] + 2.0 * P[1] * P[2] + P[3] * P[3])
+
+
+def local_moments(qf: QuadraticFit, fp: Footprint):
+    """(E h, Var h) of h of the Gaussian with p's exact mean and variance."""
+    P = _sa(fp)
+    mean = fp.p0 + (P[0] + P[3])
+    var = quadratic_variance(fp)
+    if fp.beta:
+        Sg = (fp.S[0] * fp.g[0] + fp.S[1] * fp.g[1], fp.S[1] * fp.g[0] + fp.S[2] * fp.g[1])
+        vt = Sg[0] * fp.g[0] + Sg[1] * fp.g[1]
+        e1 = dr.exp(-0.5 * vt)
+        st, ct = dr.sincos(fp.theta)
+        es = e1 * st
+        var_s = 0.5 * (1.0 - e1 ** 4 * (ct * ct - st * st)) - es * es
+        # Stein: Cov(l.y + y^T A y, sin theta) = (l^T S g) E cos - (Sg)^T A (Sg) E sin
+        cov = (fp.l[0] * Sg[0] + fp.l[1] * Sg[1]) * e1 * ct - _quad(fp.A, Sg, Sg) * es
+        mean = mean + fp.beta * es
+        var = var + fp.beta ** 2 * dr.maximum(var_s, 0.0) + 2.0 * fp.beta * cov
+    return series.moments(qf.fit, KERNELS["gaussian"], mean, dr.maximum(var, 0.0))
+
+
+def _cmul(a: tuple, b: tuple) -> tuple:
+    return a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0]
+
+
+def _cexp(re, im) -> tuple:
+    s, c = dr.sincos(im)
+    e = dr.exp(re)
+    return e * c, e * s
+
+
+def series_moments(qf: QuadraticFit, fp: Footprint):
+    """(E h, Var h) by the double series of the module docstring."""
+    (s00, s01, s11), (a00, a01, a11) = fp.S, fp.A
+    P = _sa(fp)
+    trP = P[0] + P[3]
+    dS = s00 * s11 - s01 * s01
+    detP = dS * (a00 * a11 - a01 * a01)
+    adjA = (a11, -a01, a00)
+    l, g = fp.l, fp.g
+    sig = (_quad(fp.S, l, l), _quad(fp.S, l, g), _quad(fp.S, g, g))
+    alp = (_quad(adjA, l, l), _quad(adjA, l, g), _quad(adjA, g, g))
+    r = fp.p0 - dr.round(fp.p0)
+    m1 = float(qf.fit.coef[0].real)
+    m2 = float(qf.fit.coef_sq[0].real)
+    for k, nmax, Js, ck, c2k in qf.harmonics:
+        w = TWO_PI * k
+        t = 2.0 * w
+        X, Y = 1.0 - t * t * detP, -t * trP
+        n2 = X * X + Y * Y
+        inv = 1.0 / n2
+        wr, wi = X * inv, -Y * inv                    # 1 / det
+        mod = dr.sqrt(n2)
+        sre = dr.sqrt(dr.maximum(0.5 * (mod + X), 1e-30))
+        pk = (sre / mod, -(0.5 * Y / sre) / mod)      # det^(-1/2), principal root
+        tD = t * dS
+        u = (w * w * sig[0], 2.0 * w * sig[1], sig[2])
+        v = (w * w * alp[0], 2.0 * w * alp[1], alp[2])
+        a = [-0.5 * (u[j] * wr + tD * v[j] * wi) for j in range(3)]
+        b = [-0.5 * (u[j] * wi - tD * v[j] * wr) for j in range(3)]
+        b[0] = b[0] + w * r
+        b[1] = b[1] + fp.theta
+        f0 = _cexp(a[0], b[0])
+        acc = (Js[nmax] * f0[0], Js[nmax] * f0[1])
+        if nmax:
+            q = _cexp(2.0 * a[2], 2.0 * b[2])
+            for sign in (1, -1):
+                f = f0
+                step = _cexp(dr.minimum(a[2] + sign * a[1], STEP_CAP), b[2] + sign * b[1])
+                for n in range(1, nmax + 1):
+                    f = _cmul(f, step)
+                    jn = Js[nmax + sign * n]
+                    acc = (acc[0] + jn * f[0], acc[1] + jn * f[1])
+                    if n < nmax:
+                        step = _cmul(step, q)
+        z = _cmul(pk, acc)
+        m1 = m1 + 2.0 * (ck.real * z[0] - ck.imag * z[1])
+        m2 = m2 + 2.0 * (c2k.real * z[0] - c2k.imag * z[1])
+    return m1, dr.maximum(m2 - m1 * m1, 0.0)
+
+
+def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):
+    """(E h(p), Var h(p)): the local form below :data:`SWITCH`, the series above."""
+    small = quadratic_variance(fp) < SWITCH ** 2
+    return choose(small, lambda: tuple(local_moments(qf, fp)), lambda: series_moments(qf, fp),
+                  like=like)
+
+
+# ---- the family ---------------------------------------------------------------------------------
+def _leaf_region(program: Program, i: int) -> Region | None:
+    """One periodic node as a region h(x) of its own operand (fract: x = a; sin: x = a / 2 pi)."""
+    n = program.nodes[i]
+    if n.op not in PHASE_OPS or not n.deps:
+        return None
+    scale = 1.0 if n.op in ("fract", "fract_step") else 1.0 / TWO_PI
+    return Region(i, n.args[0], 1.0, n.args[0], scale, (i,), {i: (1.0 / scale, 0.0)})
+
+
+def find_quadratic(program: Program) -> list[tuple[Region, QuadraticPhase]]:
+    """Periodic regions and single periodic nodes whose phase is a :class:`QuadraticPhase`."""
+    out, seen = [], set()
+    candidates = find_regions(program)
+    covered = {m for r in candidates for m in r.members}
+    candidates += [r for i in program.live if i not in covered
+                   for r in [_leaf_region(program, i)] if r is not None]
+    for r in candidates:
+        ph = quadratic_phase(program, r.arg, r.scale)
+        if ph is not None and r.root not in seen:
+            seen.add(r.root)
+            out.append((r, ph))
+    return out
+
+
+class QuadraticFamily(RegionFamily):
+    """Region-only family for the Gaussian rule: periodic functions of a quadratic phase."""
+
+    name = "quadratic"
+    order = 198.0            # before jacobi and the plain periodic family
+
+    def regions(self, program: Program, choices: dict) -> list[FamilyRegion]:
+        out = []
+        for r, ph in find_quadratic(program):
+            members = set(r.members) | ph.nodes
+            if not all(getattr(choices.get(m), "rule", None) == "gaussian" for m in members):
+                continue
+            qf = _cached(program, r.root, lambda: build(program, r))
+            if qf is not None:
+                out.append(FamilyRegion(self.name, r.root, frozenset(members),
+                                        ph.bases + ph.atoms, qf))
+        return out
+
+    def region(self, ctx, region: FamilyRegion, operands, choice):
+        qf: QuadraticFit = region.data
+        ph = qf.phase
+        rv = list(operands)[:len(ph.bases)]
+        values = {j: x.mean for j, x in zip(ph.atoms, list(operands)[len(ph.bases):])}
+        m = [x.mean for x in rv]
+        v = [x.var for x in rv]
+        if len(rv) == 1:
+            S = (v[0], 0.0, 0.0)
+        else:
+            S = (v[0], covariance(ctx, ph.bases[0], ph.bases[1], v[0], v[1]), v[1])
+
+        def coef(cf):
+            total = 0.0
+            for us, c in cf:
+                term = c
+                for u in us:
+                    if u not in values:
+                        values[u] = ctx.plain(u)
+                    term = term * values[u]
+                total = total + term
+            return total
+        fp = footprint(ph, m, S, coef)
+        like = (*m, *S, *values.values())
+        return moments(qf, fp, like)
+
+
+_BUILDS: dict = {}
+
+
+def _cached(program: Program, root: int, make):
+    """``make()`` once per program structure and root (the fits name nodes by index)."""
+    key = (program.fingerprint(), root)
+    if key not in _BUILDS:
+        _BUILDS[key] = make()
+    return _BUILDS[key]
