@@ -1,13 +1,13 @@
 """Periodic functions of a quadratic phase (sin_quadratic), Gaussian, exact.
 
-A one-phase function h (period 1: a :mod:`.regions` region, or one ``fract`` / ``fract_step`` /
-``sin`` / ``cos`` node) whose phase is a polynomial of degree <= 2 in at most two varying
+A one-phase function h (period 1: a :mod:`.regions` region, or one ``fract`` / ``fract_step``
+node) whose phase is a polynomial of degree <= 2 in at most two varying
 inputs x, optionally plus a sinusoid as in :mod:`.jacobi`,
 
     p = x^T A x + b^T x + c + beta sin(g^T x + d),     x ~ N(m, S)
 
-(A, b, c may read uniforms: products of uniform nodes, evaluated per call, differentiable;
-beta, g, d constants), is smoothed without a Gaussian model of p. With h = sum_k c_k
+(A, b, c may read uniforms and exact inputs such as the time: products of such nodes,
+evaluated per call, differentiable; beta, g, d constants), is smoothed without a Gaussian model of p. With h = sum_k c_k
 e^{2 pi i k p} and Jacobi-Anger, e^{i z sin t} = sum_n J_n(z) e^{i n t}:
 
     E h = sum_k c_k e^{2 pi i k c} sum_n J_n(2 pi k beta) e^{i n d} Phi(2 pi k A, 2 pi k b + n g)
@@ -24,18 +24,19 @@ In two dimensions the principal square root of det(I - 2i S A) = prod_j (1 - 2i 
 roots (the argument stays within (-pi, pi)), and (I - 2i S A)^(-1) S = (S - 2i det(S) adj(A))
 / det(I - 2i S A) (2 x 2: adj(I - X) = I - adj(X), adj(S A) S = det(S) adj(A)). For one k the
 exponent is a quadratic in n: the n terms are a complex recurrence (two products per term;
-a start below float32's range counts as 0, a step above e^80 is clamped).
+a start below float32's range counts as 0, a step's exponent is clamped at +-80).
 
 The (k, n) terms are chosen on the host as in :mod:`.jacobi` (dropped where |c_k J_n|
-e^{-2 pi^2 k^2 s^2} < :data:`TERM_TOL`, s the switch): the series runs where the spread of the
-quadratic part, Var q = l^T S l + 2 tr((S A)^2), is at least :data:`SWITCH`^2 periods^2.
-Below it, the local form: p as a Gaussian of its exact mean and variance (Stein's lemma for
-Cov(q, sin)), smoothed by :func:`.series.moments` (exact while the footprint sees p as affine;
-the curvature and the sinusoid's bend over it are what it leaves out). The truncation bound
-assumes the footprint's spread comes through the gradient l: where a footprint wider than
-:data:`SWITCH` periods holds the phase's stationary point (l S l small against the curvature
-term) the series' tail decays only like 1/k^2 and is cut. E h^2 is the same series with h^2's
-coefficients (the same Phi).
+e^{-2 pi^2 k^2 s^2} < :data:`TERM_TOL`, s the switch). The series runs where the phase's
+spread, Var p (Var q = l^T S l + 2 tr((S A)^2) plus the sinusoid's share), is at least
+:data:`SWITCH`^2 periods^2; below it, the local form: p as a Gaussian of its exact mean and
+variance (Stein's lemma for Cov(q, sin)), smoothed by :func:`.series.moments` (exact while
+the footprint sees p as affine; the curvature and the sinusoid's bend over it are what it
+leaves out). The bound is exact for a Gaussian p; where the spread comes from the sinusoid
+(arcsine-like: J_0(2 pi k beta) decays like k^-1/2) or from the curvature around the phase's
+stationary point, the tail decays like a power of k and the cut leaves an error (measured on
+sin_quadratic: docs/periodic.md). E h^2 is the same series with h^2's coefficients (the same
+Phi).
 """
 
 from __future__ import annotations
@@ -50,14 +51,15 @@ import numpy as np
 from ..families.base import Region as FamilyRegion, RegionFamily
 from ..ir import Program
 from ..kernels import KERNELS
+from ..signature import EXACT_FEATURES
 from . import series
 from .branch import choose
 from .family import _fit
 from .jacobi import bessel_j, covariance
-from .regions import PHASE_OPS, Region, find_regions
+from .regions import Region, find_regions
 
-SWITCH = 0.15         # spread of the quadratic part (periods) above which the series runs
-TERM_TOL = 1e-4       # (k, n) terms below this bound (at the switch) are dropped
+SWITCH = 0.06        # spread of the phase (periods) above which the series runs
+TERM_TOL = 1e-3      # (k, n) terms below this bound (at the switch) are dropped
 MAX_BASES = 2         # varying inputs of the phase
 TWO_PI = 2.0 * math.pi
 STEP_CAP = 80.0       # largest exponent of one recurrence step (float32 range)
@@ -72,8 +74,8 @@ class QuadraticPhase:
     ``terms``: (monomial, coef), monomial a tuple of base positions (0, 1 or 2 of them),
     coef a :data:`Coef`; ``trig``: (beta, (g_0, g_1), d) or None; ``nodes``: the varying
     nodes of the expansion (the region's members below the periodic function); ``atoms``:
-    the varying nodes the coefficients read (independent of the bases; their smoothed means
-    are used, exact for exact inputs such as the time)."""
+    the varying nodes the coefficients read (inputs of
+    :data:`mi_bandlimit.signature.EXACT_FEATURES` only, such as the time: no footprint)."""
 
     bases: tuple[int, ...]
     terms: tuple
@@ -209,6 +211,8 @@ def _phase_of(program: Program, arg: int, scale: float, chosen: tuple) -> Quadra
     terms = tuple((tuple(pos[b] for b in k), tuple(sorted(v.items())))
                   for k, v in sorted(poly.items(), key=str) if not _is_trig(k))
     atoms = sorted({u for _, cf in terms for us, _ in cf for u in us if program.nodes[u].deps})
+    if any(d.split(".")[0] not in EXACT_FEATURES for u in atoms for d in program.nodes[u].deps):
+        return None          # a coefficient that reads a footprint input: not a constant
     return QuadraticPhase(bases, terms, trig_data, frozenset(nodes), tuple(atoms))
 
 
@@ -316,8 +320,9 @@ def quadratic_variance(fp: Footprint):
     return _quad(fp.S, fp.l, fp.l) + 2.0 * (P[0] * P[0] + 2.0 * P[1] * P[2] + P[3] * P[3])
 
 
-def local_moments(qf: QuadraticFit, fp: Footprint):
-    """(E h, Var h) of h of the Gaussian with p's exact mean and variance."""
+def phase_moments(fp: Footprint) -> tuple:
+    """(E p, Var p): the quadratic part's exact moments plus the sinusoid's (Stein's lemma for
+    Cov(q, sin theta))."""
     P = _sa(fp)
     mean = fp.p0 + (P[0] + P[3])
     var = quadratic_variance(fp)
@@ -332,11 +337,18 @@ def local_moments(qf: QuadraticFit, fp: Footprint):
         cov = (fp.l[0] * Sg[0] + fp.l[1] * Sg[1]) * e1 * ct - _quad(fp.A, Sg, Sg) * es
         mean = mean + fp.beta * es
         var = var + fp.beta ** 2 * dr.maximum(var_s, 0.0) + 2.0 * fp.beta * cov
-    return series.moments(qf.fit, KERNELS["gaussian"], mean, dr.maximum(var, 0.0))
+    return mean, dr.maximum(var, 0.0)
+
+
+def local_moments(qf: QuadraticFit, fp: Footprint, phase: tuple | None = None):
+    """(E h, Var h) of h of the Gaussian with p's exact mean and variance."""
+    mean, var = phase_moments(fp) if phase is None else phase
+    return series.moments(qf.fit, KERNELS["gaussian"], mean, var)
 
 
 def _cmul(a: tuple, b: tuple) -> tuple:
-    return a[0] * b[0] - a[1] * b[1], a[0] * b[1] + a[1] * b[0]
+    """(a0 + i a1) (b0 + i b1), two fused multiply-adds."""
+    return dr.fma(a[0], b[0], -(a[1] * b[1])), dr.fma(a[0], b[1], a[1] * b[0])
 
 
 def _cexp(re, im) -> tuple:
@@ -379,14 +391,18 @@ def series_moments(qf: QuadraticFit, fp: Footprint):
         f0 = _cexp(a[0], b[0])
         acc = (Js[nmax] * f0[0], Js[nmax] * f0[1])
         if nmax:
-            q = _cexp(2.0 * a[2], 2.0 * b[2])
-            for sign in (1, -1):
+            # steps e^{T(n +- 1) - T(n)}: e^{a2 +- a1} e^{i (b2 +- b1)}, each times q = e^{2 (a2 + i b2)}
+            s1, c1 = dr.sincos(b[1])
+            r2 = _cexp(a[2], b[2])
+            e1 = dr.exp(dr.clip(a[1], -STEP_CAP, STEP_CAP))
+            q = _cmul(r2, r2)
+            for sign, e in ((1, e1), (-1, 1.0 / e1)):
                 f = f0
-                step = _cexp(dr.minimum(a[2] + sign * a[1], STEP_CAP), b[2] + sign * b[1])
+                step = _cmul(r2, (e * c1, sign * e * s1))
                 for n in range(1, nmax + 1):
                     f = _cmul(f, step)
                     jn = Js[nmax + sign * n]
-                    acc = (acc[0] + jn * f[0], acc[1] + jn * f[1])
+                    acc = (dr.fma(jn, f[0], acc[0]), dr.fma(jn, f[1], acc[1]))
                     if n < nmax:
                         step = _cmul(step, q)
         z = _cmul(pk, acc)
@@ -397,19 +413,23 @@ def series_moments(qf: QuadraticFit, fp: Footprint):
 
 def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):
     """(E h(p), Var h(p)): the local form below :data:`SWITCH`, the series above."""
-    small = quadratic_variance(fp) < SWITCH ** 2
-    return choose(small, lambda: tuple(local_moments(qf, fp)), lambda: series_moments(qf, fp),
-                  like=like)
+    phase = phase_moments(fp)
+    small = phase[1] < SWITCH ** 2
+    return choose(small, lambda: tuple(local_moments(qf, fp, phase)),
+                  lambda: series_moments(qf, fp), like=(*like, *phase))
 
 
 # ---- the family ---------------------------------------------------------------------------------
+LEAF_OPS = ("fract", "fract_step")     # one node alone: the piecewise periodic ops (a lone sin
+                                      # or cos of a quadratic stays with the per-node rules)
+
+
 def _leaf_region(program: Program, i: int) -> Region | None:
-    """One periodic node as a region h(x) of its own operand (fract: x = a; sin: x = a / 2 pi)."""
+    """One ``fract`` / ``fract_step`` node as a region h(x) of its own operand x."""
     n = program.nodes[i]
-    if n.op not in PHASE_OPS or not n.deps:
+    if n.op not in LEAF_OPS or not n.deps:
         return None
-    scale = 1.0 if n.op in ("fract", "fract_step") else 1.0 / TWO_PI
-    return Region(i, n.args[0], 1.0, n.args[0], scale, (i,), {i: (1.0 / scale, 0.0)})
+    return Region(i, n.args[0], 1.0, n.args[0], 1.0, (i,), {i: (1.0, 0.0)})
 
 
 def find_quadratic(program: Program) -> list[tuple[Region, QuadraticPhase]]:
