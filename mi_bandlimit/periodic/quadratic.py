@@ -1,43 +1,31 @@
-"""Periodic functions of a quadratic phase (sin_quadratic), Gaussian, exact.
+"""Periodic functions of a quadratic phase (sin_quadratic), Gaussian.
 
 A one-phase function h (period 1: a :mod:`.regions` region, or one ``fract`` / ``fract_step``
-node) whose phase is a polynomial of degree <= 2 in at most two varying
-inputs x, optionally plus a sinusoid as in :mod:`.jacobi`,
+node) of a polynomial of degree <= 2 in at most two varying inputs x, plus optionally a
+sinusoid as in :mod:`.jacobi`, p = x^T A x + b^T x + c + beta sin(g^T x + d), x ~ N(m, S) (A,
+b, c may read uniforms and exact inputs such as the time, evaluated per call and
+differentiable; beta, g, d constants). With h = sum_k c_k e^{2 pi i k p} and Jacobi-Anger,
 
-    p = x^T A x + b^T x + c + beta sin(g^T x + d),     x ~ N(m, S)
+    E h = sum_k c_k e^{2 pi i k c} sum_n J_n(2 pi k beta) e^{i n d} Phi(2 pi k A, 2 pi k b + n g),
 
-(A, b, c may read uniforms and exact inputs such as the time: products of such nodes,
-evaluated per call, differentiable; beta, g, d constants), is smoothed without a Gaussian model of p. With h = sum_k c_k
-e^{2 pi i k p} and Jacobi-Anger, e^{i z sin t} = sum_n J_n(z) e^{i n t}:
-
-    E h = sum_k c_k e^{2 pi i k c} sum_n J_n(2 pi k beta) e^{i n d} Phi(2 pi k A, 2 pi k b + n g)
-
-with the characteristic function of a Gaussian quadratic form (complete the square; float64
-check in tests/test_quadratic_phase.py):
-
-    Phi(A, b) = E e^{i (x^T A x + b^T x)}
+    Phi(A, b) = E e^{i (x^T A x + b^T x)}                       (complete the square)
               = det(I - 2i S A)^(-1/2) exp(i (m^T A m + b^T m) - l^T (I - 2i S A)^(-1) S l / 2),
-    l = b + 2 A m.
 
-In two dimensions the principal square root of det(I - 2i S A) = prod_j (1 - 2i lambda_j)
-(lambda_j the real eigenvalues of S^(1/2) A S^(1/2)) is the product of the factors' principal
-roots (the argument stays within (-pi, pi)), and (I - 2i S A)^(-1) S = (S - 2i det(S) adj(A))
-/ det(I - 2i S A) (2 x 2: adj(I - X) = I - adj(X), adj(S A) S = det(S) adj(A)). For one k the
-exponent is a quadratic in n: the n terms are a complex recurrence (two products per term;
-a start below float32's range counts as 0, a step's exponent is clamped at +-80).
+l = b + 2 A m. In two dimensions the principal root of det(I - 2i S A) = prod_j (1 - 2i
+lambda_j) (lambda_j the eigenvalues of S^(1/2) A S^(1/2)) is the product of the factors'
+roots (its argument stays within (-pi, pi)), and (I - 2i S A)^(-1) S = (S - 2i det(S) adj(A))
+/ det(I - 2i S A) (adj(I - X) = I - adj(X), adj(S A) S = det(S) adj(A)). For one k the
+exponent is a quadratic in n: a complex recurrence (a start below float32's range counts as
+0, a step's exponent is clamped at +-80). The (k, n) terms are chosen on the host as in
+:mod:`.jacobi` (dropped where |c_k J_n| e^{-2 pi^2 k^2 s^2} < :data:`TERM_TOL`, s the switch).
 
-The (k, n) terms are chosen on the host as in :mod:`.jacobi` (dropped where |c_k J_n|
-e^{-2 pi^2 k^2 s^2} < :data:`TERM_TOL`, s the switch). The series runs where the phase's
-spread, Var p (Var q = l^T S l + 2 tr((S A)^2) plus the sinusoid's share), is at least
-:data:`SWITCH`^2 periods^2; below it, the local form: p as a Gaussian of its exact mean and
-variance (Stein's lemma for Cov(q, sin)), smoothed by :func:`.series.moments` (exact while
-the footprint sees p as affine; the curvature and the sinusoid's bend over it are what it
-leaves out). The bound is exact for a Gaussian p; where the spread comes from the sinusoid
-(arcsine-like: J_0(2 pi k beta) decays like k^-1/2) or from the curvature around the phase's
-stationary point, the tail decays like a power of k and the cut leaves an error (measured on
-sin_quadratic: docs/periodic.md). E h^2 is the same series with h^2's coefficients (the same
-Phi).
-"""
+The series runs where Var p (Var q = l^T S l + 2 tr((S A)^2), plus the sinusoid's share) is
+at least :data:`SWITCH`^2; below it, the local form: h of a Gaussian of p's exact mean and
+variance (Stein's lemma for Cov(q, sin)), :func:`.series.moments` (exact while the footprint
+sees p as affine). The cut is exact for a Gaussian p; where the spread comes from the
+sinusoid (arcsine-like, J_0 decays like k^-1/2) or the curvature at the phase's stationary
+point, the tail decays like a power of k (measured: docs/periodic.md). E h^2: the same
+series with h^2's coefficients."""
 
 from __future__ import annotations
 
@@ -55,7 +43,7 @@ from ..signature import EXACT_FEATURES
 from . import series
 from .branch import choose
 from .family import _fit
-from .jacobi import bessel_j, covariance
+from .jacobi import _cached, bessel_j, covariance
 from .regions import Region, find_regions
 
 SWITCH = 0.06        # spread of the phase (periods) above which the series runs
@@ -63,8 +51,9 @@ TERM_TOL = 1e-3      # (k, n) terms below this bound (at the switch) are dropped
 MAX_BASES = 2         # varying inputs of the phase
 TWO_PI = 2.0 * math.pi
 STEP_CAP = 80.0       # largest exponent of one recurrence step (float32 range)
+FLAT = 0.6            # gradient spread (periods) above which h is averaged over its period
 
-Coef = tuple          # ((uniform nodes...), constant) pairs: sum const * prod uniforms
+Coef = tuple          # ((atom nodes...), constant) pairs: sum const * prod atoms
 
 
 @dataclass(frozen=True)
@@ -85,7 +74,7 @@ class QuadraticPhase:
 
 
 def _mul_coef(a: dict, b: dict) -> dict:
-    out: dict = {}
+    out: dict = {}       # {atoms: const} products
     for ua, ca in a.items():
         for ub, cb in b.items():
             key = tuple(sorted(ua + ub))
@@ -314,10 +303,15 @@ def _sa(fp: Footprint) -> tuple:
             s01 * a00 + s11 * a01, s01 * a01 + s11 * a11)
 
 
+def curvature_variance(fp: Footprint):
+    """Var(y^T A y) = 2 tr((S A)^2), periods^2."""
+    P = _sa(fp)
+    return 2.0 * (P[0] * P[0] + 2.0 * P[1] * P[2] + P[3] * P[3])
+
+
 def quadratic_variance(fp: Footprint):
     """Var q = l^T S l + 2 tr((S A)^2), periods^2."""
-    P = _sa(fp)
-    return _quad(fp.S, fp.l, fp.l) + 2.0 * (P[0] * P[0] + 2.0 * P[1] * P[2] + P[3] * P[3])
+    return _quad(fp.S, fp.l, fp.l) + curvature_variance(fp)
 
 
 def phase_moments(fp: Footprint) -> tuple:
@@ -353,8 +347,7 @@ def _cmul(a: tuple, b: tuple) -> tuple:
 
 def _cexp(re, im) -> tuple:
     s, c = dr.sincos(im)
-    e = dr.exp(re)
-    return e * c, e * s
+    return dr.exp(re) * c, dr.exp(re) * s
 
 
 def series_moments(qf: QuadraticFit, fp: Footprint):
@@ -412,11 +405,23 @@ def series_moments(qf: QuadraticFit, fp: Footprint):
 
 
 def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):
-    """(E h(p), Var h(p)): the local form below :data:`SWITCH`, the series above."""
+    """(E h(p), Var h(p)): the local form below :data:`SWITCH`, the series above; h's mean
+    and variance over a period where the gradient's spread given the sinusoid's argument
+    exceeds :data:`FLAT` periods with little curvature (every term below about
+    e^{-2 pi^2 FLAT^2} |c_k|, 1e-4)."""
     phase = phase_moments(fp)
     small = phase[1] < SWITCH ** 2
+    # every (k, n) term: |2 pi k l + n g|_S^2 >= (2 pi k)^2 Var(l.y | g.y), whatever n
+    spread = _quad(fp.S, fp.l, fp.l)
+    if fp.beta:
+        sg = _quad(fp.S, fp.l, fp.g)
+        spread = spread - sg * sg / dr.maximum(_quad(fp.S, fp.g, fp.g), 1e-30)
+    flat = (spread >= FLAT ** 2) & (curvature_variance(fp) <= (0.05 * FLAT) ** 2)
+    c0, c2 = float(qf.fit.coef[0].real), float(qf.fit.coef_sq[0].real)
+    like = (*like, *phase)
     return choose(small, lambda: tuple(local_moments(qf, fp, phase)),
-                  lambda: series_moments(qf, fp), like=(*like, *phase))
+                  lambda: choose(flat, lambda: (c0, max(c2 - c0 * c0, 0.0)),
+                                 lambda: series_moments(qf, fp), like=like), like=like)
 
 
 # ---- the family ---------------------------------------------------------------------------------
@@ -459,7 +464,7 @@ class QuadraticFamily(RegionFamily):
             members = set(r.members) | ph.nodes
             if not all(getattr(choices.get(m), "rule", None) == "gaussian" for m in members):
                 continue
-            qf = _cached(program, r.root, lambda: build(program, r))
+            qf = _cached(program, ("quadratic", r.root), lambda: build(program, r))
             if qf is not None:
                 out.append(FamilyRegion(self.name, r.root, frozenset(members),
                                         ph.bases + ph.atoms, qf))
@@ -490,14 +495,3 @@ class QuadraticFamily(RegionFamily):
         fp = footprint(ph, m, S, coef)
         like = (*m, *S, *values.values())
         return moments(qf, fp, like)
-
-
-_BUILDS: dict = {}
-
-
-def _cached(program: Program, root: int, make):
-    """``make()`` once per program structure and root (the fits name nodes by index)."""
-    key = (program.fingerprint(), root)
-    if key not in _BUILDS:
-        _BUILDS[key] = make()
-    return _BUILDS[key]
