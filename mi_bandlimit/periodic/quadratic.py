@@ -456,7 +456,7 @@ class QuadraticFamily(RegionFamily):
     """Region-only family for the Gaussian rule: periodic functions of a quadratic phase."""
 
     name = "quadratic"
-    order = 198.0            # before jacobi and the plain periodic family
+    order = 198.5            # after the tiled discs (198), before jacobi (199) and the plain periodic family
 
     def regions(self, program: Program, choices: dict) -> list[FamilyRegion]:
         out = []
