@@ -171,3 +171,33 @@ def test_the_cell_loop_matches_the_unrolled_cells_under_ad():
         traced = np.array(dr.detach(out[0][0]), dtype=np.float64)
         assert np.max(np.abs(plain - traced)) < 1e-6, F
         assert np.any((plain > 1e-3) & (plain < 1.0 - 1e-3))
+
+
+def _elongated(major: float, minor: float, angle: float) -> list:
+    """F (phase units times CELL) of a footprint with these principal sigmas (cells), the major
+    axis at ``angle`` radians from u: the plane seen at a grazing angle (docs/periodic.md)."""
+    c, s = math.cos(angle), math.sin(angle)
+    return (CELL * np.array([[major * c, -minor * s], [major * s, minor * c]])).tolist()
+
+
+# (major, minor) in cells, angles: the plane's grazing footprints (minor below the series'
+# 0.08 cell, major up to several cells; along v, diagonal with correlation -0.998, and between)
+ELONGATED = [(major, minor) for major in (0.3, 0.7, 1.5, 3.0) for minor in (0.005, 0.03, 0.07)]
+ANGLES = (0.5 * math.pi, -0.25 * math.pi, 0.25 * math.pi + 0.02, 0.3)
+
+
+@pytest.mark.parametrize("name,fn,radius", CASES, ids=[c[0] for c in CASES])
+def test_elongated_correlated_footprints_match_the_float64_reference(name, fn, radius):
+    sp = mb.smooth(fn, rule="gaussian")
+    rng = np.random.default_rng(7)
+    for major, minor in ELONGATED:
+        for angle in ANGLES:
+            F = _elongated(major, minor, angle)
+            ang = rng.uniform(0, 2 * math.pi, 3)
+            mu = np.concatenate([10.0 + R0 * np.cos(ang), rng.uniform(-40.0, 40.0, 3)])
+            mv = np.concatenate([30.0 + R0 * np.sin(ang), rng.uniform(-40.0, 40.0, 3)])
+            m, v = _evaluate(sp, mu, mv, F)
+            for k in range(len(mu)):
+                e1 = _reference(radius, mu[k], mv[k], F)
+                assert abs(m[k] - e1) < 1e-3, (major, minor, angle, mu[k], mv[k], m[k], e1)
+                assert abs(v[k] - e1 * (1.0 - e1)) < 2e-3, (major, minor, angle, v[k], e1)

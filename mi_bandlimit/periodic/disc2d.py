@@ -51,13 +51,15 @@ from .regions import affine_of
 S_LOCAL = 0.2               # cells: local form where Sigma's major axis is below this ...
 S_MINOR = 0.08              # ... or its minor axis is below this; the Fourier series elsewhere
 S_WIDE = S_MINOR            # cells: the series is truncated for this sigma
-CELLS = (-1.0, 0.0, 1.0)    # the local form's cells: the mean's and its eight neighbours
-GATE_SIGMAS = 5.0           # a cell's disc further than this many major-axis sigmas is skipped
+S_STRIP = 4.0               # cells: the local form only while Sigma's major axis is below this
+GATE_SIGMAS = 5.0           # the local form's cells: those within this many sigmas of the mean
+UNROLLED_CELLS = 9          # cells of the local form where derivatives flow (unrolled)
 QUAD_NODES = 16
 W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
 COEF_TOL = 2e-5
 KMAX = 12
 SIGMA_FLOOR = 1e-6          # cells: keeps the Cholesky factor invertible at sigma 0
+CONDITIONAL_FLOOR = 1e-6    # Var(Y | X) >= this times Var(Y): axis ratios up to ~700 stay exact
 CELL_SAMPLE = 128           # cells per axis sampled for a per-cell radius (range and average)
 
 
@@ -280,7 +282,7 @@ def _disc_probability(ax, ay, vx, vy, cxy):
     normal, Gauss-Legendre along the tangent (module docstring)."""
     l11 = dr.sqrt(vx)
     l21 = cxy / l11
-    l22 = dr.sqrt(dr.maximum(vy - l21 * l21, 1e-4 * vy))
+    l22 = dr.sqrt(dr.maximum(vy - l21 * l21, CONDITIONAL_FLOOR * vy))
     n1, n2 = l11 * ax + l21 * ay, l22 * ay          # L^T a
     norm = dr.sqrt(n1 * n1 + n2 * n2)
     tiny = norm < 1e-12
@@ -353,38 +355,66 @@ def _cell_probability(fit: DiscFit, i, j, dx, dy, vx, vy, cxy, Float):
     return _disc_probability(dx / rx, dy / ry, vx / (rx * rx), vy / (ry * ry), cxy / (rx * ry))
 
 
-def _local(fit: DiscFit, mx, my, vx, vy, cxy, major, Float):
-    """Sum of the disc probabilities of the mean's cell and its eight neighbours; a cell whose
-    disc's bounding box (at the largest radius) is over :data:`GATE_SIGMAS` sigmas from the mean
-    along x, along y or along the line to the mean (bounded by Sigma's major axis, variance
-    ``major``) adds P <= Phi(-GATE_SIGMAS) (a half-plane holding the box) and is skipped, per
-    SIMD packet (choose)."""
-    ci, cj = dr.floor(mx), dr.floor(my)
-    bx, by = fit.radius_max / fit.scale[0], fit.radius_max / fit.scale[1]
-    reach, reach_x, reach_y = (GATE_SIGMAS ** 2 * v for v in (major, vx, vy))
+def _strip(fit: DiscFit, mx, my, vx, vy, cxy):
+    """The cells whose disc can hold mass, as rows along the axis of larger variance (the
+    *primary* axis p, the other s): rows j whose disc band j + c_p +- b_p meets m_p +- G s_p
+    (G = :data:`GATE_SIGMAS`), and in row j the columns i whose band c_s + i +- b_s meets the
+    conditional mean m_s + beta (y - m_p) over the row's band, +- G tau (beta = Cov / v_p,
+    tau^2 = v_s - Cov^2 / v_p: the law of s given p). Returns (first row, last row, columns(j),
+    cell(i, j) -> (cell x, cell y)); b: the box half-width at the largest radius."""
+    swap = vx > vy                                      # x is the primary axis
+    mp, ms = dr.select(swap, mx, my), dr.select(swap, my, mx)
+    vp, vs = dr.select(swap, vx, vy), dr.select(swap, vy, vx)
+    (cx, cy), (sx, sy) = fit.centre, fit.scale
+    cp, cs = dr.select(swap, cx, cy), dr.select(swap, cy, cx)
+    bp = dr.select(swap, fit.radius_max / sx, fit.radius_max / sy)
+    bs = dr.select(swap, fit.radius_max / sy, fit.radius_max / sx)
+    beta = cxy / vp
+    reach_p = GATE_SIGMAS * dr.sqrt(vp)
+    reach_s = GATE_SIGMAS * dr.sqrt(dr.maximum(vs - cxy * beta, 0.0))
 
-    def cell_term(di, dj):
-        i, j = ci + di, cj + dj
-        dx, dy = mx - i - fit.centre[0], my - j - fit.centre[1]
-        gx, gy = dr.maximum(dr.abs(dx) - bx, 0.0), dr.maximum(dr.abs(dy) - by, 0.0)
-        gx2, gy2 = gx * gx, gy * gy
-        cell = (i, j, dx, dy, vx, vy, cxy)
-        return choose((gx2 + gy2 < reach) & (gx2 < reach_x) & (gy2 < reach_y),
-                      lambda: _cell_probability(fit, *cell, Float), lambda: 0.0, like=cell)
+    def columns(j):
+        ya = dr.maximum(j + cp - bp, mp - reach_p) - mp
+        yb = dr.minimum(j + cp + bp, mp + reach_p) - mp
+        xa, xb = ms + beta * ya, ms + beta * yb
+        return (dr.ceil(dr.minimum(xa, xb) - reach_s - cs - bs),
+                dr.floor(dr.maximum(xa, xb) + reach_s - cs + bs))
 
+    def cell(i, j):
+        return dr.select(swap, j, i), dr.select(swap, i, j)
+
+    return dr.ceil(mp - reach_p - cp - bp), dr.floor(mp + reach_p - cp + bp), columns, cell
+
+
+def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float):
+    """Sum of the disc probabilities of the cells of :func:`_strip` (those within
+    :data:`GATE_SIGMAS` sigmas of the mean: the rest add P <= Phi(-GATE_SIGMAS) each), one cell
+    per step of a symbolic loop whose trip count is per lane (a packet runs its longest lane);
+    a step whose lanes all lie past their row's last column is skipped (choose). Where
+    derivatives flow, :data:`UNROLLED_CELLS` steps unrolled."""
+    j_first, j_last, columns, cell = _strip(fit, mx, my, vx, vy, cxy)
+
+    def step(j, i, total):
+        i_last = columns(j)[1]
+        inside = i <= i_last
+        cx, cy = cell(i, j)
+        args = (cx, cy, mx - cx - fit.centre[0], my - cy - fit.centre[1], vx, vy, cxy)
+        total = total + choose(inside, lambda: _cell_probability(fit, *args, Float), lambda: 0.0,
+                               like=args)
+        next_row = ~inside | (i + 1.0 > i_last)
+        j = dr.select(next_row, j + 1.0, j)
+        return j, dr.select(next_row, columns(j)[0], i + 1.0), total
+
+    start = (j_first, columns(j_first)[0], dr.zeros(type(j_first), dr.width(j_first)))
     inputs = (mx, my, vx, vy, cxy)
     if not all(dr.is_jit_v(x) for x in inputs) or any(dr.grad_enabled(x) for x in inputs):
-        return sum(cell_term(di, dj) for di in CELLS for dj in CELLS)   # unrolled (AD, NumPy)
-    # one symbolic loop over the nine cells: the kernel holds one cell's code
-    width = max(dr.width(x) for x in inputs)
-    kind = type(mx)
-
-    def body(k, total):
-        row = dr.floor(k / len(CELLS))
-        return k + 1.0, total + cell_term(row + CELLS[0], k - len(CELLS) * row + CELLS[0])
-
-    _, total = dr.while_loop((dr.zeros(kind, width), dr.zeros(kind, width)),
-                             lambda k, total: k < len(CELLS) ** 2, body, label="disc cells")
+        state = start                                  # unrolled (AD, NumPy)
+        for _ in range(UNROLLED_CELLS):
+            j, i, total = step(*state)
+            state = (j, i, dr.select(state[0] <= j_last, total, state[2]))
+        return state[2]
+    # one symbolic loop over the strip's cells: the kernel holds one cell's code
+    _, _, total = dr.while_loop(start, lambda j, i, total: j <= j_last, step, label="disc cells")
     return total
 
 
@@ -414,17 +444,18 @@ def probability(fit: DiscFit, mx, my, vx, vy, cxy, Float):
     """sum_ij P(Z in disc_ij) for (X, Y) ~ N((mx, my), Sigma), phase units."""
     floor2 = SIGMA_FLOOR ** 2
     vx, vy = dr.maximum(vx, floor2), dr.maximum(vy, floor2)
-    lim = dr.sqrt(vx * vy) * 0.9999
+    lim = dr.sqrt(vx * vy) * (1.0 - CONDITIONAL_FLOOR)
     cxy = dr.clip(cxy, -lim, lim)
     half_trace = 0.5 * (vx + vy)
     spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
     # Sigma's eigenvalues: local where the minor axis is too short for the truncated series
     # (elongated footprints: both forms lose accuracy there) or, for a per-cell radius (whose
     # series averages the cells), where the major axis is short
-    small = half_trace - spread < S_MINOR * S_MINOR
+    major = half_trace + spread
+    small = (half_trace - spread < S_MINOR * S_MINOR) & (major < S_STRIP * S_STRIP)
     if not isinstance(fit.radius, float):
-        small = small | (half_trace + spread < S_LOCAL * S_LOCAL)
-    return choose(small, lambda: _local(fit, mx, my, vx, vy, cxy, half_trace + spread, Float),
+        small = small | (major < S_LOCAL * S_LOCAL)
+    return choose(small, lambda: _local(fit, mx, my, vx, vy, cxy, Float),
                   lambda: _wide(fit, mx, my, vx, vy, cxy), like=(mx, my, vx, vy, cxy))
 
 
