@@ -394,27 +394,27 @@ def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float):
     derivatives flow, :data:`UNROLLED_CELLS` steps unrolled."""
     j_first, j_last, columns, cell = _strip(fit, mx, my, vx, vy, cxy)
 
-    def step(j, i, total):
-        i_last = columns(j)[1]
+    def step(j, i, i_last, total):
         inside = i <= i_last
         cx, cy = cell(i, j)
         args = (cx, cy, mx - cx - fit.centre[0], my - cy - fit.centre[1], vx, vy, cxy)
         total = total + choose(inside, lambda: _cell_probability(fit, *args, Float), lambda: 0.0,
                                like=args)
         next_row = ~inside | (i + 1.0 > i_last)
-        j = dr.select(next_row, j + 1.0, j)
-        return j, dr.select(next_row, columns(j)[0], i + 1.0), total
+        first, last = columns(j + 1.0)
+        return (dr.select(next_row, j + 1.0, j), dr.select(next_row, first, i + 1.0),
+                dr.select(next_row, last, i_last), total)
 
-    start = (j_first, columns(j_first)[0], dr.zeros(type(j_first), dr.width(j_first)))
+    start = (j_first, *columns(j_first), dr.zeros(type(j_first), dr.width(j_first)))
     inputs = (mx, my, vx, vy, cxy)
     if not all(dr.is_jit_v(x) for x in inputs) or any(dr.grad_enabled(x) for x in inputs):
         state = start                                  # unrolled (AD, NumPy)
         for _ in range(UNROLLED_CELLS):
-            j, i, total = step(*state)
-            state = (j, i, dr.select(state[0] <= j_last, total, state[2]))
-        return state[2]
+            j, i, i_last, total = step(*state)
+            state = (j, i, i_last, dr.select(state[0] <= j_last, total, state[3]))
+        return state[3]
     # one symbolic loop over the strip's cells: the kernel holds one cell's code
-    _, _, total = dr.while_loop(start, lambda j, i, total: j <= j_last, step, label="disc cells")
+    total = dr.while_loop(start, lambda j, i, i_last, total: j <= j_last, step, label="disc cells")[3]
     return total
 
 
