@@ -11,24 +11,24 @@ h = v_out + (v_in - v_out) sum_ij 1[Z in disc_ij] and, for (X, Y) ~ N(m, Sigma),
 
     E h = v_out + (v_in - v_out) sum_ij P_ij,   E h^2 = v_out^2 + (v_in^2 - v_out^2) sum_ij P_ij.
 
-* Local (Sigma's minor axis below :data:`S_MINOR` cells, or, for a per-cell radius, its major
-  axis below :data:`S_LOCAL`): the mean's cell and its eight neighbours; a cell whose disc's box
-  is over :data:`GATE_SIGMAS` sigmas away (along x, y or the line to the mean) is skipped per
-  SIMD packet. Per disc, in coordinates where it is the
-  unit disc, Z = m + L W (L the Cholesky factor, W standard normal); W = w1 t + w2 n with n along
-  L^T (m - c) (the whitened normal of the nearest boundary point) and t orthogonal. Given w1 the
-  disc is an interval in w2 (a quadratic's roots), so P = int phi(w1) [Phi(w2+) - Phi(w2-)] dw1,
-  exact in w2. Where the chord (the w1 with an interval) reaches past +-:data:`HERMITE_CHORD`
+* Local (Sigma's minor axis below :data:`S_MINOR` cells while its major axis is below
+  :data:`S_STRIP`, or, for a per-cell radius, its major axis below :data:`S_LOCAL`): the cells
+  of a strip along the axis p of larger variance (the other s): rows whose disc band meets
+  m_p +- G sigma_p, in each the columns whose band meets the conditional mean of s given p over
+  the row (slope Cov / Var p) +- G times the conditional sigma (G = :data:`GATE_SIGMAS`; a cell
+  outside holds P <= Phi(-G)); a symbolic loop with a per-lane trip count (Sigma's eigenvalues,
+  not its axes, pick the form: elongated, correlated footprints of grazing views are local). Per disc, in
+  coordinates where it is the unit disc, Z = m + L W (L the Cholesky factor, W standard
+  normal); W = w1 t + w2 n with n along L^T (m - c) (the whitened normal of the nearest
+  boundary point) and t orthogonal. Given w1 the disc is an interval in w2 (a quadratic's
+  roots), so P = int phi(w1) [Phi(w2+) - Phi(w2-)] dw1, exact in w2. Where the chord (the w1 with an interval) reaches past +-:data:`HERMITE_CHORD`
   both ways the integrand is smooth over the density's mass: :data:`HERMITE_NODES`-node
   Gauss-Hermite. Elsewhere w1 runs over the chord clipped to +-:data:`W_RANGE`, by
   :data:`QUAD_NODES`-node Gauss-Legendre in s with w1 = mid + half sin(pi s / 2) (the chord's
   square-root ends become smooth), divided by the same quadrature of phi alone and multiplied by
   phi's exact mass there (the density's own quadrature error cancels).
-* Wide: the 2-D Fourier series of the disc indicator, c_kl = pi rx ry 2 J1(2 pi q) / (2 pi q)
-  e^{-2 pi i (k cx + l cy)}, q = |(k rx, l ry)| (averaged over the cells' radii where r varies:
-  the coverage averaged over cells), smoothed by the characteristic function,
-  sum_kl c_kl e^{2 pi i (k mx + l my)} e^{-2 pi^2 (k, l) Sigma (k, l)^T}, truncated where
-  |c_kl| e^{-2 pi^2 S_WIDE^2 (k^2 + l^2)} < :data:`COEF_TOL`.
+* Wide: the 2-D Fourier series of the disc indicator smoothed by the characteristic function
+  (:mod:`.disc_series`; where r varies, the coverage averaged over the cells).
 
 The two are joined by :func:`.branch.choose`. Regions that read a uniform keep the per-node rules.
 """
@@ -46,18 +46,16 @@ from ..families.base import Region, RegionFamily
 from ..ir import Program
 from ..kernels import normal_pdf_cdf
 from .branch import choose
+from .disc_series import S_WIDE, series_probability, series_terms
 from .regions import affine_of
 
 S_LOCAL = 0.2               # cells: local form where Sigma's major axis is below this ...
-S_MINOR = 0.08              # ... or its minor axis is below this; the Fourier series elsewhere
-S_WIDE = S_MINOR            # cells: the series is truncated for this sigma
+S_MINOR = S_WIDE            # ... or its minor axis is below the series' truncation sigma (0.08)
 S_STRIP = 4.0               # cells: the local form only while Sigma's major axis is below this
 GATE_SIGMAS = 5.0           # the local form's cells: those within this many sigmas of the mean
 UNROLLED_CELLS = 9          # cells of the local form where derivatives flow (unrolled)
 QUAD_NODES = 16
 W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
-COEF_TOL = 2e-5
-KMAX = 12
 SIGMA_FLOOR = 1e-6          # cells: keeps the Cholesky factor invertible at sigma 0
 CONDITIONAL_FLOOR = 1e-6    # Var(Y | X) >= this times Var(Y): axis ratios up to ~700 stay exact
 CELL_SAMPLE = 128           # cells per axis sampled for a per-cell radius (range and average)
@@ -189,44 +187,6 @@ def _evaluate(rows: tuple, phases: tuple, x, y, Float) -> dict:
     return vals
 
 
-def _bessel_j1(x: np.ndarray) -> np.ndarray:
-    """Bessel J1(x) = (1 / pi) int_0^pi cos(t - x sin t) dt (Bessel's integral; the midpoint rule
-    on this even, 2 pi-periodic integrand converges geometrically; 256 nodes: |x| <= ~200)."""
-    t = (np.arange(256) + 0.5) * (math.pi / 256)
-    x = np.asarray(x, dtype=np.float64)
-    return np.mean(np.cos(t - x[..., None] * np.sin(t)), axis=-1)
-
-
-_J1_STEP = 1e-3
-_J1_TABLE: list = []
-
-
-def _j1(x: np.ndarray) -> np.ndarray:
-    """J1 by linear interpolation in a table of :func:`_bessel_j1` (step 1e-3: error < 1e-7)."""
-    top = float(np.max(x)) if np.size(x) else 0.0
-    if not _J1_TABLE or _J1_TABLE[0][-1] < top:
-        grid = np.arange(0.0, max(top, 64.0) + 2 * _J1_STEP, _J1_STEP)
-        _J1_TABLE[:] = [grid, np.concatenate([_bessel_j1(c) for c in np.array_split(grid, 64)])]
-    return np.interp(x, *_J1_TABLE)
-
-
-def _terms(centre, scale, radii: np.ndarray) -> list:
-    """[(k, l, A_kl)]: E[disc indicator] = sum A_kl cos(2 pi (k (mx - cx) + l (my - cy))) ...,
-    one of each +-(k, l) pair (l > 0, or l = 0 and k >= 0), the factor 2 included."""
-    rx, ry = radii / scale[0], radii / scale[1]
-    out = []
-    for k in range(-KMAX, KMAX + 1):
-        for l in range(0, KMAX + 1):
-            if l == 0 and k < 0:
-                continue
-            q = 2.0 * math.pi * np.hypot(k * rx, l * ry)
-            jinc = np.where(q > 1e-12, 2.0 * _j1(np.maximum(q, 1e-12)) / np.maximum(q, 1e-12), 1.0)
-            c = float(np.mean(math.pi * rx * ry * jinc)) * (1.0 if k == l == 0 else 2.0)
-            if abs(c) * math.exp(-2.0 * math.pi ** 2 * S_WIDE ** 2 * (k * k + l * l)) > COEF_TOL:
-                out.append((k, l, c))
-    return out
-
-
 def build(program: Program, step: int, root: int, members: set) -> DiscFit | None:
     """The host fit of the disc region rooted at ``root`` (None where it is not one)."""
     m = _match(program, step)
@@ -253,7 +213,7 @@ def build(program: Program, step: int, root: int, members: set) -> DiscFit | Non
                       Float64)
     v_out, v_in = (float(v) for v in np.asarray(probe[root], dtype=np.float64))
     return DiscFit(phases, centre, scale, radius, float(np.max(radii)), members, rows, root, v_in, v_out,
-                   _terms(centre, scale, radii))
+                   series_terms(scale, radii))
 
 
 def find_discs(program: Program) -> list[tuple[int, int, set]]:
@@ -418,28 +378,6 @@ def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float):
     return total
 
 
-def _wide(fit: DiscFit, mx, my, vx, vy, cxy):
-    """The Fourier series of the cell-averaged disc indicator (module docstring)."""
-    dx, dy = mx - fit.centre[0], my - fit.centre[1]
-    sx, cx = dr.sincos(2.0 * math.pi * dx)
-    sy, cy = dr.sincos(2.0 * math.pi * dy)
-    rot = {}
-    for axis, s1, c1 in (("x", sx, cx), ("y", sy, cy)):     # e^{2 pi i k d} by rotation
-        sn, cs = 0.0, 1.0
-        for k in range(KMAX + 1):
-            rot[(axis, k)] = (cs, sn)
-            sn, cs = sn * c1 + cs * s1, cs * c1 - sn * s1
-    out = 0.0
-    for k, l, c in fit.terms:
-        ckx, skx = rot[("x", abs(k))]
-        skx = skx if k >= 0 else -skx
-        cly, sly = rot[("y", l)]
-        phase = ckx * cly - skx * sly
-        out = out + c * phase * dr.exp(-2.0 * math.pi ** 2 * (k * k * vx + l * l * vy
-                                                               + 2.0 * k * l * cxy))
-    return out
-
-
 def probability(fit: DiscFit, mx, my, vx, vy, cxy, Float):
     """sum_ij P(Z in disc_ij) for (X, Y) ~ N((mx, my), Sigma), phase units."""
     floor2 = SIGMA_FLOOR ** 2
@@ -456,7 +394,7 @@ def probability(fit: DiscFit, mx, my, vx, vy, cxy, Float):
     if not isinstance(fit.radius, float):
         small = small | (major < S_LOCAL * S_LOCAL)
     return choose(small, lambda: _local(fit, mx, my, vx, vy, cxy, Float),
-                  lambda: _wide(fit, mx, my, vx, vy, cxy), like=(mx, my, vx, vy, cxy))
+                  lambda: series_probability(fit.centre, fit.terms, mx, my, vx, vy, cxy), like=(mx, my, vx, vy, cxy))
 
 
 def _covariance(ctx, phases: tuple, vx, vy):
