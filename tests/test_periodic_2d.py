@@ -183,7 +183,7 @@ def _elongated(major: float, minor: float, angle: float) -> list:
 # (major, minor) in cells, angles: the plane's grazing footprints (minor below the series'
 # 0.08 cell, major up to several cells; along v, diagonal with correlation -0.998, and between)
 ELONGATED = [(major, minor) for major in (0.3, 0.7, 1.5, 3.0) for minor in (0.005, 0.03, 0.07)]
-ANGLES = (0.5 * math.pi, -0.25 * math.pi, 0.25 * math.pi + 0.02, 0.3)
+ANGLES = (0.5 * math.pi, -0.25 * math.pi, 0.25 * math.pi + 0.02, 0.3, 0.5 * math.pi - 0.02, 0.05)
 # either side of the local / wide switch (minor axis 0.08 cell) and below the local form's
 # 4-cell major axis: one radius only (color's wide form is the cell-averaged coverage)
 SWITCH = [(1.0, 0.079), (1.0, 0.081), (3.9, 0.05)]

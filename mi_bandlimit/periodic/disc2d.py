@@ -53,7 +53,7 @@ S_LOCAL = 0.2               # cells: local form where Sigma's major axis is belo
 S_MINOR = S_WIDE            # ... or its minor axis is below the series' truncation sigma (0.08)
 S_STRIP = 4.0               # cells: the local form only while Sigma's major axis is below this
 GATE_SIGMAS = 5.0           # the local form's cells: those within this many sigmas of the mean
-UNROLLED_CELLS = 9          # cells of the local form where derivatives flow (unrolled)
+NEAR_ROWS, NEAR_COLUMNS = 2, 1   # where derivatives flow: rows / columns either side of the mean
 QUAD_NODES = 16
 W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
 SIGMA_FLOOR = 1e-6          # cells: keeps the Cholesky factor invertible at sigma 0
@@ -237,13 +237,35 @@ def find_discs(program: Program) -> list[tuple[int, int, set]]:
     return out
 
 
+def _boundary_normal(ax, ay, vx, vy, cxy):
+    """nu, the normal of the unit circle's boundary nearest the mean a in sigmas, of two: the
+    radial a / |a| or Sigma's major axis e, whichever supporting line nu . z = +-1 is fewer
+    sigmas from a, |1 - |nu . a|| / sqrt(nu^T Sigma nu). Radial is the nearest for an isotropic
+    Sigma; for a thin footprint inside or beside the disc, the sides its major axis crosses."""
+    r = dr.sqrt(ax * ax + ay * ay)
+    flat = r < 1e-12
+    inv_r = 1.0 / dr.maximum(r, 1e-30)
+    r1, r2 = dr.select(flat, 1.0, ax * inv_r), dr.select(flat, 0.0, ay * inv_r)
+    spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
+    major = 0.5 * (vx + vy) + spread
+    e1 = dr.select(vx >= vy, major - vy, cxy)       # (Sigma - major I) e = 0
+    e2 = dr.select(vx >= vy, cxy, major - vx)
+    inv_e = dr.rsqrt(dr.maximum(e1 * e1 + e2 * e2, 1e-30))
+    e1, e2 = e1 * inv_e, e2 * inv_e
+    radial_var = r1 * r1 * vx + 2.0 * r1 * r2 * cxy + r2 * r2 * vy
+    along = 1.0 - dr.abs(e1 * ax + e2 * ay)
+    use_major = (spread > 1e-3 * major) & (along * along * radial_var < (1.0 - r) ** 2 * major)
+    return dr.select(use_major, e1, r1), dr.select(use_major, e2, r2)
+
+
 def _disc_probability(ax, ay, vx, vy, cxy):
     """P(Z in the unit disc), Z ~ N((ax, ay), [[vx, cxy], [cxy, vy]]): exact along the whitened
-    normal, Gauss-Legendre along the tangent (module docstring)."""
+    normal L^T nu (:func:`_boundary_normal`), Gauss-Legendre along the tangent (module docstring)."""
     l11 = dr.sqrt(vx)
     l21 = cxy / l11
     l22 = dr.sqrt(dr.maximum(vy - l21 * l21, CONDITIONAL_FLOOR * vy))
-    n1, n2 = l11 * ax + l21 * ay, l22 * ay          # L^T a
+    nu1, nu2 = _boundary_normal(ax, ay, vx, vy, cxy)
+    n1, n2 = l11 * nu1 + l21 * nu2, l22 * nu2       # L^T nu
     norm = dr.sqrt(n1 * n1 + n2 * n2)
     tiny = norm < 1e-12
     inv = 1.0 / dr.maximum(norm, 1e-30)
@@ -315,13 +337,15 @@ def _cell_probability(fit: DiscFit, i, j, dx, dy, vx, vy, cxy, Float):
     return _disc_probability(dx / rx, dy / ry, vx / (rx * rx), vy / (ry * ry), cxy / (rx * ry))
 
 
-def _strip(fit: DiscFit, mx, my, vx, vy, cxy):
+def _strip(fit: DiscFit, mx, my, vx, vy, cxy, near: bool = False):
     """The cells whose disc can hold mass, as rows along the axis of larger variance (the
     *primary* axis p, the other s): rows j whose disc band j + c_p +- b_p meets m_p +- G s_p
     (G = :data:`GATE_SIGMAS`), and in row j the columns i whose band c_s + i +- b_s meets the
     conditional mean m_s + beta (y - m_p) over the row's band, +- G tau (beta = Cov / v_p,
     tau^2 = v_s - Cov^2 / v_p: the law of s given p). Returns (first row, last row, columns(j),
-    cell(i, j) -> (cell x, cell y)); b: the box half-width at the largest radius."""
+    cell(i, j) -> (cell x, cell y)); b: the box half-width at the largest radius. ``near``: at
+    most :data:`NEAR_ROWS` rows either side of the mean's and, per row, :data:`NEAR_COLUMNS`
+    either side of the conditional mean's (the unrolled form)."""
     swap = vx > vy                                      # x is the primary axis
     mp, ms = dr.select(swap, mx, my), dr.select(swap, my, mx)
     vp, vs = dr.select(swap, vx, vy), dr.select(swap, vy, vx)
@@ -337,13 +361,21 @@ def _strip(fit: DiscFit, mx, my, vx, vy, cxy):
         ya = dr.maximum(j + cp - bp, mp - reach_p) - mp
         yb = dr.minimum(j + cp + bp, mp + reach_p) - mp
         xa, xb = ms + beta * ya, ms + beta * yb
-        return (dr.ceil(dr.minimum(xa, xb) - reach_s - cs - bs),
-                dr.floor(dr.maximum(xa, xb) + reach_s - cs + bs))
+        first = dr.ceil(dr.minimum(xa, xb) - reach_s - cs - bs)
+        last = dr.floor(dr.maximum(xa, xb) + reach_s - cs + bs)
+        if near:
+            centre = dr.round(ms + beta * (j + cp - mp) - cs)
+            first, last = dr.maximum(first, centre - NEAR_COLUMNS), dr.minimum(last, centre + NEAR_COLUMNS)
+        return first, last
 
     def cell(i, j):
         return dr.select(swap, j, i), dr.select(swap, i, j)
 
-    return dr.ceil(mp - reach_p - cp - bp), dr.floor(mp + reach_p - cp + bp), columns, cell
+    first, last = dr.ceil(mp - reach_p - cp - bp), dr.floor(mp + reach_p - cp + bp)
+    if near:
+        centre = dr.round(mp - cp)
+        first, last = dr.maximum(first, centre - NEAR_ROWS), dr.minimum(last, centre + NEAR_ROWS)
+    return first, last, columns, cell
 
 
 def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float):
@@ -351,8 +383,11 @@ def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float):
     :data:`GATE_SIGMAS` sigmas of the mean: the rest add P <= Phi(-GATE_SIGMAS) each), one cell
     per step of a symbolic loop whose trip count is per lane (a packet runs its longest lane);
     a step whose lanes all lie past their row's last column is skipped (choose). Where
-    derivatives flow, :data:`UNROLLED_CELLS` steps unrolled."""
-    j_first, j_last, columns, cell = _strip(fit, mx, my, vx, vy, cxy)
+    derivatives flow, the cells of the ``near`` strip unrolled (a footprint reaching further
+    than about two cells loses the rest)."""
+    inputs = (mx, my, vx, vy, cxy)
+    unrolled = not all(dr.is_jit_v(x) for x in inputs) or any(dr.grad_enabled(x) for x in inputs)
+    j_first, j_last, columns, cell = _strip(fit, mx, my, vx, vy, cxy, near=unrolled)
 
     def step(j, i, i_last, total):
         inside = i <= i_last
@@ -366,13 +401,14 @@ def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float):
                 dr.select(next_row, last, i_last), total)
 
     start = (j_first, *columns(j_first), dr.zeros(type(j_first), dr.width(j_first)))
-    inputs = (mx, my, vx, vy, cxy)
-    if not all(dr.is_jit_v(x) for x in inputs) or any(dr.grad_enabled(x) for x in inputs):
-        state = start                                  # unrolled (AD, NumPy)
-        for _ in range(UNROLLED_CELLS):
-            j, i, i_last, total = step(*state)
-            state = (j, i, i_last, dr.select(state[0] <= j_last, total, state[3]))
-        return state[3]
+    if unrolled:                                       # AD, NumPy
+        total = start[-1]
+        for row in range(2 * NEAR_ROWS + 1):
+            j = j_first + row
+            first, last = columns(j)
+            for col in range(2 * NEAR_COLUMNS + 1):
+                total = step(j, first + col, dr.select(j <= j_last, last, first - 1.0), total)[3]
+        return total
     # one symbolic loop over the strip's cells: the kernel holds one cell's code
     total = dr.while_loop(start, lambda j, i, i_last, total: j <= j_last, step, label="disc cells")[3]
     return total
