@@ -12,21 +12,24 @@ h = v_out + (v_in - v_out) sum_ij 1[Z in disc_ij] and, for (X, Y) ~ N(m, Sigma),
     E h = v_out + (v_in - v_out) sum_ij P_ij,   E h^2 = v_out^2 + (v_in^2 - v_out^2) sum_ij P_ij.
 
 * Local (Sigma's minor axis below :data:`S_MINOR` cells while its major axis is below
-  :data:`S_STRIP`, or, for a per-cell radius, its major axis below :data:`S_LOCAL`): the cells
-  of a strip along the axis p of larger variance (the other s): rows whose disc band meets
-  m_p +- G sigma_p, in each the columns whose band meets the conditional mean of s given p over
-  the row (slope Cov / Var p) +- G times the conditional sigma (G = :data:`GATE_SIGMAS`; a cell
-  outside holds P <= Phi(-G)); a symbolic loop with a per-lane trip count (Sigma's eigenvalues,
-  not its axes, pick the form: elongated, correlated footprints of grazing views are local). Per disc, in
-  coordinates where it is the unit disc, Z = m + L W (L the Cholesky factor, W standard
-  normal); W = w1 t + w2 n with n along L^T (m - c) (the whitened normal of the nearest
-  boundary point) and t orthogonal. Given w1 the disc is an interval in w2 (a quadratic's
-  roots), so P = int phi(w1) [Phi(w2+) - Phi(w2-)] dw1, exact in w2. Where the chord (the w1 with an interval) reaches past +-:data:`HERMITE_CHORD`
-  both ways the integrand is smooth over the density's mass: :data:`HERMITE_NODES`-node
-  Gauss-Hermite. Elsewhere w1 runs over the chord clipped to +-:data:`W_RANGE`, by
-  :data:`QUAD_NODES`-node Gauss-Legendre in s with w1 = mid + half sin(pi s / 2) (the chord's
-  square-root ends become smooth), divided by the same quadrature of phi alone and multiplied by
-  phi's exact mass there (the density's own quadrature error cancels).
+  :data:`S_STRIP`, or, for a per-cell radius, its major axis below :data:`S_LOCAL`; Sigma's
+  eigenvalues, not its axes, pick the form: the elongated, correlated footprints of grazing
+  views are local): the cells of a strip along the axis p of larger variance (the other s):
+  rows whose disc band meets m_p +- G sigma_p, in each the columns whose band meets the
+  conditional mean of s given p over the row (slope Cov / Var p) +- G conditional sigmas
+  (G = :data:`GATE_SIGMAS`; a cell outside holds P <= Phi(-G)); a symbolic loop with a per-lane
+  trip count. Per disc, in coordinates where it is the unit disc, Z = m + L W (L the Cholesky
+  factor, W standard normal); W = w1 t + w2 n with n along L^T nu, nu the normal of the
+  boundary nearest the mean in sigmas (the radial direction, or where Sigma's major axis
+  crosses the boundary first: the sides a thin footprint runs through), t orthogonal. Given w1
+  the disc is an interval in w2 (a quadratic's roots), so
+  P = int phi(w1) [Phi(w2+) - Phi(w2-)] dw1, exact in w2. Where the chord (the w1 with an
+  interval) reaches past +-:data:`HERMITE_CHORD` both ways the integrand is smooth over the
+  density's mass: :data:`HERMITE_NODES`-node Gauss-Hermite. Elsewhere w1 runs over the chord
+  clipped to +-:data:`W_RANGE`, by :data:`QUAD_NODES`-node Gauss-Legendre in s with
+  w1 = mid + half sin(pi s / 2) (the chord's square-root ends become smooth), divided by the
+  same quadrature of phi alone and multiplied by phi's exact mass there (the density's own
+  quadrature error cancels).
 * Wide: the 2-D Fourier series of the disc indicator smoothed by the characteristic function
   (:mod:`.disc_series`; where r varies, the coverage averaged over the cells).
 
@@ -365,7 +368,8 @@ def _strip(fit: DiscFit, mx, my, vx, vy, cxy, near: bool = False):
         last = dr.floor(dr.maximum(xa, xb) + reach_s - cs + bs)
         if near:
             centre = dr.round(ms + beta * (j + cp - mp) - cs)
-            first, last = dr.maximum(first, centre - NEAR_COLUMNS), dr.minimum(last, centre + NEAR_COLUMNS)
+            first = dr.maximum(first, centre - NEAR_COLUMNS)
+            last = dr.minimum(last, centre + NEAR_COLUMNS)
         return first, last
 
     def cell(i, j):
@@ -423,14 +427,16 @@ def probability(fit: DiscFit, mx, my, vx, vy, cxy, Float):
     half_trace = 0.5 * (vx + vy)
     spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
     # Sigma's eigenvalues: local where the minor axis is too short for the truncated series
-    # (elongated footprints: both forms lose accuracy there) or, for a per-cell radius (whose
-    # series averages the cells), where the major axis is short
+    # while the strip of cells is short (major axis below S_STRIP: past it the series, off by
+    # up to ~1e-2 for a minor axis ~0.02 cell) or, for a per-cell radius (whose series averages
+    # the cells), where the major axis is short
     major = half_trace + spread
     small = (half_trace - spread < S_MINOR * S_MINOR) & (major < S_STRIP * S_STRIP)
     if not isinstance(fit.radius, float):
         small = small | (major < S_LOCAL * S_LOCAL)
     return choose(small, lambda: _local(fit, mx, my, vx, vy, cxy, Float),
-                  lambda: series_probability(fit.centre, fit.terms, mx, my, vx, vy, cxy), like=(mx, my, vx, vy, cxy))
+                  lambda: series_probability(fit.centre, fit.terms, mx, my, vx, vy, cxy),
+                  like=(mx, my, vx, vy, cxy))
 
 
 def _covariance(ctx, phases: tuple, vx, vy):
