@@ -11,24 +11,27 @@ h = v_out + (v_in - v_out) sum_ij 1[Z in disc_ij] and, for (X, Y) ~ N(m, Sigma),
 
     E h = v_out + (v_in - v_out) sum_ij P_ij,   E h^2 = v_out^2 + (v_in^2 - v_out^2) sum_ij P_ij.
 
-* Local (Sigma's minor axis below :data:`S_MINOR` cells, or, for a per-cell radius, its major
-  axis below :data:`S_LOCAL`): the mean's cell and its eight neighbours; a cell whose disc's box
-  is over :data:`GATE_SIGMAS` sigmas away (along x, y or the line to the mean) is skipped per
-  SIMD packet. Per disc, in coordinates where it is the
-  unit disc, Z = m + L W (L the Cholesky factor, W standard normal); W = w1 t + w2 n with n along
-  L^T (m - c) (the whitened normal of the nearest boundary point) and t orthogonal. Given w1 the
-  disc is an interval in w2 (a quadratic's roots), so P = int phi(w1) [Phi(w2+) - Phi(w2-)] dw1,
-  exact in w2. Where the chord (the w1 with an interval) reaches past +-:data:`HERMITE_CHORD`
-  both ways the integrand is smooth over the density's mass: :data:`HERMITE_NODES`-node
-  Gauss-Hermite. Elsewhere w1 runs over the chord clipped to +-:data:`W_RANGE`, by
-  :data:`QUAD_NODES`-node Gauss-Legendre in s with w1 = mid + half sin(pi s / 2) (the chord's
-  square-root ends become smooth), divided by the same quadrature of phi alone and multiplied by
-  phi's exact mass there (the density's own quadrature error cancels).
-* Wide: the 2-D Fourier series of the disc indicator, c_kl = pi rx ry 2 J1(2 pi q) / (2 pi q)
-  e^{-2 pi i (k cx + l cy)}, q = |(k rx, l ry)| (averaged over the cells' radii where r varies:
-  the coverage averaged over cells), smoothed by the characteristic function,
-  sum_kl c_kl e^{2 pi i (k mx + l my)} e^{-2 pi^2 (k, l) Sigma (k, l)^T}, truncated where
-  |c_kl| e^{-2 pi^2 S_WIDE^2 (k^2 + l^2)} < :data:`COEF_TOL`.
+* Local (Sigma's minor axis below :data:`S_MINOR` cells while its major axis is below
+  :data:`S_STRIP`, or, for a per-cell radius, its major axis below :data:`S_LOCAL`; Sigma's
+  eigenvalues, not its axes, pick the form: the elongated, correlated footprints of grazing
+  views are local): the cells of a strip along the axis p of larger variance (the other s):
+  rows whose disc band meets m_p +- G sigma_p, in each the columns whose band meets the
+  conditional mean of s given p over the row (slope Cov / Var p) +- G conditional sigmas
+  (G = :data:`GATE_SIGMAS`; a cell outside holds P <= Phi(-G)); a symbolic loop with a per-lane
+  trip count. Per disc, in coordinates where it is the unit disc, Z = m + L W (L the Cholesky
+  factor, W standard normal); W = w1 t + w2 n with n along L^T nu, nu the normal of the
+  boundary nearest the mean in sigmas (the radial direction, or where Sigma's major axis
+  crosses the boundary first: the sides a thin footprint runs through), t orthogonal. Given w1
+  the disc is an interval in w2 (a quadratic's roots), so
+  P = int phi(w1) [Phi(w2+) - Phi(w2-)] dw1, exact in w2. Where the chord (the w1 with an
+  interval) reaches past +-:data:`HERMITE_CHORD` both ways the integrand is smooth over the
+  density's mass: :data:`HERMITE_NODES`-node Gauss-Hermite. Elsewhere w1 runs over the chord
+  clipped to +-:data:`W_RANGE`, by :data:`QUAD_NODES`-node Gauss-Legendre in s with
+  w1 = mid + half sin(pi s / 2) (the chord's square-root ends become smooth), divided by the
+  same quadrature of phi alone and multiplied by phi's exact mass there (the density's own
+  quadrature error cancels).
+* Wide: the 2-D Fourier series of the disc indicator smoothed by the characteristic function
+  (:mod:`.disc_series`; where r varies, the coverage averaged over the cells).
 
 The two are joined by :func:`.branch.choose`. Regions that read a uniform keep the per-node rules.
 """
@@ -46,18 +49,18 @@ from ..families.base import Region, RegionFamily
 from ..ir import Program
 from ..kernels import normal_pdf_cdf
 from .branch import choose
+from .disc_series import S_WIDE, series_probability, series_terms
 from .regions import affine_of
 
 S_LOCAL = 0.2               # cells: local form where Sigma's major axis is below this ...
-S_MINOR = 0.08              # ... or its minor axis is below this; the Fourier series elsewhere
-S_WIDE = S_MINOR            # cells: the series is truncated for this sigma
-CELLS = (-1.0, 0.0, 1.0)    # the local form's cells: the mean's and its eight neighbours
-GATE_SIGMAS = 5.0           # a cell's disc further than this many major-axis sigmas is skipped
+S_MINOR = S_WIDE            # ... or its minor axis is below the series' truncation sigma (0.08)
+S_STRIP = 4.0               # cells: the local form only while Sigma's major axis is below this
+GATE_SIGMAS = 5.0           # the local form's cells: those within this many sigmas of the mean
+NEAR_ROWS, NEAR_COLUMNS = 2, 1   # where derivatives flow: rows / columns either side of the mean
 QUAD_NODES = 16
 W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
-COEF_TOL = 2e-5
-KMAX = 12
 SIGMA_FLOOR = 1e-6          # cells: keeps the Cholesky factor invertible at sigma 0
+CONDITIONAL_FLOOR = 1e-6    # Var(Y | X) >= this times Var(Y): axis ratios up to ~700 stay exact
 CELL_SAMPLE = 128           # cells per axis sampled for a per-cell radius (range and average)
 
 
@@ -187,44 +190,6 @@ def _evaluate(rows: tuple, phases: tuple, x, y, Float) -> dict:
     return vals
 
 
-def _bessel_j1(x: np.ndarray) -> np.ndarray:
-    """Bessel J1(x) = (1 / pi) int_0^pi cos(t - x sin t) dt (Bessel's integral; the midpoint rule
-    on this even, 2 pi-periodic integrand converges geometrically; 256 nodes: |x| <= ~200)."""
-    t = (np.arange(256) + 0.5) * (math.pi / 256)
-    x = np.asarray(x, dtype=np.float64)
-    return np.mean(np.cos(t - x[..., None] * np.sin(t)), axis=-1)
-
-
-_J1_STEP = 1e-3
-_J1_TABLE: list = []
-
-
-def _j1(x: np.ndarray) -> np.ndarray:
-    """J1 by linear interpolation in a table of :func:`_bessel_j1` (step 1e-3: error < 1e-7)."""
-    top = float(np.max(x)) if np.size(x) else 0.0
-    if not _J1_TABLE or _J1_TABLE[0][-1] < top:
-        grid = np.arange(0.0, max(top, 64.0) + 2 * _J1_STEP, _J1_STEP)
-        _J1_TABLE[:] = [grid, np.concatenate([_bessel_j1(c) for c in np.array_split(grid, 64)])]
-    return np.interp(x, *_J1_TABLE)
-
-
-def _terms(centre, scale, radii: np.ndarray) -> list:
-    """[(k, l, A_kl)]: E[disc indicator] = sum A_kl cos(2 pi (k (mx - cx) + l (my - cy))) ...,
-    one of each +-(k, l) pair (l > 0, or l = 0 and k >= 0), the factor 2 included."""
-    rx, ry = radii / scale[0], radii / scale[1]
-    out = []
-    for k in range(-KMAX, KMAX + 1):
-        for l in range(0, KMAX + 1):
-            if l == 0 and k < 0:
-                continue
-            q = 2.0 * math.pi * np.hypot(k * rx, l * ry)
-            jinc = np.where(q > 1e-12, 2.0 * _j1(np.maximum(q, 1e-12)) / np.maximum(q, 1e-12), 1.0)
-            c = float(np.mean(math.pi * rx * ry * jinc)) * (1.0 if k == l == 0 else 2.0)
-            if abs(c) * math.exp(-2.0 * math.pi ** 2 * S_WIDE ** 2 * (k * k + l * l)) > COEF_TOL:
-                out.append((k, l, c))
-    return out
-
-
 def build(program: Program, step: int, root: int, members: set) -> DiscFit | None:
     """The host fit of the disc region rooted at ``root`` (None where it is not one)."""
     m = _match(program, step)
@@ -251,7 +216,7 @@ def build(program: Program, step: int, root: int, members: set) -> DiscFit | Non
                       Float64)
     v_out, v_in = (float(v) for v in np.asarray(probe[root], dtype=np.float64))
     return DiscFit(phases, centre, scale, radius, float(np.max(radii)), members, rows, root, v_in, v_out,
-                   _terms(centre, scale, radii))
+                   series_terms(scale, radii))
 
 
 def find_discs(program: Program) -> list[tuple[int, int, set]]:
@@ -275,13 +240,35 @@ def find_discs(program: Program) -> list[tuple[int, int, set]]:
     return out
 
 
+def _boundary_normal(ax, ay, vx, vy, cxy):
+    """nu, the normal of the unit circle's boundary nearest the mean a in sigmas, of two: the
+    radial a / |a| or Sigma's major axis e, whichever supporting line nu . z = +-1 is fewer
+    sigmas from a, |1 - |nu . a|| / sqrt(nu^T Sigma nu). Radial is the nearest for an isotropic
+    Sigma; for a thin footprint inside or beside the disc, the sides its major axis crosses."""
+    r = dr.sqrt(ax * ax + ay * ay)
+    flat = r < 1e-12
+    inv_r = 1.0 / dr.maximum(r, 1e-30)
+    r1, r2 = dr.select(flat, 1.0, ax * inv_r), dr.select(flat, 0.0, ay * inv_r)
+    spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
+    major = 0.5 * (vx + vy) + spread
+    e1 = dr.select(vx >= vy, major - vy, cxy)       # (Sigma - major I) e = 0
+    e2 = dr.select(vx >= vy, cxy, major - vx)
+    inv_e = dr.rsqrt(dr.maximum(e1 * e1 + e2 * e2, 1e-30))
+    e1, e2 = e1 * inv_e, e2 * inv_e
+    radial_var = r1 * r1 * vx + 2.0 * r1 * r2 * cxy + r2 * r2 * vy
+    along = 1.0 - dr.abs(e1 * ax + e2 * ay)
+    use_major = (spread > 1e-3 * major) & (along * along * radial_var < (1.0 - r) ** 2 * major)
+    return dr.select(use_major, e1, r1), dr.select(use_major, e2, r2)
+
+
 def _disc_probability(ax, ay, vx, vy, cxy):
     """P(Z in the unit disc), Z ~ N((ax, ay), [[vx, cxy], [cxy, vy]]): exact along the whitened
-    normal, Gauss-Legendre along the tangent (module docstring)."""
+    normal L^T nu (:func:`_boundary_normal`), Gauss-Legendre along the tangent (module docstring)."""
     l11 = dr.sqrt(vx)
     l21 = cxy / l11
-    l22 = dr.sqrt(dr.maximum(vy - l21 * l21, 1e-4 * vy))
-    n1, n2 = l11 * ax + l21 * ay, l22 * ay          # L^T a
+    l22 = dr.sqrt(dr.maximum(vy - l21 * l21, CONDITIONAL_FLOOR * vy))
+    nu1, nu2 = _boundary_normal(ax, ay, vx, vy, cxy)
+    n1, n2 = l11 * nu1 + l21 * nu2, l22 * nu2       # L^T nu
     norm = dr.sqrt(n1 * n1 + n2 * n2)
     tiny = norm < 1e-12
     inv = 1.0 / dr.maximum(norm, 1e-30)
@@ -353,79 +340,103 @@ def _cell_probability(fit: DiscFit, i, j, dx, dy, vx, vy, cxy, Float):
     return _disc_probability(dx / rx, dy / ry, vx / (rx * rx), vy / (ry * ry), cxy / (rx * ry))
 
 
-def _local(fit: DiscFit, mx, my, vx, vy, cxy, major, Float):
-    """Sum of the disc probabilities of the mean's cell and its eight neighbours; a cell whose
-    disc's bounding box (at the largest radius) is over :data:`GATE_SIGMAS` sigmas from the mean
-    along x, along y or along the line to the mean (bounded by Sigma's major axis, variance
-    ``major``) adds P <= Phi(-GATE_SIGMAS) (a half-plane holding the box) and is skipped, per
-    SIMD packet (choose)."""
-    ci, cj = dr.floor(mx), dr.floor(my)
-    bx, by = fit.radius_max / fit.scale[0], fit.radius_max / fit.scale[1]
-    reach, reach_x, reach_y = (GATE_SIGMAS ** 2 * v for v in (major, vx, vy))
+def _strip(fit: DiscFit, mx, my, vx, vy, cxy, near: bool = False):
+    """The cells whose disc can hold mass, as rows along the axis of larger variance (the
+    *primary* axis p, the other s): rows j whose disc band j + c_p +- b_p meets m_p +- G s_p
+    (G = :data:`GATE_SIGMAS`), and in row j the columns i whose band c_s + i +- b_s meets the
+    conditional mean m_s + beta (y - m_p) over the row's band, +- G tau (beta = Cov / v_p,
+    tau^2 = v_s - Cov^2 / v_p: the law of s given p). Returns (first row, last row, columns(j),
+    cell(i, j) -> (cell x, cell y)); b: the box half-width at the largest radius. ``near``: at
+    most :data:`NEAR_ROWS` rows either side of the mean's and, per row, :data:`NEAR_COLUMNS`
+    either side of the conditional mean's (the unrolled form)."""
+    swap = vx > vy                                      # x is the primary axis
+    mp, ms = dr.select(swap, mx, my), dr.select(swap, my, mx)
+    vp, vs = dr.select(swap, vx, vy), dr.select(swap, vy, vx)
+    (cx, cy), (sx, sy) = fit.centre, fit.scale
+    cp, cs = dr.select(swap, cx, cy), dr.select(swap, cy, cx)
+    bp = dr.select(swap, fit.radius_max / sx, fit.radius_max / sy)
+    bs = dr.select(swap, fit.radius_max / sy, fit.radius_max / sx)
+    beta = cxy / vp
+    reach_p = GATE_SIGMAS * dr.sqrt(vp)
+    reach_s = GATE_SIGMAS * dr.sqrt(dr.maximum(vs - cxy * beta, 0.0))
 
-    def cell_term(di, dj):
-        i, j = ci + di, cj + dj
-        dx, dy = mx - i - fit.centre[0], my - j - fit.centre[1]
-        gx, gy = dr.maximum(dr.abs(dx) - bx, 0.0), dr.maximum(dr.abs(dy) - by, 0.0)
-        gx2, gy2 = gx * gx, gy * gy
-        cell = (i, j, dx, dy, vx, vy, cxy)
-        return choose((gx2 + gy2 < reach) & (gx2 < reach_x) & (gy2 < reach_y),
-                      lambda: _cell_probability(fit, *cell, Float), lambda: 0.0, like=cell)
+    def columns(j):
+        ya = dr.maximum(j + cp - bp, mp - reach_p) - mp
+        yb = dr.minimum(j + cp + bp, mp + reach_p) - mp
+        xa, xb = ms + beta * ya, ms + beta * yb
+        first = dr.ceil(dr.minimum(xa, xb) - reach_s - cs - bs)
+        last = dr.floor(dr.maximum(xa, xb) + reach_s - cs + bs)
+        if near:
+            centre = dr.round(ms + beta * (j + cp - mp) - cs)
+            first = dr.maximum(first, centre - NEAR_COLUMNS)
+            last = dr.minimum(last, centre + NEAR_COLUMNS)
+        return first, last
 
+    def cell(i, j):
+        return dr.select(swap, j, i), dr.select(swap, i, j)
+
+    first, last = dr.ceil(mp - reach_p - cp - bp), dr.floor(mp + reach_p - cp + bp)
+    if near:
+        centre = dr.round(mp - cp)
+        first, last = dr.maximum(first, centre - NEAR_ROWS), dr.minimum(last, centre + NEAR_ROWS)
+    return first, last, columns, cell
+
+
+def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float):
+    """Sum of the disc probabilities of the cells of :func:`_strip` (those within
+    :data:`GATE_SIGMAS` sigmas of the mean: the rest add P <= Phi(-GATE_SIGMAS) each), one cell
+    per step of a symbolic loop whose trip count is per lane (a packet runs its longest lane);
+    a step whose lanes all lie past their row's last column is skipped (choose). Where
+    derivatives flow, the cells of the ``near`` strip unrolled (a footprint reaching further
+    than about two cells loses the rest)."""
     inputs = (mx, my, vx, vy, cxy)
-    if not all(dr.is_jit_v(x) for x in inputs) or any(dr.grad_enabled(x) for x in inputs):
-        return sum(cell_term(di, dj) for di in CELLS for dj in CELLS)   # unrolled (AD, NumPy)
-    # one symbolic loop over the nine cells: the kernel holds one cell's code
-    width = max(dr.width(x) for x in inputs)
-    kind = type(mx)
+    unrolled = not all(dr.is_jit_v(x) for x in inputs) or any(dr.grad_enabled(x) for x in inputs)
+    j_first, j_last, columns, cell = _strip(fit, mx, my, vx, vy, cxy, near=unrolled)
 
-    def body(k, total):
-        row = dr.floor(k / len(CELLS))
-        return k + 1.0, total + cell_term(row + CELLS[0], k - len(CELLS) * row + CELLS[0])
+    def step(j, i, i_last, total):
+        inside = i <= i_last
+        cx, cy = cell(i, j)
+        args = (cx, cy, mx - cx - fit.centre[0], my - cy - fit.centre[1], vx, vy, cxy)
+        total = total + choose(inside, lambda: _cell_probability(fit, *args, Float), lambda: 0.0,
+                               like=args)
+        next_row = ~inside | (i + 1.0 > i_last)
+        first, last = columns(j + 1.0)
+        return (dr.select(next_row, j + 1.0, j), dr.select(next_row, first, i + 1.0),
+                dr.select(next_row, last, i_last), total)
 
-    _, total = dr.while_loop((dr.zeros(kind, width), dr.zeros(kind, width)),
-                             lambda k, total: k < len(CELLS) ** 2, body, label="disc cells")
+    start = (j_first, *columns(j_first), dr.zeros(type(j_first), dr.width(j_first)))
+    if unrolled:                                       # AD, NumPy
+        total = start[-1]
+        for row in range(2 * NEAR_ROWS + 1):
+            j = j_first + row
+            first, last = columns(j)
+            for col in range(2 * NEAR_COLUMNS + 1):
+                total = step(j, first + col, dr.select(j <= j_last, last, first - 1.0), total)[3]
+        return total
+    # one symbolic loop over the strip's cells: the kernel holds one cell's code
+    total = dr.while_loop(start, lambda j, i, i_last, total: j <= j_last, step, label="disc cells")[3]
     return total
-
-
-def _wide(fit: DiscFit, mx, my, vx, vy, cxy):
-    """The Fourier series of the cell-averaged disc indicator (module docstring)."""
-    dx, dy = mx - fit.centre[0], my - fit.centre[1]
-    sx, cx = dr.sincos(2.0 * math.pi * dx)
-    sy, cy = dr.sincos(2.0 * math.pi * dy)
-    rot = {}
-    for axis, s1, c1 in (("x", sx, cx), ("y", sy, cy)):     # e^{2 pi i k d} by rotation
-        sn, cs = 0.0, 1.0
-        for k in range(KMAX + 1):
-            rot[(axis, k)] = (cs, sn)
-            sn, cs = sn * c1 + cs * s1, cs * c1 - sn * s1
-    out = 0.0
-    for k, l, c in fit.terms:
-        ckx, skx = rot[("x", abs(k))]
-        skx = skx if k >= 0 else -skx
-        cly, sly = rot[("y", l)]
-        phase = ckx * cly - skx * sly
-        out = out + c * phase * dr.exp(-2.0 * math.pi ** 2 * (k * k * vx + l * l * vy
-                                                               + 2.0 * k * l * cxy))
-    return out
 
 
 def probability(fit: DiscFit, mx, my, vx, vy, cxy, Float):
     """sum_ij P(Z in disc_ij) for (X, Y) ~ N((mx, my), Sigma), phase units."""
     floor2 = SIGMA_FLOOR ** 2
     vx, vy = dr.maximum(vx, floor2), dr.maximum(vy, floor2)
-    lim = dr.sqrt(vx * vy) * 0.9999
+    lim = dr.sqrt(vx * vy) * (1.0 - CONDITIONAL_FLOOR)
     cxy = dr.clip(cxy, -lim, lim)
     half_trace = 0.5 * (vx + vy)
     spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
     # Sigma's eigenvalues: local where the minor axis is too short for the truncated series
-    # (elongated footprints: both forms lose accuracy there) or, for a per-cell radius (whose
-    # series averages the cells), where the major axis is short
-    small = half_trace - spread < S_MINOR * S_MINOR
+    # while the strip of cells is short (major axis below S_STRIP: past it the series, off by
+    # up to ~1e-2 for a minor axis ~0.02 cell) or, for a per-cell radius (whose series averages
+    # the cells), where the major axis is short
+    major = half_trace + spread
+    small = (half_trace - spread < S_MINOR * S_MINOR) & (major < S_STRIP * S_STRIP)
     if not isinstance(fit.radius, float):
-        small = small | (half_trace + spread < S_LOCAL * S_LOCAL)
-    return choose(small, lambda: _local(fit, mx, my, vx, vy, cxy, half_trace + spread, Float),
-                  lambda: _wide(fit, mx, my, vx, vy, cxy), like=(mx, my, vx, vy, cxy))
+        small = small | (major < S_LOCAL * S_LOCAL)
+    return choose(small, lambda: _local(fit, mx, my, vx, vy, cxy, Float),
+                  lambda: series_probability(fit.centre, fit.terms, mx, my, vx, vy, cxy),
+                  like=(mx, my, vx, vy, cxy))
 
 
 def _covariance(ctx, phases: tuple, vx, vy):
