@@ -181,7 +181,10 @@ class Interpreter:
         if all(a.exact for a in operands):
             return RV(plain, 0.0)
         fam = family(region.family)
-        mean, var = fam.region(self, region, operands, self.sp.choices.get(i))
+        result = fam.region(self, region, operands, self.sp.choices.get(i))
+        mean, var = result[0], result[1]
+        if len(result) == 3:            # the rule's own affine gradient of the root
+            self.grads[i] = result[2]
         return self.finish(i, prim, operands, plain, mean, var if i in self.plan.var_live else None)
 
     def region_plain(self, region) -> Any:

@@ -67,7 +67,8 @@ def _reference(kind, highlight, mu, mv, F, n=801):
     return float(np.sum(p * f)), float(np.sum(p * f * f))
 
 
-def _evaluate(sp, mu, mv, F):
+def _inputs(sp, mu, mv, F):
+    """The program's input means and factor rows: u, v of the footprint F, the rest FIXED."""
     means, rows = [], []
     for name in sp.program.inputs:
         base, _, comp = name.partition(".")
@@ -78,7 +79,11 @@ def _evaluate(sp, mu, mv, F):
         else:
             means.append(Float(FIXED[base]["xyz".index(comp)] + 0 * np.asarray(mu)))
             rows.append(None)
-    (mean, var), = sp.evaluate(means, rows)
+    return means, rows
+
+
+def _evaluate(sp, mu, mv, F):
+    (mean, var), = sp.evaluate(*_inputs(sp, mu, mv, F))
     return np.array(mean), np.array(var)
 
 

@@ -10,7 +10,7 @@ Grammar::
                has_rule(op) -> bool              -- may a node of op choose it?
                node(site)   -> (mean, var)       -- one node (Site below)
                regions(program, choices) -> [Region]     -- optional: a pass
-               region(ctx, region, operands, choice) -> (mean, var)
+               region(ctx, region, operands, choice) -> (mean, var[, grad])
                plain_mean(op, params) -> bool    -- mean = plain op? (reads no variance)
     site    := Site(index, node, prim, args: [RV], cov, rho, plain, choice, ctx, need_var)
     region  := Region(family, root, members, boundary, data)
@@ -39,7 +39,10 @@ one or more; constants and uniforms the members read need not be listed). At eva
 choice)`` the boundary nodes' RVs (``ctx.grad(j)`` gives their affine
 gradients g = F^T grad for covariances; ``ctx.uniforms`` the uniforms) and
 the root's Choice; members that nothing outside the region reads are not
-evaluated at all. The root's result gets the same guards as a node rule's.
+evaluated at all. The root's result gets the same guards as a node rule's. A region
+rule may return (mean, var, grad): ``grad`` then replaces the root's affine gradient
+(by default the op partials at the members' plain values), e.g. a statistically
+linearised one, E[df/dz] instead of df/dz at the mean.
 
 Families are registered once, in :mod:`mi_bandlimit.families`; a kernel in
 :data:`mi_bandlimit.kernels.KERNELS` is a family by that name, looked up when

@@ -81,8 +81,8 @@ def _smooth_nodes(program: Program) -> set[int]:
     return {i for i in program.live if program.nodes[i].deps and i not in rough}
 
 
-def find_perturbed(program: Program) -> list[Perturbed]:
-    """The perturbed-normal regions of ``program`` (module docstring)."""
+def classify(program: Program) -> tuple[set, set, set]:
+    """(smooth nodes, phase leaves, members) of ``program`` (module docstring)."""
     nodes, live = program.nodes, program.live
     smooth = _smooth_nodes(program)
     leaves = {i for i in live if nodes[i].op in PHASE_PERIOD and nodes[i].args[0] in smooth}
@@ -102,32 +102,59 @@ def find_perturbed(program: Program) -> list[Perturbed]:
         if i in feeds and any(a in smooth for a in varying):
             continue
         members.add(i)
+    return smooth, leaves, members
+
+
+def member_ancestors(program: Program, root: int, members: set, leaves: set) -> set:
+    """``root`` and its member ancestors, down to the phase leaves."""
+    anc, stack = set(), [root]
+    while stack:
+        j = stack.pop()
+        if j in anc:
+            continue
+        anc.add(j)
+        if j not in leaves:
+            stack.extend(a for a in program.nodes[j].args if a in members)
+    return anc
+
+
+def region_data(program: Program, root: int, anc: set, leaves: set) -> Perturbed | None:
+    """The Perturbed of ``root`` over its member ancestors ``anc`` (None: not one or two phases)."""
+    nodes = program.nodes
+    mine = anc & leaves
+    phases = tuple(sorted({nodes[j].args[0] for j in mine}))
+    if not 1 <= len(phases) <= 2:
+        return None
+    period = _period([PHASE_PERIOD[nodes[j].op] for j in mine])
+    return Perturbed(root, tuple(sorted(anc)), phases, period,
+                     tuple((j, nodes[j].op, nodes[j].args, nodes[j].params) for j in sorted(anc)))
+
+
+def reads_tangent(program: Program, nodes_: set) -> bool:
+    """Whether one of ``nodes_`` reads the tangent frame (``dpdu`` / ``dpdv``)."""
+    return any(d.split(".")[0] in TANGENT_INPUTS for j in nodes_ for d in program.nodes[j].deps)
+
+
+def find_perturbed(program: Program) -> list[Perturbed]:
+    """The perturbed-normal regions of ``program`` (module docstring)."""
+    nodes, live = program.nodes, program.live
+    _, leaves, members = classify(program)
     consumers = program.consumers()
     roots = [i for i in live if i in members and i not in leaves and (
         i in program.outputs or any(c not in members for c in consumers.get(i, ())))]
     found = {}
     for r in roots:
-        anc, stack = set(), [r]
-        while stack:
-            j = stack.pop()
-            if j in anc:
-                continue
-            anc.add(j)
-            if j not in leaves:
-                stack.extend(a for a in nodes[j].args if a in members)
-        mine = anc & leaves
-        phases = tuple(sorted({nodes[j].args[0] for j in mine}))
+        anc = member_ancestors(program, r, members, leaves)
         nonlinear = [j for j in anc - leaves if nodes[j].op not in LINEAR_OPS]
-        if not 1 <= len(phases) <= 2 or (len(mine) == 1 and not nonlinear):
+        q = region_data(program, r, anc, leaves)
+        if q is None or (len(anc & leaves) == 1 and not nonlinear):
             continue
-        found[r] = (anc, phases, _period([PHASE_PERIOD[nodes[j].op] for j in mine]))
+        found[r] = q
     tangent = set()
-    for r, (anc, _, _) in found.items():
-        if any(d.split(".")[0] in TANGENT_INPUTS for j in anc for d in nodes[j].deps):
-            tangent |= anc - leaves
-    return [Perturbed(r, tuple(sorted(anc)), phases, period,
-                      tuple((j, nodes[j].op, nodes[j].args, nodes[j].params) for j in sorted(anc)))
-            for r, (anc, phases, period) in found.items() if anc & tangent]
+    for q in found.values():
+        if reads_tangent(program, set(q.members)):
+            tangent |= set(q.members) - leaves
+    return [q for q in found.values() if set(q.members) & tangent]
 
 
 def _period(periods: list[float]) -> float | None:
@@ -144,8 +171,9 @@ class PerturbedFamily(RegionFamily):
     order = 90.0            # before the two-phase and periodic regions inside the same nodes
 
     def regions(self, program: Program, choices: dict) -> list:
+        from .shifted import find_shifted
         out = []
-        for q in find_perturbed(program):
+        for q in [*find_perturbed(program), *find_shifted(program)]:
             if any(getattr(choices.get(m), "rule", None) != "gaussian"
                    for m in q.members if program.nodes[m].deps):
                 continue
@@ -153,21 +181,24 @@ class PerturbedFamily(RegionFamily):
         return out
 
     def region(self, ctx, region, operands, choice):
-        q: Perturbed = region.data
+        from .shifted import Shifted, shifted_moments
+        q = region.data
         args = dict(zip(region.boundary, operands))
         cache = ctx.__dict__.setdefault("_perturbed", {})
+        if isinstance(q, Shifted):          # the shifted texture coordinates (.shifted)
+            return shifted_moments(ctx, q, args, cache)
         key = q.phases
         if key not in cache:
-            cache[key] = ({}, _points(ctx, q, args))
-        values, (points, weights) = cache[key]
+            cache[key] = ({}, points_of(ctx, q, args))
+        values, (points, weights, _) = cache[key]
         mean, second = 0.0, 0.0
         for k, (z, w) in enumerate(zip(points, weights)):
-            f = _value(ctx, q, args, values, k, z)
+            f = value_at(ctx, q, args, values, k, z)
             mean, second = mean + w * f, second + w * f * f
         return mean, dr.maximum(second - mean * mean, 0.0)
 
 
-def _value(ctx, q: Perturbed, args: dict, values: dict, k: int, z: dict):
+def value_at(ctx, q: Perturbed, args: dict, values: dict, k: int, z: dict):
     """The root's plain value at quadrature point ``k`` (phases ``z``, slow operands at means)."""
     for j, op, operands, params in q.steps:
         if (j, k) in values:
@@ -186,7 +217,7 @@ def _value(ctx, q: Perturbed, args: dict, values: dict, k: int, z: dict):
     return values[(q.root, k)]
 
 
-def _moments(ctx, q: Perturbed, args: dict):
+def phase_moments(ctx, q: Perturbed, args: dict):
     """Means, and the covariance of the phases from their affine gradients (operand variances
     where a gradient is missing, uncorrelated)."""
     means = [args[p].mean for p in q.phases]
@@ -199,8 +230,10 @@ def _moments(ctx, q: Perturbed, args: dict):
     return means, cov
 
 
-def _points(ctx, q: Perturbed, args: dict):
-    means, cov = _moments(ctx, q, args)
+def points_of(ctx, q: Perturbed, args: dict):
+    """(points, weights, slopes) of the phases' Gaussian: E f = sum_k w_k f(z_k) and
+    E[grad_z f] = sum_k D_k f(z_k) (Stein's identity, -grad p at z_k), D_k one per phase."""
+    means, cov = phase_moments(ctx, q, args)
     if len(q.phases) == 1:
         return _grid_1d(q.phases[0], means[0], cov[0][0], q.period)
     return _lattice_2d(ctx, q.phases, means, cov, q.period)
@@ -213,20 +246,24 @@ def _grid_1d(phase: int, m, var, period: float | None):
     d = [span * ((k + 0.5) / POINTS_1D - 0.5) for k in range(POINTS_1D)]
     inv2v = 0.5 / dr.maximum(var, 1e-30)
 
-    def local():
+    def local():            # density p, and -p' = sum (x + c) / var e^{-(x + c)^2 / 2 var}
         shifts = (0.0,) if period is None else (-period, 0.0, period)
-        return tuple(sum(dr.exp(-(x + c) * (x + c) * inv2v) for c in shifts) for x in d)
+        dens = [[dr.exp(-(x + c) * (x + c) * inv2v) for c in shifts] for x in d]
+        return (tuple(sum(e) for e in dens)
+                + tuple(sum((x + c) * ec for c, ec in zip(shifts, e)) * (2.0 * inv2v) for x, e in zip(d, dens)))
 
-    def wide():
+    def wide():             # p = 1 + 2 sum e_j cos(w_j x), -p' = 2 sum e_j w_j sin(w_j x)
         damp = [dr.exp(-2.0 * math.pi ** 2 * j * j * var / period ** 2) for j in (1, 2, 3)]
-        return tuple(1.0 + 2.0 * sum(e * dr.cos(2.0 * math.pi * j * x / period)
-                                     for j, e in zip((1, 2, 3), damp)) for x in d)
+        om = [2.0 * math.pi * j / period for j in (1, 2, 3)]
+        return (tuple(1.0 + 2.0 * sum(e * dr.cos(w * x) for w, e in zip(om, damp)) for x in d)
+                + tuple(2.0 * sum(e * w * dr.sin(w * x) for w, e in zip(om, damp)) for x in d))
 
     small = True if period is None else s < 0.25 * period
-    w = choose(small, local, wide, like=(m, var))
+    res = choose(small, local, wide, like=(m, var))
+    w, slope = res[:POINTS_1D], res[POINTS_1D:]
     total = sum(w)
     total = dr.select(total > 0.0, total, 1.0)
-    return [{phase: m + x} for x in d], [wk / total for wk in w]
+    return ([{phase: m + x} for x in d], [wk / total for wk in w], [(sk / total,) for sk in slope])
 
 
 def _lattice_2d(ctx, phases, means, cov, period: float | None):
@@ -241,28 +278,35 @@ def _lattice_2d(ctx, phases, means, cov, period: float | None):
         u1, u2 = s1 + (k + 0.5) / n, s2 + (k * g % n) / n
         cells.append((u1 - dr.floor(u1), u2 - dr.floor(u2)))
 
-    def local():
+    def local():            # slopes C^-1 (z - m) / n = L^-T (x, y) / n
         l11 = dr.sqrt(dr.maximum(a, 0.0))
         l21 = dr.select(l11 > 0.0, b / dr.maximum(l11, 1e-30), 0.0)
         l22 = dr.sqrt(dr.maximum(c - l21 * l21, 0.0))
-        out = []
+        i11 = dr.select(l11 > 0.0, 1.0 / dr.maximum(l11, 1e-30), 0.0)
+        i22 = dr.select(l22 > 1e-3 * dr.sqrt(a + c), 1.0 / dr.maximum(l22, 1e-30), 0.0)
+        out, slope = [], []
         for u1, u2 in cells:
             r = dr.sqrt(-2.0 * dr.log(1.0 - u1))
             x, y = r * dr.cos(2.0 * math.pi * u2), r * dr.sin(2.0 * math.pi * u2)
             out += [means[0] + l11 * x, means[1] + l21 * x + l22 * y]
-        return tuple(out) + (1.0 / n,) * n
+            slope += [(x - l21 * y * i22) * i11 / n, y * i22 / n]
+        return tuple(out) + (1.0 / n,) * n + tuple(slope)
 
     def wide():
         freqs = ((1, 0), (0, 1), (1, 1), (1, -1))
         damp = [dr.exp(-2.0 * math.pi ** 2 * (p * p * a + 2 * p * q * b + q * q * c) / period ** 2)
                 for p, q in freqs]
-        out, w = [], []
+        out, w, slope = [], [], []
         for u1, u2 in cells:
             out += [means[0] + period * u1, means[1] + period * u2]
             w.append(1.0 + 2.0 * sum(e * dr.cos(2.0 * math.pi * (p * u1 + q * u2))
                                      for (p, q), e in zip(freqs, damp)))
+            sines = [2.0 * e * dr.sin(2.0 * math.pi * (p * u1 + q * u2)) * (2.0 * math.pi / period)
+                     for (p, q), e in zip(freqs, damp)]       # -grad p = 2 sum e_k (2 pi k / P) sin
+            slope += [sum(sn * p for sn, (p, _) in zip(sines, freqs)),
+                      sum(sn * q for sn, (_, q) in zip(sines, freqs))]
         total = sum(w)
-        return tuple(out) + tuple(wk / total for wk in w)
+        return tuple(out) + tuple(wk / total for wk in w) + tuple(sk / total for sk in slope)
 
     if period is None:
         small = True
@@ -271,4 +315,5 @@ def _lattice_2d(ctx, phases, means, cov, period: float | None):
         small = 0.5 * (a + c) - dr.sqrt(half * half + b * b) < (0.4 * period) ** 2
     res = choose(small, local, wide, like=(means[0], means[1], a, b, c, s1, s2))
     pts = [{phases[0]: res[2 * k], phases[1]: res[2 * k + 1]} for k in range(n)]
-    return pts, list(res[2 * n:])
+    slopes = [(res[3 * n + 2 * k], res[3 * n + 2 * k + 1]) for k in range(n)]
+    return pts, list(res[2 * n:3 * n]), slopes

@@ -1,0 +1,200 @@
+"""The parallax mappings' shifted coordinates u' = u + h V.T (periodic/shifted.py): their
+Gaussian moments, and the texture read through them, against float64 quadrature over the
+pixel's Gaussian."""
+
+from __future__ import annotations
+
+
+import drjit as dr
+import numpy as np
+import pytest
+
+import mi_bandlimit as mb
+from conftest import Float
+from mi_bandlimit import ops as o
+from mi_bandlimit import shaders
+from mi_bandlimit.interpreter import Interpreter
+from mi_bandlimit.periodic.shifted import find_shifted
+from mi_bandlimit.shaders.parallax import apply_mapping
+from test_parallax_rule import VIEW, _evaluate, _footprint, _inputs, _smooth, _without_perturbed
+
+CELL = 20.0
+SIGMAS = (0.05, 0.2, 0.5, 1.0, 2.0, 4.0)
+
+
+def _checker(u, v):
+    s = o.heaviside(o.fract(u / CELL) - 0.5)
+    t = o.heaviside(o.fract(v / CELL) - 0.5)
+    return s * t + (1.0 - s) * (1.0 - t)
+
+
+def _texture_fn(kind: str):
+    def fn(u, v, n, view, dpdu, dpdv):
+        u2, v2, _ = apply_mapping(kind, u, v, n, view, dpdu, dpdv)
+        return _checker(u2, v2)
+    return fn
+
+
+def _height_np(kind: str, u, v):
+    if kind == "ripples":
+        return np.sin(3.0 * np.sqrt(u * u + v * v + 1e-12)) / 3.0
+    fu, fv = 2.0 * (u / 2 - np.floor(u / 2)) - 1.0, 2.0 * (v / 2 - np.floor(v / 2)) - 1.0
+    return np.sqrt(np.maximum(1.0 - fu * fu - fv * fv, 1e-5))
+
+
+def _plain_np(kind: str, what: str, u, v):
+    """u' - u, (u' - u) (u - mu) (for Cov(u', u) - Var u), or the checker of (u', v')."""
+    h = _height_np(kind, u, v)
+    u2, v2 = u + h * VIEW[0], v + h * VIEW[1]
+    if what == "shift":
+        return u2 - u
+    if what == "texture":
+        s = (u2 / CELL - np.floor(u2 / CELL)) > 0.5
+        t = (v2 / CELL - np.floor(v2 / CELL)) > 0.5
+        return (s == t).astype(float)
+    raise ValueError(what)
+
+
+def _reference(kind, what, mu, mv, F, n=1201):
+    """E f, Var f of f(u, v), (u, v) = (mu, mv) + F W, W ~ N(0, I_2): midpoint rule on [-7, 7]^2
+    (float64; 1201^2 points resolve a sigma-0.05 footprint's steps to ~1e-3)."""
+    w = -7.0 + 14.0 * (np.arange(n) + 0.5) / n
+    pw = np.exp(-0.5 * w * w)
+    pw /= pw.sum()
+    w1, w2 = w[:, None], w[None, :]
+    f = _plain_np(kind, what, mu + F[0][0] * w1 + F[0][1] * w2, mv + F[1][0] * w1 + F[1][1] * w2)
+    p = pw[:, None] * pw[None, :]
+    m = float(np.sum(p * f))
+    return m, float(np.sum(p * f * f)) - m * m
+
+
+def _means(kind: str):
+    """Means on and off the checker's edges (u = 10 k, v = 10 k), away from the ripples' centre."""
+    rng = np.random.default_rng(1)
+    edge = lambda: 10.0 * np.round(rng.uniform(-5, 5, 6)) + rng.uniform(-1, 1, 6)  # noqa: E731
+    free = lambda: rng.uniform(-50, 50, 6)  # noqa: E731
+    mu, mv = np.concatenate([free(), edge()]), np.concatenate([edge(), free()])
+    if kind == "ripples":
+        mu = np.where(np.hypot(mu, mv) < 5.0, mu + 20.0, mu)
+    return mu, mv
+
+
+@pytest.mark.parametrize("kind", ["ripples", "spheres"])
+@pytest.mark.parametrize("shader", sorted(shaders.PAPER_NAMES))
+def test_two_shifted_coordinates_in_every_parallax_shader_and_none_elsewhere(kind, shader):
+    fn = shaders.get(shader)
+    assert find_shifted(mb.trace(fn, shapes=shaders.shapes_for(fn))) == []
+    mapped = shaders.compose(fn, kind)
+    prog = mb.trace(mapped, shapes=shaders.shapes_for(mapped))
+    found = find_shifted(prog)
+    assert len(found) == 2, f"{shader} + {kind}: {len(found)} shifted coordinates"
+    for q in found:
+        assert prog.nodes[q.base].op == "input" and prog.nodes[q.base].name in ("u", "v")
+        assert len(q.height.phases) == (1 if kind == "ripples" else 2)
+
+
+@pytest.mark.parametrize("kind", ["ripples", "spheres"])
+def test_shifted_moments_against_quadrature(kind):
+    """E u', Var u' and Cov(u', u) as the texture's rules see them (the region's mean, variance
+    and gradient): the height's quadrature over the phases' Gaussian (16-point grid / 34-point
+    lattice) and the statistical linearisation's split of Var h into a part correlated with
+    the phases and an independent one. Per-node (the slope at the mean) for comparison."""
+    mu, mv = _means(kind)
+    fn = _texture_fn(kind)
+    sp = _smooth(fn)
+    with _without_perturbed():
+        per_node = _smooth(fn)
+    prog = sp.program
+    (qu, _) = sorted(find_shifted(prog), key=lambda q: prog.nodes[q.base].name)
+    # measured: ripples <= 2e-3 (the 16-point grid where it turns to its wide form, s_theta ~
+    # P / 4); bumps <= 0.04 (the 34-point randomised lattice on a footprint stretched over
+    # several bumps, rho 0.7; 0.0033 elsewhere: E h of the rim's square root on the lattice)
+    tol = 3e-3 if kind == "ripples" else 0.05
+    worst = {}
+    for s in SIGMAS:
+        for rho in (0.0, 0.7):
+            F = _footprint(s, rho)
+            ref = np.array([[_reference(kind, "shift", a, b, F, n=401)[0],
+                             _reference(kind, "shift", a, b, F, n=401)[1]] for a, b in zip(mu, mv)])
+            # Cov(u', u) - Var u = Cov(h V.T, u): E[(u' - u) (u - mu)] by the same quadrature
+            cov = np.array([_cov_shift_u(kind, a, b, F) for a, b in zip(mu, mv)])
+            for label, smoothed in (("region", sp), ("per-node", per_node)):
+                interp = Interpreter(smoothed, *_inputs(smoothed, mu, mv, F), None)
+                interp.run()
+                r = interp.rv[qu.root]
+                g, gu = interp.grad(qu.root), interp.grad(qu.base)
+                mean = np.array(r.mean) - mu
+                var_shift = np.array(r.var) - s * s
+                cov_gu = np.array(sum(x * y for x, y in zip(g, gu))) - s * s
+                err = max(np.max(np.abs(mean - ref[:, 0])), np.max(np.abs(cov_gu - cov)),
+                          np.max(np.abs(var_shift - (ref[:, 1] + 2 * cov))))
+                worst[label] = max(worst.get(label, 0.0), err)
+                if label == "region":
+                    assert err <= tol, (s, rho, err)
+    assert worst["region"] < 0.2 * worst["per-node"], worst
+
+
+def _cov_shift_u(kind, mu, mv, F, n=401):
+    """Cov(u' - u, u) by the midpoint rule of :func:`_reference`."""
+    w = -7.0 + 14.0 * (np.arange(n) + 0.5) / n
+    pw = np.exp(-0.5 * w * w)
+    pw /= pw.sum()
+    w1, w2 = w[:, None], w[None, :]
+    du = F[0][0] * w1 + F[0][1] * w2
+    f = _plain_np(kind, "shift", mu + du, mv + F[1][0] * w1 + F[1][1] * w2)
+    p = pw[:, None] * pw[None, :]
+    return float(np.sum(p * f * du))
+
+
+@pytest.mark.parametrize("kind", ["ripples", "spheres"])
+def test_texture_of_the_shifted_coordinates_against_quadrature(kind):
+    """The checker read through u', v' (the two-phase rule on the region's moments) against
+    float64 quadrature. What is left is the texture's own nonlinearity in the shift within the
+    footprint (measured RMS over the means: ripples <= 0.016, bumps <= 0.044, the bumps'
+    worst at sigma 0.05 where the checker's edges lie on the bumps' rims, h ~ sqrt of the
+    distance); per-node for comparison where the footprint covers one ripple or bump or more."""
+    mu, mv = _means(kind)
+    fn = _texture_fn(kind)
+    sp = _smooth(fn)
+    with _without_perturbed():
+        per_node = _smooth(fn)
+    tol = 0.02 if kind == "ripples" else 0.05
+    for s in SIGMAS:
+        for rho in (0.0, 0.7):
+            F = _footprint(s, rho)
+            ref = np.array([_reference(kind, "texture", a, b, F, n=801) for a, b in zip(mu, mv)])
+            m, v = _evaluate(sp, mu, mv, F)
+            m0, _ = _evaluate(per_node, mu, mv, F)
+            rms, rms0 = np.sqrt(np.mean((m - ref[:, 0]) ** 2)), np.sqrt(np.mean((m0 - ref[:, 0]) ** 2))
+            assert rms <= tol, (s, rho, rms)
+            assert np.max(np.abs(v - ref[:, 1])) <= 3 * tol, (s, rho)
+            if s >= 1.0:
+                assert rms <= 0.5 * rms0, (s, rho, rms, rms0)
+
+
+@pytest.mark.parametrize("kind", ["ripples", "spheres"])
+def test_sigma_zero_is_the_plain_texture(kind):
+    mu, mv = _means(kind)
+    m, v = _evaluate(_smooth(_texture_fn(kind)), mu, mv, _footprint(0.0, 0.0))
+    np.testing.assert_allclose(m, _plain_np(kind, "texture", mu, mv), atol=1e-6)
+    np.testing.assert_allclose(v, 0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("kind", ["ripples", "spheres"])
+def test_gradients_through_the_shifted_coordinates_are_finite(kind):
+    """d E[texture] / d(mean u) and / d sigma by reverse-mode AD: finite, and not all zero."""
+    mu, mv = _means(kind)
+    sp = _smooth(_texture_fn(kind))
+    for s in (0.0, 0.05, 0.5, 4.0):
+        means, rows = _inputs(sp, mu, mv, _footprint(s, 0.3))
+        iu = sp.program.inputs.index("u")
+        dr.enable_grad(means[iu])
+        sigma = Float(s + 0 * mu)
+        dr.enable_grad(sigma)
+        rows[iu] = [sigma, Float(0 * mu)]
+        (mean, var), = sp.evaluate(means, rows)
+        dr.backward(dr.sum(mean) + dr.sum(var))
+        for x in (means[iu], sigma):
+            g = np.array(dr.grad(x))
+            assert np.all(np.isfinite(g)), (s, g)
+        assert s == 0.0 or np.any(np.array(dr.grad(means[iu])) != 0.0)
