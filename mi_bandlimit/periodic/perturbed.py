@@ -205,6 +205,9 @@ def value_at(ctx, q: Perturbed, args: dict, values: dict, k: int, z: dict):
             continue
         ops = []
         for a in operands:
+            if (op, a) in z:                # sin / cos of the phase, precomputed
+                ops = None
+                break
             if a in z and op in PHASE_PERIOD:
                 ops.append(z[a])
             elif (a, k) in values:
@@ -213,7 +216,7 @@ def value_at(ctx, q: Perturbed, args: dict, values: dict, k: int, z: dict):
                 ops.append(args[a].mean)
             else:
                 ops.append(ctx.plain(a))
-        values[(j, k)] = P.get(op).plain(*ops, *params)
+        values[(j, k)] = z[(op, operands[0])] if ops is None else P.get(op).plain(*ops, *params)
     return values[(q.root, k)]
 
 
@@ -239,31 +242,63 @@ def points_of(ctx, q: Perturbed, args: dict):
     return _lattice_2d(ctx, q.phases, means, cov, q.period)
 
 
+def _rotations(c0, s0, cd, sd, n: int) -> list:
+    """(cos, sin) of a0 + k d, k < n, from those of a0 and d (angle addition: 4 transcendental
+    ops per lane for all n points; float32 error ~ n ulp)."""
+    out = []
+    for _ in range(n):
+        out.append((c0, s0))
+        c0, s0 = c0 * cd - s0 * sd, s0 * cd + c0 * sd
+    return out
+
+
 def _grid_1d(phase: int, m, var, period: float | None):
-    """N points around m and their wrapped-Gaussian weights (module docstring)."""
+    """N points around m and their wrapped-Gaussian weights (module docstring). The points are
+    equally spaced, x_k = x_0 + k h: the local density's terms e^{-(x_k + c)^2 / 2 var} follow
+    e_{k+1} = e_k r_k, r_{k+1} = r_k e^{-h^2 / var}, and the wide form's cos, sin (j w x_k) the
+    angle-addition recurrence; the images c = +-P only where s >= P / 10 (elsewhere below e^-18)."""
+    n = POINTS_1D
     s = dr.sqrt(dr.maximum(var, 0.0))
     span = 8.0 * s if period is None else dr.minimum(8.0 * s, period)
-    d = [span * ((k + 0.5) / POINTS_1D - 0.5) for k in range(POINTS_1D)]
-    inv2v = 0.5 / dr.maximum(var, 1e-30)
+    h = span / n
+    x0 = 0.5 * h - 0.5 * span
+    d = [x0 + k * h for k in range(n)]
+    inv_v = 1.0 / dr.maximum(var, 1e-30)
 
     def local():            # density p, and -p' = sum (x + c) / var e^{-(x + c)^2 / 2 var}
-        shifts = (0.0,) if period is None else (-period, 0.0, period)
-        dens = [[dr.exp(-(x + c) * (x + c) * inv2v) for c in shifts] for x in d]
-        return (tuple(sum(e) for e in dens)
-                + tuple(sum((x + c) * ec for c, ec in zip(shifts, e)) * (2.0 * inv2v) for x, e in zip(d, dens)))
+        dens, slope = [0.0] * n, [0.0] * n
+        ratio_step = dr.exp(-h * h * inv_v)
+        for c in ((0.0,) if period is None else (0.0, -period, period)):
+            x = x0 + c
+            e, r = dr.exp(-0.5 * x * x * inv_v), dr.exp(-(x * h + 0.5 * h * h) * inv_v)
+            if c != 0.0:
+                images = s >= 0.1 * period
+                e, r = dr.select(images, e, 0.0), dr.select(images, r, 1.0)
+            for k in range(n):
+                dens[k] = dens[k] + e
+                slope[k] = slope[k] + (d[k] + c) * inv_v * e
+                e, r = e * r, r * ratio_step
+        return tuple(dens) + tuple(slope)
 
-    def wide():             # p = 1 + 2 sum e_j cos(w_j x), -p' = 2 sum e_j w_j sin(w_j x)
+    def wide():             # p = 1 + 2 sum e_j cos(j w x), -p' = 2 sum e_j j w sin(j w x)
+        om = 2.0 * math.pi / period
         damp = [dr.exp(-2.0 * math.pi ** 2 * j * j * var / period ** 2) for j in (1, 2, 3)]
-        om = [2.0 * math.pi * j / period for j in (1, 2, 3)]
-        return (tuple(1.0 + 2.0 * sum(e * dr.cos(w * x) for w, e in zip(om, damp)) for x in d)
-                + tuple(2.0 * sum(e * w * dr.sin(w * x) for w, e in zip(om, damp)) for x in d))
+        dens, slope = [], []
+        for c1, s1 in _rotations(dr.cos(om * x0), dr.sin(om * x0), dr.cos(om * h), dr.sin(om * h), n):
+            c2, s2 = 2.0 * c1 * c1 - 1.0, 2.0 * s1 * c1
+            c3, s3 = 2.0 * c1 * c2 - c1, 2.0 * c1 * s2 - s1
+            dens.append(1.0 + 2.0 * (damp[0] * c1 + damp[1] * c2 + damp[2] * c3))
+            slope.append(2.0 * om * (damp[0] * s1 + 2.0 * damp[1] * s2 + 3.0 * damp[2] * s3))
+        return tuple(dens) + tuple(slope)
 
     small = True if period is None else s < 0.25 * period
     res = choose(small, local, wide, like=(m, var))
-    w, slope = res[:POINTS_1D], res[POINTS_1D:]
+    w, slope = res[:n], res[n:]
     total = sum(w)
     total = dr.select(total > 0.0, total, 1.0)
-    return ([{phase: m + x} for x in d], [wk / total for wk in w], [(sk / total,) for sk in slope])
+    trig = _rotations(dr.cos(m + x0), dr.sin(m + x0), dr.cos(h), dr.sin(h), n)
+    points = [{phase: m + x, ("cos", phase): cz, ("sin", phase): sz} for x, (cz, sz) in zip(d, trig)]
+    return points, [wk / total for wk in w], [(sk / total,) for sk in slope]
 
 
 def _lattice_2d(ctx, phases, means, cov, period: float | None):
@@ -277,6 +312,12 @@ def _lattice_2d(ctx, phases, means, cov, period: float | None):
     for k in range(n):
         u1, u2 = s1 + (k + 0.5) / n, s2 + (k * g % n) / n
         cells.append((u1 - dr.floor(u1), u2 - dr.floor(u2)))
+    two_pi = 2.0 * math.pi
+    # cos, sin of 2 pi u1 and 2 pi u2 at every point: angle addition (u2 steps by g / n mod 1)
+    rot_a = _rotations(dr.cos(two_pi * (s1 + 0.5 / n)), dr.sin(two_pi * (s1 + 0.5 / n)),
+                       math.cos(two_pi / n), math.sin(two_pi / n), n)
+    rot_b = _rotations(dr.cos(two_pi * s2), dr.sin(two_pi * s2),
+                       math.cos(two_pi * g / n), math.sin(two_pi * g / n), n)
 
     def local():            # slopes C^-1 (z - m) / n = L^-T (x, y) / n
         l11 = dr.sqrt(dr.maximum(a, 0.0))
@@ -285,24 +326,24 @@ def _lattice_2d(ctx, phases, means, cov, period: float | None):
         i11 = dr.select(l11 > 0.0, 1.0 / dr.maximum(l11, 1e-30), 0.0)
         i22 = dr.select(l22 > 1e-3 * dr.sqrt(a + c), 1.0 / dr.maximum(l22, 1e-30), 0.0)
         out, slope = [], []
-        for u1, u2 in cells:
+        for (u1, _), (cb, sb) in zip(cells, rot_b):
             r = dr.sqrt(-2.0 * dr.log(1.0 - u1))
-            x, y = r * dr.cos(2.0 * math.pi * u2), r * dr.sin(2.0 * math.pi * u2)
+            x, y = r * cb, r * sb
             out += [means[0] + l11 * x, means[1] + l21 * x + l22 * y]
             slope += [(x - l21 * y * i22) * i11 / n, y * i22 / n]
         return tuple(out) + (1.0 / n,) * n + tuple(slope)
 
-    def wide():
+    def wide():             # -grad p = 2 sum e_k (2 pi k / P) sin(2 pi k.u)
         freqs = ((1, 0), (0, 1), (1, 1), (1, -1))
         damp = [dr.exp(-2.0 * math.pi ** 2 * (p * p * a + 2 * p * q * b + q * q * c) / period ** 2)
                 for p, q in freqs]
         out, w, slope = [], [], []
-        for u1, u2 in cells:
+        for (u1, u2), (ca, sa), (cb, sb) in zip(cells, rot_a, rot_b):
             out += [means[0] + period * u1, means[1] + period * u2]
-            w.append(1.0 + 2.0 * sum(e * dr.cos(2.0 * math.pi * (p * u1 + q * u2))
-                                     for (p, q), e in zip(freqs, damp)))
-            sines = [2.0 * e * dr.sin(2.0 * math.pi * (p * u1 + q * u2)) * (2.0 * math.pi / period)
-                     for (p, q), e in zip(freqs, damp)]       # -grad p = 2 sum e_k (2 pi k / P) sin
+            cos_k = (ca, cb, ca * cb - sa * sb, ca * cb + sa * sb)
+            sin_k = (sa, sb, sa * cb + ca * sb, sa * cb - ca * sb)
+            w.append(1.0 + 2.0 * sum(e * ck for e, ck in zip(damp, cos_k)))
+            sines = [2.0 * e * sk * (two_pi / period) for e, sk in zip(damp, sin_k)]
             slope += [sum(sn * p for sn, (p, _) in zip(sines, freqs)),
                       sum(sn * q for sn, (_, q) in zip(sines, freqs))]
         total = sum(w)
