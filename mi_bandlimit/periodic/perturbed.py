@@ -28,13 +28,17 @@ E f = sum_k w_k f(z_k), E f^2 alike (var = E f^2 - (E f)^2):
   nearest images, widely its Fourier series 1 + 2 sum_{j<=3} e^{-2 pi^2 j^2 s^2/P^2}
   cos(2 pi j d / P) (:func:`mi_bandlimit.periodic.branch.choose`);
 * two phases: a rank-1 (Fibonacci) lattice of :data:`LATTICE` points shifted per lane by a
-  hash of the input means; locally, through Box-Muller and the Cholesky factor of C (randomised
-  quasi-Monte Carlo, unbiased, equal weights); widely (the smallest variance of C along any
+  hash of the input means; locally, through Box-Muller and the Cholesky factor of C (radii at
+  the lattice's midpoints, angles shifted per lane: randomised in angle, equal weights); widely (the smallest variance of C along any
   direction >= (0.4 P)^2), on one period cell with weights the wrapped Gaussian's Fourier
   series to the first harmonics, 1 + 2 sum e^{-2 pi^2 k.C k / P^2} cos(2 pi k.d / P),
   k in {(1, 0), (0, 1), (1, 1), (1, -1)} (the next ones are below 1e-5).
 
-Points and member values are shared by the regions of one phase set within an evaluation.
+Points and member values are shared by the regions of one phase set within an evaluation, and
+with the shifted texture coordinates (:mod:`.shifted`), which also read the weights' slopes
+(-grad p at each point: E[grad f] = sum_k D_k f(z_k), Stein's identity). The points are built
+with few transcendental ops per lane (angle addition and Gaussian-ratio recurrences; the
+ripples' sin / cos leaves from the grid's own rotation): docs/parallax.md has the op counts.
 """
 
 from __future__ import annotations
@@ -326,8 +330,8 @@ def _lattice_2d(ctx, phases, means, cov, period: float | None):
         i11 = dr.select(l11 > 0.0, 1.0 / dr.maximum(l11, 1e-30), 0.0)
         i22 = dr.select(l22 > 1e-3 * dr.sqrt(a + c), 1.0 / dr.maximum(l22, 1e-30), 0.0)
         out, slope = [], []
-        for (u1, _), (cb, sb) in zip(cells, rot_b):
-            r = dr.sqrt(-2.0 * dr.log(1.0 - u1))
+        for k, (cb, sb) in enumerate(rot_b):     # radii at the midpoints (k + 1/2) / n, on the host
+            r = math.sqrt(-2.0 * math.log(1.0 - (k + 0.5) / n))
             x, y = r * cb, r * sb
             out += [means[0] + l11 * x, means[1] + l21 * x + l22 * y]
             slope += [(x - l21 * y * i22) * i11 / n, y * i22 / n]
