@@ -14,8 +14,8 @@ among its ancestors). A *member* is a varying node that reads a phase leaf or a 
 otherwise only smooth nodes (the *slow* operands: the view direction, the tangent frame,
 u / r), constants and uniforms; a node that reads a slow operand and feeds a periodic op
 outside the leaves (the shifted coordinates u' = u + h V.T, which the texture reads) is not
-a member. A region's root is a member read outside the members; its members are the root's
-member ancestors, of one or two phases. Only regions connected to the tangent frame (a member
+a member (:mod:`.shifted` smooths those). A region's root is a member read outside the
+members; its members are the root's member ancestors, of one or two phases. Only regions connected to the tangent frame (a member
 reading ``dpdu`` / ``dpdv``, or sharing members with such a region) are reported: the
 perturbed-normal sub-programs, and the height they share with it.
 

@@ -91,7 +91,7 @@ def _norm2(g) -> object:
     return sum(x * x for x in g)
 
 
-def shifted_moments(ctx, q: Shifted, args: dict, cache: dict):
+def shifted_moments(ctx, q: Shifted, args: dict, cache: dict) -> tuple:
     """(mean, var, grad) of the shifted coordinate (module docstring); ``cache`` the phases'
     points and member values shared with the perturbed-normal regions of one evaluation."""
     h = q.height
