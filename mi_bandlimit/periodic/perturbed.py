@@ -14,8 +14,8 @@ among its ancestors). A *member* is a varying node that reads a phase leaf or a 
 otherwise only smooth nodes (the *slow* operands: the view direction, the tangent frame,
 u / r), constants and uniforms; a node that reads a slow operand and feeds a periodic op
 outside the leaves (the shifted coordinates u' = u + h V.T, which the texture reads) is not
-a member. A region's root is a member read outside the members; its members are the root's
-member ancestors, of one or two phases. Only regions connected to the tangent frame (a member
+a member (:mod:`.shifted` smooths those). A region's root is a member read outside the
+members; its members are the root's member ancestors, of one or two phases. Only regions connected to the tangent frame (a member
 reading ``dpdu`` / ``dpdv``, or sharing members with such a region) are reported: the
 perturbed-normal sub-programs, and the height they share with it.
 
@@ -28,13 +28,17 @@ E f = sum_k w_k f(z_k), E f^2 alike (var = E f^2 - (E f)^2):
   nearest images, widely its Fourier series 1 + 2 sum_{j<=3} e^{-2 pi^2 j^2 s^2/P^2}
   cos(2 pi j d / P) (:func:`mi_bandlimit.periodic.branch.choose`);
 * two phases: a rank-1 (Fibonacci) lattice of :data:`LATTICE` points shifted per lane by a
-  hash of the input means; locally, through Box-Muller and the Cholesky factor of C (randomised
-  quasi-Monte Carlo, unbiased, equal weights); widely (the smallest variance of C along any
+  hash of the input means; locally, through Box-Muller and the Cholesky factor of C (radii at
+  the lattice's midpoints, angles shifted per lane: randomised in angle, equal weights); widely (the smallest variance of C along any
   direction >= (0.4 P)^2), on one period cell with weights the wrapped Gaussian's Fourier
   series to the first harmonics, 1 + 2 sum e^{-2 pi^2 k.C k / P^2} cos(2 pi k.d / P),
   k in {(1, 0), (0, 1), (1, 1), (1, -1)} (the next ones are below 1e-5).
 
-Points and member values are shared by the regions of one phase set within an evaluation.
+Points and member values are shared by the regions of one phase set within an evaluation, and
+with the shifted texture coordinates (:mod:`.shifted`), which also read the weights' slopes
+(-grad p at each point: E[grad f] = sum_k D_k f(z_k), Stein's identity). The points are built
+with few transcendental ops per lane (angle addition and Gaussian-ratio recurrences; the
+ripples' sin / cos leaves from the grid's own rotation): docs/parallax.md has the op counts.
 """
 
 from __future__ import annotations
@@ -81,8 +85,8 @@ def _smooth_nodes(program: Program) -> set[int]:
     return {i for i in program.live if program.nodes[i].deps and i not in rough}
 
 
-def find_perturbed(program: Program) -> list[Perturbed]:
-    """The perturbed-normal regions of ``program`` (module docstring)."""
+def classify(program: Program) -> tuple[set, set, set]:
+    """(smooth nodes, phase leaves, members) of ``program`` (module docstring)."""
     nodes, live = program.nodes, program.live
     smooth = _smooth_nodes(program)
     leaves = {i for i in live if nodes[i].op in PHASE_PERIOD and nodes[i].args[0] in smooth}
@@ -102,32 +106,59 @@ def find_perturbed(program: Program) -> list[Perturbed]:
         if i in feeds and any(a in smooth for a in varying):
             continue
         members.add(i)
+    return smooth, leaves, members
+
+
+def member_ancestors(program: Program, root: int, members: set, leaves: set) -> set:
+    """``root`` and its member ancestors, down to the phase leaves."""
+    anc, stack = set(), [root]
+    while stack:
+        j = stack.pop()
+        if j in anc:
+            continue
+        anc.add(j)
+        if j not in leaves:
+            stack.extend(a for a in program.nodes[j].args if a in members)
+    return anc
+
+
+def region_data(program: Program, root: int, anc: set, leaves: set) -> Perturbed | None:
+    """The Perturbed of ``root`` over its member ancestors ``anc`` (None: not one or two phases)."""
+    nodes = program.nodes
+    mine = anc & leaves
+    phases = tuple(sorted({nodes[j].args[0] for j in mine}))
+    if not 1 <= len(phases) <= 2:
+        return None
+    period = _period([PHASE_PERIOD[nodes[j].op] for j in mine])
+    return Perturbed(root, tuple(sorted(anc)), phases, period,
+                     tuple((j, nodes[j].op, nodes[j].args, nodes[j].params) for j in sorted(anc)))
+
+
+def reads_tangent(program: Program, nodes_: set) -> bool:
+    """Whether one of ``nodes_`` reads the tangent frame (``dpdu`` / ``dpdv``)."""
+    return any(d.split(".")[0] in TANGENT_INPUTS for j in nodes_ for d in program.nodes[j].deps)
+
+
+def find_perturbed(program: Program) -> list[Perturbed]:
+    """The perturbed-normal regions of ``program`` (module docstring)."""
+    nodes, live = program.nodes, program.live
+    _, leaves, members = classify(program)
     consumers = program.consumers()
     roots = [i for i in live if i in members and i not in leaves and (
         i in program.outputs or any(c not in members for c in consumers.get(i, ())))]
     found = {}
     for r in roots:
-        anc, stack = set(), [r]
-        while stack:
-            j = stack.pop()
-            if j in anc:
-                continue
-            anc.add(j)
-            if j not in leaves:
-                stack.extend(a for a in nodes[j].args if a in members)
-        mine = anc & leaves
-        phases = tuple(sorted({nodes[j].args[0] for j in mine}))
+        anc = member_ancestors(program, r, members, leaves)
         nonlinear = [j for j in anc - leaves if nodes[j].op not in LINEAR_OPS]
-        if not 1 <= len(phases) <= 2 or (len(mine) == 1 and not nonlinear):
+        q = region_data(program, r, anc, leaves)
+        if q is None or (len(anc & leaves) == 1 and not nonlinear):
             continue
-        found[r] = (anc, phases, _period([PHASE_PERIOD[nodes[j].op] for j in mine]))
+        found[r] = q
     tangent = set()
-    for r, (anc, _, _) in found.items():
-        if any(d.split(".")[0] in TANGENT_INPUTS for j in anc for d in nodes[j].deps):
-            tangent |= anc - leaves
-    return [Perturbed(r, tuple(sorted(anc)), phases, period,
-                      tuple((j, nodes[j].op, nodes[j].args, nodes[j].params) for j in sorted(anc)))
-            for r, (anc, phases, period) in found.items() if anc & tangent]
+    for q in found.values():
+        if reads_tangent(program, set(q.members)):
+            tangent |= set(q.members) - leaves
+    return [q for q in found.values() if set(q.members) & tangent]
 
 
 def _period(periods: list[float]) -> float | None:
@@ -144,8 +175,9 @@ class PerturbedFamily(RegionFamily):
     order = 90.0            # before the two-phase and periodic regions inside the same nodes
 
     def regions(self, program: Program, choices: dict) -> list:
+        from .shifted import find_shifted
         out = []
-        for q in find_perturbed(program):
+        for q in [*find_perturbed(program), *find_shifted(program)]:
             if any(getattr(choices.get(m), "rule", None) != "gaussian"
                    for m in q.members if program.nodes[m].deps):
                 continue
@@ -153,27 +185,33 @@ class PerturbedFamily(RegionFamily):
         return out
 
     def region(self, ctx, region, operands, choice):
-        q: Perturbed = region.data
+        from .shifted import Shifted, shifted_moments
+        q = region.data
         args = dict(zip(region.boundary, operands))
         cache = ctx.__dict__.setdefault("_perturbed", {})
+        if isinstance(q, Shifted):          # the shifted texture coordinates (.shifted)
+            return shifted_moments(ctx, q, args, cache)
         key = q.phases
         if key not in cache:
-            cache[key] = ({}, _points(ctx, q, args))
-        values, (points, weights) = cache[key]
+            cache[key] = ({}, points_of(ctx, q, args))
+        values, (points, weights, _) = cache[key]
         mean, second = 0.0, 0.0
         for k, (z, w) in enumerate(zip(points, weights)):
-            f = _value(ctx, q, args, values, k, z)
+            f = value_at(ctx, q, args, values, k, z)
             mean, second = mean + w * f, second + w * f * f
         return mean, dr.maximum(second - mean * mean, 0.0)
 
 
-def _value(ctx, q: Perturbed, args: dict, values: dict, k: int, z: dict):
+def value_at(ctx, q: Perturbed, args: dict, values: dict, k: int, z: dict):
     """The root's plain value at quadrature point ``k`` (phases ``z``, slow operands at means)."""
     for j, op, operands, params in q.steps:
         if (j, k) in values:
             continue
         ops = []
         for a in operands:
+            if (op, a) in z:                # sin / cos of the phase, precomputed
+                ops = None
+                break
             if a in z and op in PHASE_PERIOD:
                 ops.append(z[a])
             elif (a, k) in values:
@@ -182,11 +220,11 @@ def _value(ctx, q: Perturbed, args: dict, values: dict, k: int, z: dict):
                 ops.append(args[a].mean)
             else:
                 ops.append(ctx.plain(a))
-        values[(j, k)] = P.get(op).plain(*ops, *params)
+        values[(j, k)] = z[(op, operands[0])] if ops is None else P.get(op).plain(*ops, *params)
     return values[(q.root, k)]
 
 
-def _moments(ctx, q: Perturbed, args: dict):
+def phase_moments(ctx, q: Perturbed, args: dict):
     """Means, and the covariance of the phases from their affine gradients (operand variances
     where a gradient is missing, uncorrelated)."""
     means = [args[p].mean for p in q.phases]
@@ -199,34 +237,72 @@ def _moments(ctx, q: Perturbed, args: dict):
     return means, cov
 
 
-def _points(ctx, q: Perturbed, args: dict):
-    means, cov = _moments(ctx, q, args)
+def points_of(ctx, q: Perturbed, args: dict):
+    """(points, weights, slopes) of the phases' Gaussian: E f = sum_k w_k f(z_k) and
+    E[grad_z f] = sum_k D_k f(z_k) (Stein's identity, -grad p at z_k), D_k one per phase."""
+    means, cov = phase_moments(ctx, q, args)
     if len(q.phases) == 1:
         return _grid_1d(q.phases[0], means[0], cov[0][0], q.period)
     return _lattice_2d(ctx, q.phases, means, cov, q.period)
 
 
+def _rotations(c0, s0, cd, sd, n: int) -> list:
+    """(cos, sin) of a0 + k d, k < n, from those of a0 and d (angle addition: 4 transcendental
+    ops per lane for all n points; float32 error ~ n ulp)."""
+    out = []
+    for _ in range(n):
+        out.append((c0, s0))
+        c0, s0 = c0 * cd - s0 * sd, s0 * cd + c0 * sd
+    return out
+
+
 def _grid_1d(phase: int, m, var, period: float | None):
-    """N points around m and their wrapped-Gaussian weights (module docstring)."""
+    """N points around m and their wrapped-Gaussian weights (module docstring). The points are
+    equally spaced, x_k = x_0 + k h: the local density's terms e^{-(x_k + c)^2 / 2 var} follow
+    e_{k+1} = e_k r_k, r_{k+1} = r_k e^{-h^2 / var}, and the wide form's cos, sin (j w x_k) the
+    angle-addition recurrence; the images c = +-P only where s >= P / 10 (elsewhere below e^-18)."""
+    n = POINTS_1D
     s = dr.sqrt(dr.maximum(var, 0.0))
     span = 8.0 * s if period is None else dr.minimum(8.0 * s, period)
-    d = [span * ((k + 0.5) / POINTS_1D - 0.5) for k in range(POINTS_1D)]
-    inv2v = 0.5 / dr.maximum(var, 1e-30)
+    h = span / n
+    x0 = 0.5 * h - 0.5 * span
+    d = [x0 + k * h for k in range(n)]
+    inv_v = 1.0 / dr.maximum(var, 1e-30)
 
-    def local():
-        shifts = (0.0,) if period is None else (-period, 0.0, period)
-        return tuple(sum(dr.exp(-(x + c) * (x + c) * inv2v) for c in shifts) for x in d)
+    def local():            # density p, and -p' = sum (x + c) / var e^{-(x + c)^2 / 2 var}
+        dens, slope = [0.0] * n, [0.0] * n
+        ratio_step = dr.exp(-h * h * inv_v)
+        for c in ((0.0,) if period is None else (0.0, -period, period)):
+            x = x0 + c
+            e, r = dr.exp(-0.5 * x * x * inv_v), dr.exp(-(x * h + 0.5 * h * h) * inv_v)
+            if c != 0.0:
+                images = s >= 0.1 * period
+                e, r = dr.select(images, e, 0.0), dr.select(images, r, 1.0)
+            for k in range(n):
+                dens[k] = dens[k] + e
+                slope[k] = slope[k] + (d[k] + c) * inv_v * e
+                e, r = e * r, r * ratio_step
+        return tuple(dens) + tuple(slope)
 
-    def wide():
+    def wide():             # p = 1 + 2 sum e_j cos(j w x), -p' = 2 sum e_j j w sin(j w x)
+        om = 2.0 * math.pi / period
         damp = [dr.exp(-2.0 * math.pi ** 2 * j * j * var / period ** 2) for j in (1, 2, 3)]
-        return tuple(1.0 + 2.0 * sum(e * dr.cos(2.0 * math.pi * j * x / period)
-                                     for j, e in zip((1, 2, 3), damp)) for x in d)
+        dens, slope = [], []
+        for c1, s1 in _rotations(dr.cos(om * x0), dr.sin(om * x0), dr.cos(om * h), dr.sin(om * h), n):
+            c2, s2 = 2.0 * c1 * c1 - 1.0, 2.0 * s1 * c1
+            c3, s3 = 2.0 * c1 * c2 - c1, 2.0 * c1 * s2 - s1
+            dens.append(1.0 + 2.0 * (damp[0] * c1 + damp[1] * c2 + damp[2] * c3))
+            slope.append(2.0 * om * (damp[0] * s1 + 2.0 * damp[1] * s2 + 3.0 * damp[2] * s3))
+        return tuple(dens) + tuple(slope)
 
     small = True if period is None else s < 0.25 * period
-    w = choose(small, local, wide, like=(m, var))
+    res = choose(small, local, wide, like=(m, var))
+    w, slope = res[:n], res[n:]
     total = sum(w)
     total = dr.select(total > 0.0, total, 1.0)
-    return [{phase: m + x} for x in d], [wk / total for wk in w]
+    trig = _rotations(dr.cos(m + x0), dr.sin(m + x0), dr.cos(h), dr.sin(h), n)
+    points = [{phase: m + x, ("cos", phase): cz, ("sin", phase): sz} for x, (cz, sz) in zip(d, trig)]
+    return points, [wk / total for wk in w], [(sk / total,) for sk in slope]
 
 
 def _lattice_2d(ctx, phases, means, cov, period: float | None):
@@ -240,29 +316,42 @@ def _lattice_2d(ctx, phases, means, cov, period: float | None):
     for k in range(n):
         u1, u2 = s1 + (k + 0.5) / n, s2 + (k * g % n) / n
         cells.append((u1 - dr.floor(u1), u2 - dr.floor(u2)))
+    two_pi = 2.0 * math.pi
+    # cos, sin of 2 pi u1 and 2 pi u2 at every point: angle addition (u2 steps by g / n mod 1)
+    rot_a = _rotations(dr.cos(two_pi * (s1 + 0.5 / n)), dr.sin(two_pi * (s1 + 0.5 / n)),
+                       math.cos(two_pi / n), math.sin(two_pi / n), n)
+    rot_b = _rotations(dr.cos(two_pi * s2), dr.sin(two_pi * s2),
+                       math.cos(two_pi * g / n), math.sin(two_pi * g / n), n)
 
-    def local():
+    def local():            # slopes C^-1 (z - m) / n = L^-T (x, y) / n
         l11 = dr.sqrt(dr.maximum(a, 0.0))
         l21 = dr.select(l11 > 0.0, b / dr.maximum(l11, 1e-30), 0.0)
         l22 = dr.sqrt(dr.maximum(c - l21 * l21, 0.0))
-        out = []
-        for u1, u2 in cells:
-            r = dr.sqrt(-2.0 * dr.log(1.0 - u1))
-            x, y = r * dr.cos(2.0 * math.pi * u2), r * dr.sin(2.0 * math.pi * u2)
+        i11 = dr.select(l11 > 0.0, 1.0 / dr.maximum(l11, 1e-30), 0.0)
+        i22 = dr.select(l22 > 1e-3 * dr.sqrt(a + c), 1.0 / dr.maximum(l22, 1e-30), 0.0)
+        out, slope = [], []
+        for k, (cb, sb) in enumerate(rot_b):     # radii at the midpoints (k + 1/2) / n, on the host
+            r = math.sqrt(-2.0 * math.log(1.0 - (k + 0.5) / n))
+            x, y = r * cb, r * sb
             out += [means[0] + l11 * x, means[1] + l21 * x + l22 * y]
-        return tuple(out) + (1.0 / n,) * n
+            slope += [(x - l21 * y * i22) * i11 / n, y * i22 / n]
+        return tuple(out) + (1.0 / n,) * n + tuple(slope)
 
-    def wide():
+    def wide():             # -grad p = 2 sum e_k (2 pi k / P) sin(2 pi k.u)
         freqs = ((1, 0), (0, 1), (1, 1), (1, -1))
         damp = [dr.exp(-2.0 * math.pi ** 2 * (p * p * a + 2 * p * q * b + q * q * c) / period ** 2)
                 for p, q in freqs]
-        out, w = [], []
-        for u1, u2 in cells:
+        out, w, slope = [], [], []
+        for (u1, u2), (ca, sa), (cb, sb) in zip(cells, rot_a, rot_b):
             out += [means[0] + period * u1, means[1] + period * u2]
-            w.append(1.0 + 2.0 * sum(e * dr.cos(2.0 * math.pi * (p * u1 + q * u2))
-                                     for (p, q), e in zip(freqs, damp)))
+            cos_k = (ca, cb, ca * cb - sa * sb, ca * cb + sa * sb)
+            sin_k = (sa, sb, sa * cb + ca * sb, sa * cb - ca * sb)
+            w.append(1.0 + 2.0 * sum(e * ck for e, ck in zip(damp, cos_k)))
+            sines = [2.0 * e * sk * (two_pi / period) for e, sk in zip(damp, sin_k)]
+            slope += [sum(sn * p for sn, (p, _) in zip(sines, freqs)),
+                      sum(sn * q for sn, (_, q) in zip(sines, freqs))]
         total = sum(w)
-        return tuple(out) + tuple(wk / total for wk in w)
+        return tuple(out) + tuple(wk / total for wk in w) + tuple(sk / total for sk in slope)
 
     if period is None:
         small = True
@@ -271,4 +360,5 @@ def _lattice_2d(ctx, phases, means, cov, period: float | None):
         small = 0.5 * (a + c) - dr.sqrt(half * half + b * b) < (0.4 * period) ** 2
     res = choose(small, local, wide, like=(means[0], means[1], a, b, c, s1, s2))
     pts = [{phases[0]: res[2 * k], phases[1]: res[2 * k + 1]} for k in range(n)]
-    return pts, list(res[2 * n:])
+    slopes = [(res[3 * n + 2 * k], res[3 * n + 2 * k + 1]) for k in range(n)]
+    return pts, list(res[2 * n:3 * n]), slopes
