@@ -110,6 +110,7 @@ def clamped_moment(mu, var, p: float):
 
 
 SERIES_TERMS = 6      # r^0 .. r^6 of the moment series
+NEGLIGIBLE = 1e-8     # the constant 0 where the window's top t has t^p <= NEGLIGIBLE
 SERIES_Z = 0.5        # the series where 2 p s <= SERIES_Z mu (and mu + WINDOW s < 1)
 
 
@@ -146,7 +147,10 @@ def series_moments(mu, var, p: float):
 
 def _gaussian(kernel, args, cov, params):
     """clamp(X, 0, 1)^p under the Gaussian. Per SIMD packet (:func:`mi_bandlimit.periodic.branch.choose`):
-    where the window mu +- WINDOW s lies below 0 or above 1, the constant (0 or 1, variance 0);
+    where the window mu +- WINDOW s lies above 1, the constant 1; where its top t = mu + WINDOW s
+    has t^p <= NEGLIGIBLE (t <= 0 included), the constant 0 (the mean is below t^p + P(Z > WINDOW)
+    ~ 1.1e-8, which also bounds E f^2: the dim side of a highlight, where 2 p s > SERIES_Z mu
+    would otherwise send tiny sigmas to the quadrature); variance 0 for both;
     where it lies inside (0, 1) and 2 p s <= SERIES_Z mu, :func:`series_moments`; elsewhere
     windowed Gauss-Legendre for p and 2p."""
     from ..periodic.branch import choose
@@ -154,7 +158,8 @@ def _gaussian(kernel, args, cov, params):
     p = _check_p(params[0])
     x = args[0]
     s = dr.sqrt(dr.maximum(x.var, 0.0))
-    below, above = x.mean + WINDOW * s <= 0.0, x.mean - WINDOW * s >= 1.0
+    below = x.mean + WINDOW * s <= NEGLIGIBLE ** (1.0 / p)
+    above = x.mean - WINDOW * s >= 1.0
     inside = (x.mean + WINDOW * s < 1.0) & (2.0 * p * s <= SERIES_Z * x.mean)
 
     def easy():
