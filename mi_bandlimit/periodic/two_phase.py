@@ -42,6 +42,7 @@ KMAX = 8                   # correlation terms |k|, |l| <= KMAX
 COEF_TOL = 1e-5            # correction terms with |C_kl| below this are dropped
 S_LOCAL = 0.1             # local (jump) covariance below this sigma, in periods
 RHO_MAX = 0.995
+NEAR_SIGMAS = 6.0          # only the nearest jump per phase where the others lie this many sigma away
 GL_RHO = np.polynomial.legendre.leggauss(8)
 MAX_PRODUCTS = 8           # expansions with more products are not collapsed
 LINEAR_OPS = ("add", "sub", "neg", "mul")
@@ -277,26 +278,77 @@ def _jump_pairs(terms: dict, steps: dict) -> list:
     return [(p, q, w) for (p, q), w in acc.items() if abs(w) > 1e-12]
 
 
-def _local_cov(jumps: list, mx, my, sx, sy, rho):
-    """sum W int_0^rho phi_2(h, k; r) dr, h = (p - mx) / sx, k = (q - my) / sy (nearest images)."""
+def _standardised(jumps: list, mx, my, sx, sy) -> dict:
+    """{("x", p) or ("y", q): nearest-image distance (p - mx) / sx (clipped to +-40)}."""
     std = {}
     for p, q, _ in jumps:
         for key, m, s in ((("x", p), mx, sx), (("y", q), my, sy)):
             if key not in std:
                 d = key[1] - m
                 std[key] = dr.clip((d - dr.round(d)) / s, -40.0, 40.0)
-    nodes = [(0.5 * (float(t) + 1.0), 0.5 * float(w)) for t, w in zip(*GL_RHO)]   # no numpy scalars
-    rs = [(rho * t, w) for t, w in nodes]
-    facs = [(r, 0.5 / (1.0 - r * r), w * dr.rsqrt(1.0 - r * r)) for r, w in rs]
+    return std
+
+
+def _plackett(h, k, rho):
+    """int_0^rho phi_2(h, k; r) dr (8-node Gauss-Legendre in r)."""
+    acc = 0.0
+    hk, h2k2 = h * k, h * h + k * k
+    for t, w in zip(*GL_RHO):
+        r = rho * (0.5 * (float(t) + 1.0))
+        acc = acc + (0.5 * float(w)) * dr.rsqrt(1.0 - r * r) * dr.exp(-(h2k2 - 2.0 * r * hk) * (0.5 / (1.0 - r * r)))
+    return acc * rho * (1.0 / (2.0 * math.pi))
+
+
+def _local_cov(jumps: list, mx, my, sx, sy, rho):
+    """sum W int_0^rho phi_2(h, k; r) dr, h = (p - mx) / sx, k = (q - my) / sy (nearest images)."""
+    std = _standardised(jumps, mx, my, sx, sy)
     out = 0.0
     for p, q, wt in jumps:
-        h, k = std[("x", p)], std[("y", q)]
-        hk, h2k2 = h * k, h * h + k * k
-        acc = 0.0
-        for r, inv, w in facs:
-            acc = acc + w * dr.exp(-(h2k2 - 2.0 * r * hk) * inv)
-        out = out + wt * acc
-    return out * rho * (1.0 / (2.0 * math.pi))
+        out = out + wt * _plackett(std[("x", p)], std[("y", q)], rho)
+    return out
+
+
+def _nearest_gap(positions: list) -> float:
+    """The smallest distance between two of ``positions`` on the unit circle (1 for one)."""
+    ps = sorted(positions)
+    return min([b - a for a, b in zip(ps, ps[1:])] + [1.0 - ps[-1] + ps[0]])
+
+
+def _nearest_cov(jumps: list, mx, my, sx, sy, rho):
+    """:func:`_local_cov` from the nearest jump of each phase alone, for lanes where every other
+    one (at least half the smallest gap away) lies NEAR_SIGMAS sigma away: the integrand is at
+    most exp(-max(h^2, k^2) / 2) (the quadratic form's minimum over the other variable), so each
+    pair left out adds below |W| rho e^-18 / (2 pi) ~ 2.4e-9 |W|. One Plackett integral instead
+    of one per pair."""
+    std = _standardised(jumps, mx, my, sx, sy)
+    ps, qs = list(dict.fromkeys(p for p, _, _ in jumps)), list(dict.fromkeys(q for _, q, _ in jumps))
+    weights = {(p, q): w for p, q, w in jumps}
+
+    def nearest(axis, positions):
+        best = std[(axis, positions[0])]
+        index = dr.zeros(dr.uint32_array_t(type(best)), dr.width(best))
+        for i, p in enumerate(positions[1:], 1):
+            closer = dr.abs(std[(axis, p)]) < dr.abs(best)
+            best, index = dr.select(closer, std[(axis, p)], best), dr.select(closer, i, index)
+        return best, index
+    h, ix = nearest("x", ps)
+    k, iy = nearest("y", qs)
+    w = 0.0
+    for i, p in enumerate(ps):
+        for j, q in enumerate(qs):
+            if weights.get((p, q), 0.0) != 0.0:
+                w = dr.select((ix == i) & (iy == j), weights[(p, q)], w)
+    return w * _plackett(h, k, rho)
+
+
+def _jump_cov(jumps: list, mx, my, sx, sy, rho):
+    """The local covariance: :func:`_nearest_cov` per packet where it holds, else every pair."""
+    ps, qs = {p for p, _, _ in jumps}, {q for _, q, _ in jumps}
+    if len(ps) * len(qs) == 1:
+        return _local_cov(jumps, mx, my, sx, sy, rho)
+    near = (sx < _nearest_gap(list(ps)) / (2.0 * NEAR_SIGMAS)) & (sy < _nearest_gap(list(qs)) / (2.0 * NEAR_SIGMAS))
+    return choose(near, lambda: _nearest_cov(jumps, mx, my, sx, sy, rho),
+                  lambda: _local_cov(jumps, mx, my, sx, sy, rho), like=(mx, my, sx, sy, rho))
 
 
 def _expect(terms: dict, corr: list, jumps, means: dict, mx, my, vx, vy, cxy):
@@ -314,7 +366,7 @@ def _expect(terms: dict, corr: list, jumps, means: dict, mx, my, vx, vy, cxy):
     sx, sy = dr.sqrt(dr.maximum(vx, 0.0)), dr.sqrt(dr.maximum(vy, 0.0))
     rho = dr.clip(cxy / dr.maximum(sx * sy, 1e-30), -RHO_MAX, RHO_MAX)
     return out + choose(dr.maximum(sx, sy) < S_LOCAL,
-                        lambda: _local_cov(jumps, mx, my, dr.maximum(sx, 1e-20), dr.maximum(sy, 1e-20), rho),
+                        lambda: _jump_cov(jumps, mx, my, dr.maximum(sx, 1e-20), dr.maximum(sy, 1e-20), rho),
                         lambda: _fourier_cov(corr, mx, my, vx, vy, cxy), like=(mx, my, vx, vy, cxy))
 
 

@@ -1,0 +1,48 @@
+"""The two-phase region's local covariance from the nearest jump of each phase alone, against
+the sum over every pair of jumps, where the other jumps lie NEAR_SIGMAS sigma away."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import Float
+from mi_bandlimit.periodic import two_phase
+
+CHECKER = [(0.0, 0.0, 2.0), (0.0, 0.5, -2.0), (0.5, 0.0, -2.0), (0.5, 0.5, 2.0)]
+UNEVEN = [(0.1, 0.2, 0.7), (0.1, 0.5, -1.3), (0.4, 0.2, 0.25), (0.7, 0.5, 1.1), (0.4, 0.5, -0.6)]
+
+
+def _lanes(jumps, scale: float, n: int = 4000, seed: int = 1):
+    """Random means, correlations and sigmas up to ``scale`` times the nearest form's limit."""
+    rng = np.random.default_rng(seed)
+    gx = two_phase._nearest_gap(sorted({p for p, _, _ in jumps}))
+    gy = two_phase._nearest_gap(sorted({q for _, q, _ in jumps}))
+    lim = 1.0 / (2.0 * two_phase.NEAR_SIGMAS)
+    f = lambda a: Float(np.asarray(a, np.float32))   # noqa: E731
+    mx, my = f(rng.uniform(-0.5, 0.5, n)), f(rng.uniform(-0.5, 0.5, n))
+    sx = f(scale * gx * lim * rng.uniform(0.01, 1.0, n))
+    sy = f(scale * gy * lim * rng.uniform(0.01, 1.0, n))
+    rho = f(rng.uniform(-two_phase.RHO_MAX, two_phase.RHO_MAX, n))
+    return mx, my, sx, sy, rho
+
+
+@pytest.mark.parametrize("jumps", [CHECKER, UNEVEN], ids=["checker", "uneven"])
+def test_nearest_jumps_match_every_pair(jumps):
+    lanes = _lanes(jumps, 0.999)
+    near = np.array(two_phase._nearest_cov(jumps, *lanes), np.float64)
+    every = np.array(two_phase._local_cov(jumps, *lanes), np.float64)
+    assert np.max(np.abs(every)) > 0.05                 # the lanes do carry covariance
+    assert np.max(np.abs(near - every)) <= 1e-6
+
+
+@pytest.mark.parametrize("jumps", [CHECKER, UNEVEN], ids=["checker", "uneven"])
+def test_jump_cov_picks_per_lane(jumps):
+    """Inside the nearest form's regime and beyond it (up to the local form's S_LOCAL), the
+    branch agrees with every pair; beyond it the nearest form alone would not."""
+    lanes = _lanes(jumps, 2.5, seed=2)
+    got = np.array(two_phase._jump_cov(jumps, *lanes), np.float64)
+    every = np.array(two_phase._local_cov(jumps, *lanes), np.float64)
+    near = np.array(two_phase._nearest_cov(jumps, *lanes), np.float64)
+    assert np.max(np.abs(got - every)) <= 1e-6
+    assert np.max(np.abs(near - every)) > 1e-4
