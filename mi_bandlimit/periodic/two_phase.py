@@ -18,7 +18,8 @@ about 0.1 period). Below :data:`S_LOCAL` periods, where factors are piecewise co
 covariance is local instead: each factor is locally const + sum_i D_i H(X - p_i) (nearest image
 of every jump), and Cov(H(X - p), H(Y - q)) = int_0^rho phi_2(h, k; r) dr with h, k the jumps'
 standardised distances (Plackett's identity; 8-node Gauss-Legendre in r, rho clamped to
-+-:data:`RHO_MAX`). E h^2 is the same rule applied
++-:data:`RHO_MAX`); where every jump but the nearest of each phase lies :data:`NEAR_SIGMAS`
+sigma away, only the nearest pair (per packet, :func:`_jump_cov`). E h^2 is the same rule applied
 to h^2, whose factor products f_i f_j must be linear combinations of the factors and 1 (true for
 0/1 factors such as steps); otherwise, and for regions that read a uniform, the nodes keep their
 per-node rules.
