@@ -39,27 +39,7 @@ def color_cell(u, v):
 def _reference(radius, mu, mv, F, n=20001):
     """E h (h = 1 inside a disc of centre (10, 10) + 20 (i, j), radius radius(i, j)) for
     (u, v) = (mu, mv) + F W: u = mu + a W1, v | W1 ~ N(mv + b W1, d^2)."""
-    cov = np.asarray(F) @ np.asarray(F).T
-    a = math.sqrt(max(cov[0, 0], 0.0))
-    b = cov[0, 1] / a if a > 0 else 0.0
-    d = math.sqrt(max(cov[1, 1] - b * b, 0.0))
-    w = -9.0 + 18.0 * (np.arange(n) + 0.5) / n
-    pw = np.exp(-0.5 * w * w)
-    pw /= pw.sum()
-    u, vm = mu + a * w, mv + b * w
-    i = np.floor(u / CELL)
-    out = np.zeros_like(u)
-    jc = np.floor(mv / CELL)
-    span = int(math.ceil(9.0 * (abs(b) + d) / CELL)) + 1
-    for j in np.arange(jc - span, jc + span + 1):
-        r = radius(i, j)
-        half = np.sqrt(np.maximum(r * r - (u - CELL * i - 10.0) ** 2, 0.0))
-        lo, hi = CELL * j + 10.0 - half, CELL * j + 10.0 + half
-        if d > 0:
-            out += np.where(half > 0, ndtr((hi - vm) / d) - ndtr((lo - vm) / d), 0.0)
-        else:
-            out += (vm > lo) & (vm < hi)
-    return float(np.sum(pw * out))
+    return _reference_weighted(radius, mu, mv, F, np.ones_like, n)[0]
 
 
 def _evaluate(sp, mu, mv, F):
@@ -204,3 +184,100 @@ def test_elongated_correlated_footprints_match_the_float64_reference(name, fn, r
                 e1 = _reference(radius, mu[k], mv[k], F)
                 assert abs(m[k] - e1) < 1e-3, (major, minor, angle, mu[k], mv[k], m[k], e1)
                 assert abs(v[k] - e1 * (1.0 - e1)) < 2e-3, (major, minor, angle, v[k], e1)
+
+
+# --- a disc times a sinusoid of the same phases (color_circles' colour factors) ---
+
+def _red(u):
+    return 0.6 + 0.4 * np.sin(u / 10.0)
+
+
+def _reference_weighted(radius, mu, mv, F, g, n=20001):
+    """(E[h g(u)], E[h g(u)^2]) (h: the discs of :func:`_reference`): u by the midpoint rule,
+    the disc's chord in v exact given u."""
+    cov = np.asarray(F) @ np.asarray(F).T
+    a = math.sqrt(max(cov[0, 0], 0.0))
+    b = cov[0, 1] / a if a > 0 else 0.0
+    d = math.sqrt(max(cov[1, 1] - b * b, 0.0))
+    w = -9.0 + 18.0 * (np.arange(n) + 0.5) / n
+    pw = np.exp(-0.5 * w * w)
+    pw /= pw.sum()
+    u, vm = mu + a * w, mv + b * w
+    i = np.floor(u / CELL)
+    inside = np.zeros_like(u)
+    jc = np.floor(mv / CELL)
+    span = int(math.ceil(9.0 * (abs(b) + d) / CELL)) + 1
+    for j in np.arange(jc - span, jc + span + 1):
+        r = radius(i, j)
+        half = np.sqrt(np.maximum(r * r - (u - CELL * i - 10.0) ** 2, 0.0))
+        lo, hi = CELL * j + 10.0 - half, CELL * j + 10.0 + half
+        inside += np.where(half > 0, ndtr((hi - vm) / d) - ndtr((lo - vm) / d), 0.0) if d > 0 else \
+            (vm > lo) & (vm < hi)
+    gu = g(u)
+    return float(np.sum(pw * inside * gu)), float(np.sum(pw * inside * gu * gu))
+
+
+def color_red(u, v):
+    return color_cell(u, v) * (0.6 + 0.4 * o.sin(u / 10.0))
+
+
+def color_blue(u, v):
+    return color_cell(u, v) * (0.5 + 0.5 * o.cos(v / 10.0))
+
+
+def _blue(v):
+    return 0.5 + 0.5 * np.cos(v / 10.0)
+
+
+# footprints (cells): round, elongated along u, along v, correlated; the local form's range
+FACTOR_SHAPES = ([(s, s, 0.0) for s in (0.005, 0.02, 0.05, 0.1, 0.15)]
+                 + [(major, minor, angle) for major in (0.05, 0.2, 0.5, 1.0, 2.0)
+                    for minor in (0.005, 0.03, 0.07) for angle in (0.0, 0.5 * math.pi, 0.7, -0.25 * math.pi)])
+
+
+@pytest.mark.parametrize("channel", ["red", "blue"])
+def test_disc_times_a_sinusoid_matches_the_float64_reference(channel):
+    """E[disc(u, v) g] with g = 0.6 + 0.4 sin(u / 10) (red) or 0.5 + 0.5 cos(v / 10) (blue): the
+    disc and g are functions of the same phases (the per-node product takes them independent)."""
+    fn = color_red if channel == "red" else color_blue
+    sp = mb.smooth(fn, rule="gaussian")
+    rng = np.random.default_rng(13)
+    for major, minor, angle in FACTOR_SHAPES:
+        F = _elongated(major, minor, angle)
+        ang = rng.uniform(0, 2 * math.pi, 3)
+        mu = np.concatenate([10.0 + R0 * np.cos(ang) + rng.uniform(-2, 2, 3) * major * CELL,
+                             rng.uniform(-40.0, 40.0, 2)])
+        mv = np.concatenate([30.0 + R0 * np.sin(ang) + rng.uniform(-2, 2, 3) * major * CELL,
+                             rng.uniform(-40.0, 40.0, 2)])
+        m, v = _evaluate(sp, mu, mv, F)
+        for k in range(len(mu)):
+            if channel == "red":
+                e1, e2 = _reference_weighted(_color_radius, mu[k], mv[k], F, _red)
+            else:       # g of v: the reference conditions on v (the discs are symmetric in u, v)
+                e1, e2 = _reference_weighted(_color_radius, mv[k], mu[k], [F[1], F[0]], _blue)
+            assert abs(m[k] - e1) < 1e-3, (major, minor, angle, mu[k], mv[k], m[k], e1)
+            assert abs(v[k] - (e2 - e1 * e1)) < 2e-3, (major, minor, angle, v[k], e2 - e1 * e1)
+
+
+def test_disc_times_a_sinusoid_wide_form_matches_the_float64_reference():
+    """The wide form (the disc's series, each frequency shifted by the sinusoid's): one radius
+    (a per-cell radius' series is the coverage averaged over the cells), footprints past the
+    local form's."""
+    sp = mb.smooth(lambda u, v: circle_cell(u, v) * (0.6 + 0.4 * o.sin(u / 10.0)), rule="gaussian")
+    rng = np.random.default_rng(17)
+    for major, minor, angle in [(0.3, 0.3, 0.0), (1.0, 1.0, 0.0), (3.0, 3.0, 0.0), (0.5, 0.1, 0.4),
+                                (2.0, 0.2, -0.25 * math.pi), (6.0, 0.5, 0.5 * math.pi)]:
+        F = _elongated(major, minor, angle)
+        mu, mv = rng.uniform(-40.0, 40.0, 4), rng.uniform(-40.0, 40.0, 4)
+        m, v = _evaluate(sp, mu, mv, F)
+        for k in range(len(mu)):
+            e1, e2 = _reference_weighted(CASES[0][2], mu[k], mv[k], F, _red)
+            assert abs(m[k] - e1) < 1e-3, (major, minor, angle, mu[k], mv[k], m[k], e1)
+            assert abs(v[k] - (e2 - e1 * e1)) < 2e-3, (major, minor, angle, v[k], e2 - e1 * e1)
+
+
+def test_the_colour_factors_of_color_circles_are_disc_regions():
+    fn = shaders.get("color_circles")
+    sp = mb.smooth(fn, shapes=shaders.shapes_for(fn))
+    roots = {sp.program.nodes[r.root].op for r in sp.plan.regions.values() if r.family == "disc2d"}
+    assert len([r for r in sp.plan.regions.values() if r.family == "disc2d"]) == 3 and "mul" in roots

@@ -24,9 +24,9 @@ h = v_out + (v_in - v_out) sum_ij 1[Z in disc_ij] and, for (X, Y) ~ N(m, Sigma),
   crosses the boundary first: the sides a thin footprint runs through), t orthogonal. Given w1
   the disc is an interval in w2 (a quadratic's roots), so
   P = int phi(w1) [Phi(w2+) - Phi(w2-)] dw1, exact in w2. Where the chord (the w1 with an
-  interval) reaches past +-:data:`HERMITE_CHORD` both ways the integrand is smooth over the
-  density's mass: :data:`HERMITE_NODES`-node Gauss-Hermite. Elsewhere w1 runs over the chord
-  clipped to +-:data:`W_RANGE`, by :data:`QUAD_NODES`-node Gauss-Legendre in s with
+  interval) reaches past +-:data:`.disc_chord.HERMITE_CHORD` both ways the integrand is smooth over the
+  density's mass: :data:`.disc_chord.HERMITE_NODES`-node Gauss-Hermite. Elsewhere w1 runs over the chord
+  clipped to +-:data:`.disc_chord.W_RANGE`, by :data:`.disc_chord.QUAD_NODES`-node Gauss-Legendre in s with
   w1 = mid + half sin(pi s / 2) (the chord's square-root ends become smooth), divided by the
   same quadrature of phi alone and multiplied by phi's exact mass there (the density's own
   quadrature error cancels).
@@ -38,17 +38,16 @@ The two are joined by :func:`.branch.choose`. Regions that read a uniform keep t
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import drjit as dr
 import numpy as np
 
 from .. import primitives as P
-from ..families.base import Region, RegionFamily
+from ..families.base import Region, RegionFamily, region_of
 from ..ir import Program
-from ..kernels import normal_pdf_cdf
 from .branch import choose
+from .disc_chord import CONDITIONAL_FLOOR, _disc_probability
 from .disc_series import S_WIDE, series_probability, series_terms
 from .regions import affine_of
 
@@ -57,23 +56,10 @@ S_MINOR = S_WIDE            # ... or its minor axis is below the series' truncat
 S_STRIP = 4.0               # cells: the local form only while Sigma's major axis is below this
 GATE_SIGMAS = 5.0           # the local form's cells: those within this many sigmas of the mean
 NEAR_ROWS, NEAR_COLUMNS = 2, 1   # where derivatives flow: rows / columns either side of the mean
-QUAD_NODES = 16
-W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
 SIGMA_FLOOR = 1e-6          # cells: keeps the Cholesky factor invertible at sigma 0
-CONDITIONAL_FLOOR = 1e-6    # Var(Y | X) >= this times Var(Y): axis ratios up to ~700 stay exact
 CELL_SAMPLE = 128           # cells per axis sampled for a per-cell radius (range and average)
 
 
-_GL_S, _GL_W = np.polynomial.legendre.leggauss(QUAD_NODES)
-# Gauss-Legendre in s on [-1, 1], t = sin(pi s / 2): the chord's square-root ends become
-# smooth; (t, weight dt/ds)
-_NODES = [(math.sin(0.5 * math.pi * s), 0.5 * math.pi * w * math.cos(0.5 * math.pi * s))
-          for s, w in zip(_GL_S.tolist(), _GL_W.tolist())]
-HERMITE_NODES = 8
-HERMITE_CHORD = 6.0         # Gauss-Hermite where the chord's ends are beyond +-6 in w1
-_HE_X, _HE_W = np.polynomial.hermite_e.hermegauss(HERMITE_NODES)
-# probabilists' Gauss-Hermite: sum wt f(x) = E f(W), W standard normal
-_HERMITE = [(float(x), float(w) / math.sqrt(2.0 * math.pi)) for x, w in zip(_HE_X, _HE_W)]
 STEP_OPS = ("sign", "heaviside")
 
 
@@ -240,103 +226,18 @@ def find_discs(program: Program) -> list[tuple[int, int, set]]:
     return out
 
 
-def _boundary_normal(ax, ay, vx, vy, cxy):
-    """nu, the normal of the unit circle's boundary nearest the mean a in sigmas, of two: the
-    radial a / |a| or Sigma's major axis e, whichever supporting line nu . z = +-1 is fewer
-    sigmas from a, |1 - |nu . a|| / sqrt(nu^T Sigma nu). Radial is the nearest for an isotropic
-    Sigma; for a thin footprint inside or beside the disc, the sides its major axis crosses."""
-    r = dr.sqrt(ax * ax + ay * ay)
-    flat = r < 1e-12
-    inv_r = 1.0 / dr.maximum(r, 1e-30)
-    r1, r2 = dr.select(flat, 1.0, ax * inv_r), dr.select(flat, 0.0, ay * inv_r)
-    spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
-    major = 0.5 * (vx + vy) + spread
-    e1 = dr.select(vx >= vy, major - vy, cxy)       # (Sigma - major I) e = 0
-    e2 = dr.select(vx >= vy, cxy, major - vx)
-    inv_e = dr.rsqrt(dr.maximum(e1 * e1 + e2 * e2, 1e-30))
-    e1, e2 = e1 * inv_e, e2 * inv_e
-    radial_var = r1 * r1 * vx + 2.0 * r1 * r2 * cxy + r2 * r2 * vy
-    along = 1.0 - dr.abs(e1 * ax + e2 * ay)
-    use_major = (spread > 1e-3 * major) & (along * along * radial_var < (1.0 - r) ** 2 * major)
-    return dr.select(use_major, e1, r1), dr.select(use_major, e2, r2)
-
-
-def _disc_probability(ax, ay, vx, vy, cxy):
-    """P(Z in the unit disc), Z ~ N((ax, ay), [[vx, cxy], [cxy, vy]]): exact along the whitened
-    normal L^T nu (:func:`_boundary_normal`), Gauss-Legendre along the tangent (module docstring)."""
-    l11 = dr.sqrt(vx)
-    l21 = cxy / l11
-    l22 = dr.sqrt(dr.maximum(vy - l21 * l21, CONDITIONAL_FLOOR * vy))
-    nu1, nu2 = _boundary_normal(ax, ay, vx, vy, cxy)
-    n1, n2 = l11 * nu1 + l21 * nu2, l22 * nu2       # L^T nu
-    norm = dr.sqrt(n1 * n1 + n2 * n2)
-    tiny = norm < 1e-12
-    inv = 1.0 / dr.maximum(norm, 1e-30)
-    n1, n2 = dr.select(tiny, 1.0, n1 * inv), dr.select(tiny, 0.0, n2 * inv)
-    t1, t2 = -n2, n1
-    A1, A2 = l11 * t1, l21 * t1 + l22 * t2          # L t
-    B1, B2 = l11 * n1, l21 * n1 + l22 * n2          # L n
-    bb = B1 * B1 + B2 * B2
-    inv_bb = 1.0 / bb
-    # the w1 where the line meets the disc: c2 w1^2 + 2 c1 w1 + c0 >= 0, c2 = -det(L)^2
-    ba, bA, aA, AA = B1 * ax + B2 * ay, B1 * A1 + B2 * A2, ax * A1 + ay * A2, A1 * A1 + A2 * A2
-    det2 = dr.maximum(bb * AA - bA * bA, 1e-30)
-    c1 = ba * bA - bb * aA
-    c0 = ba * ba - bb * (ax * ax + ay * ay - 1.0)
-    d = c1 * c1 + det2 * c0
-    sq = dr.sqrt(dr.maximum(d, 0.0))
-    lo, hi = (c1 - sq) / det2, (c1 + sq) / det2
-    line = (ax, ay, A1, A2, B1, B2, bb, inv_bb)
-    long_chord = (d > 0.0) & (lo < -HERMITE_CHORD) & (hi > HERMITE_CHORD)
-    return choose(long_chord, lambda: _hermite(line),
-                  lambda: _clipped(line, dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE), d),
-                  like=line + (lo, hi, d))
-
-
-def _chord_mass(line, w):
-    """P(w2 in the disc's interval | w1 = w) = Phi(w2+) - Phi(w2-) (module docstring)."""
-    ax, ay, A1, A2, B1, B2, bb, inv_bb = line
-    q1, q2 = ax + w * A1, ay + w * A2
-    bq = B1 * q1 + B2 * q2
-    disc = bq * bq - bb * (q1 * q1 + q2 * q2 - 1.0)
-    root = dr.sqrt(dr.maximum(disc, 0.0))
-    _, hi_p = normal_pdf_cdf((root - bq) * inv_bb)
-    _, lo_p = normal_pdf_cdf((-root - bq) * inv_bb)
-    return hi_p - lo_p
-
-
-def _hermite(line):
-    """The w1 integral by :data:`HERMITE_NODES`-node Gauss-Hermite where the chord holds all
-    the nodes (a footprint small against the disc: the chord mass is smooth there)."""
-    out = 0.0
-    for x, wt in _HERMITE:
-        out = out + wt * _chord_mass(line, x)
-    return out
-
-
-def _clipped(line, lo, hi, d):
-    """The w1 integral over the chord [lo, hi] (clipped to +-W_RANGE) by Gauss-Legendre in s,
-    w1 = mid + half sin(pi s / 2), over the same quadrature of phi alone times phi's mass."""
-    meets = (d > 0.0) & (hi > lo)
-    mid, half = 0.5 * (hi + lo), dr.maximum(0.5 * (hi - lo), 0.0)
-    out, mass = 0.0, 0.0
-    for t, wt in _NODES:             # w1 = mid + half t
-        w = mid + half * t
-        dens = wt * dr.exp(-0.5 * w * w)
-        out, mass = out + dens * _chord_mass(line, w), mass + dens
-    # the quadrature's own error in the density's mass on [lo, hi] cancels in the ratio
-    _, p_hi = normal_pdf_cdf(hi)
-    _, p_lo = normal_pdf_cdf(lo)
-    return dr.select(meets, out / dr.maximum(mass, 1e-30) * (p_hi - p_lo), 0.0)
-
-
-def _cell_probability(fit: DiscFit, i, j, dx, dy, vx, vy, cxy, Float):
-    """P(Z in the disc of cell (i, j)), (dx, dy) the mean less the disc's centre."""
+def cell_radii(fit: DiscFit, i, j, Float):
+    """(rx, ry): the radii of the disc of cell (i, j), phase units."""
     if isinstance(fit.radius, float):
         r = fit.radius
     else:
         r = _evaluate(fit.rows, fit.phases, i + 0.5, j + 0.5, Float)[fit.radius]
-    rx, ry = r / fit.scale[0], r / fit.scale[1]
+    return r / fit.scale[0], r / fit.scale[1]
+
+
+def _cell_probability(fit: DiscFit, i, j, dx, dy, vx, vy, cxy, Float):
+    """P(Z in the disc of cell (i, j)), (dx, dy) the mean less the disc's centre."""
+    rx, ry = cell_radii(fit, i, j, Float)
     return _disc_probability(dx / rx, dy / ry, vx / (rx * rx), vy / (ry * ry), cxy / (rx * ry))
 
 
@@ -382,48 +283,46 @@ def _strip(fit: DiscFit, mx, my, vx, vy, cxy, near: bool = False):
     return first, last, columns, cell
 
 
-def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float):
+def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float, cell=None, width: int = 1):
     """Sum of the disc probabilities of the cells of :func:`_strip` (those within
     :data:`GATE_SIGMAS` sigmas of the mean: the rest add P <= Phi(-GATE_SIGMAS) each), one cell
     per step of a symbolic loop whose trip count is per lane (a packet runs its longest lane);
     a step whose lanes all lie past their row's last column is skipped (choose). Where
     derivatives flow, the cells of the ``near`` strip unrolled (a footprint reaching further
-    than about two cells loses the rest)."""
+    than about two cells loses the rest). ``cell``: another per-cell sum of the signature of
+    :func:`_cell_probability` returning ``width`` values (a tuple), summed alike."""
     inputs = (mx, my, vx, vy, cxy)
+    cell = cell or _cell_probability
+    zero = 0.0 if width == 1 else (0.0,) * width
     unrolled = not all(dr.is_jit_v(x) for x in inputs) or any(dr.grad_enabled(x) for x in inputs)
-    j_first, j_last, columns, cell = _strip(fit, mx, my, vx, vy, cxy, near=unrolled)
+    j_first, j_last, columns, cell_of = _strip(fit, mx, my, vx, vy, cxy, near=unrolled)
 
-    def step(j, i, i_last, total):
+    def step(j, i, i_last, *total):
         inside = i <= i_last
-        cx, cy = cell(i, j)
+        cx, cy = cell_of(i, j)
         args = (cx, cy, mx - cx - fit.centre[0], my - cy - fit.centre[1], vx, vy, cxy)
-        total = total + choose(inside, lambda: _cell_probability(fit, *args, Float), lambda: 0.0,
-                               like=args)
+        value = choose(inside, lambda: cell(fit, *args, Float), lambda: zero, like=args)
+        total = tuple(t + v for t, v in zip(total, value if width > 1 else (value,)))
         next_row = ~inside | (i + 1.0 > i_last)
         first, last = columns(j + 1.0)
         return (dr.select(next_row, j + 1.0, j), dr.select(next_row, first, i + 1.0),
-                dr.select(next_row, last, i_last), total)
+                dr.select(next_row, last, i_last), *total)
 
-    start = (j_first, *columns(j_first), dr.zeros(type(j_first), dr.width(j_first)))
+    start = (j_first, *columns(j_first), *[dr.zeros(type(j_first), dr.width(j_first))] * width)
     if unrolled:                                       # AD, NumPy
-        total = start[-1]
+        total = start[3:]
         for row in range(2 * NEAR_ROWS + 1):
             j = j_first + row
             first, last = columns(j)
             for col in range(2 * NEAR_COLUMNS + 1):
-                total = step(j, first + col, dr.select(j <= j_last, last, first - 1.0), total)[3]
-        return total
-    # one symbolic loop over the strip's cells: the kernel holds one cell's code
-    total = dr.while_loop(start, lambda j, i, i_last, total: j <= j_last, step, label="disc cells")[3]
-    return total
+                total = step(j, first + col, dr.select(j <= j_last, last, first - 1.0), *total)[3:]
+    else:   # one symbolic loop over the strip's cells: the kernel holds one cell's code
+        total = dr.while_loop(start, lambda j, *_: j <= j_last, step, label="disc cells")[3:]
+    return total if width > 1 else total[0]
 
 
-def probability(fit: DiscFit, mx, my, vx, vy, cxy, Float):
-    """sum_ij P(Z in disc_ij) for (X, Y) ~ N((mx, my), Sigma), phase units."""
-    floor2 = SIGMA_FLOOR ** 2
-    vx, vy = dr.maximum(vx, floor2), dr.maximum(vy, floor2)
-    lim = dr.sqrt(vx * vy) * (1.0 - CONDITIONAL_FLOOR)
-    cxy = dr.clip(cxy, -lim, lim)
+def _is_local(fit: DiscFit, vx, vy, cxy):
+    """Where the local form is used (Sigma's eigenvalues; :func:`probability`)."""
     half_trace = 0.5 * (vx + vy)
     spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
     # Sigma's eigenvalues: local where the minor axis is too short for the truncated series
@@ -434,7 +333,21 @@ def probability(fit: DiscFit, mx, my, vx, vy, cxy, Float):
     small = (half_trace - spread < S_MINOR * S_MINOR) & (major < S_STRIP * S_STRIP)
     if not isinstance(fit.radius, float):
         small = small | (major < S_LOCAL * S_LOCAL)
-    return choose(small, lambda: _local(fit, mx, my, vx, vy, cxy, Float),
+    return small
+
+
+def floored(vx, vy, cxy):
+    """Sigma with the variances floored at SIGMA_FLOOR^2 and |cxy| below sqrt(vx vy)."""
+    floor2 = SIGMA_FLOOR ** 2
+    vx, vy = dr.maximum(vx, floor2), dr.maximum(vy, floor2)
+    lim = dr.sqrt(vx * vy) * (1.0 - CONDITIONAL_FLOOR)
+    return vx, vy, dr.clip(cxy, -lim, lim)
+
+
+def probability(fit: DiscFit, mx, my, vx, vy, cxy, Float):
+    """sum_ij P(Z in disc_ij) for (X, Y) ~ N((mx, my), Sigma), phase units."""
+    vx, vy, cxy = floored(vx, vy, cxy)
+    return choose(_is_local(fit, vx, vy, cxy), lambda: _local(fit, mx, my, vx, vy, cxy, Float),
                   lambda: series_probability(fit.centre, fit.terms, mx, my, vx, vy, cxy),
                   like=(mx, my, vx, vy, cxy))
 
@@ -457,17 +370,28 @@ class DiscFamily(RegionFamily):
     order = 198.0           # before the one-phase (and perturbed-phase) regions, which would take its squares
 
     def regions(self, program: Program, choices: dict) -> list[Region]:
-        out = []
+        from .disc_factor import find_factors
+        out, discs = [], []
         for step, root, members in find_discs(program):
             fit = _cached_build(program, step, root, members)
             if fit is None or any(getattr(choices.get(m), "rule", None) != "gaussian"
                                   for m in fit.members):
                 continue
             out.append(Region(self.name, root, frozenset(fit.members), fit.phases, fit))
+            discs.append((fit, fit.members))
+        for factor, members in find_factors(program, discs):     # disc times a sinusoid
+            if all(getattr(choices.get(m), "rule", None) == "gaussian" for m in members):
+                out.append(region_of(program, self.name, factor.root, members, factor))
         return out
 
     def region(self, ctx, region: Region, operands, choice):
         fit = region.data
+        if not isinstance(fit, DiscFit):                          # a disc times a sinusoid
+            from .disc_factor import factor_moments
+            rv = dict(zip(region.boundary, operands))
+            ax, ay = (rv[p] for p in fit.disc.phases)
+            return factor_moments(fit, ax, ay, rv.get(fit.factor),
+                                  _covariance(ctx, fit.disc.phases, ax.var, ay.var), ctx.Float)
         ax, ay = operands
         p = probability(fit, ax.mean, ay.mean, ax.var, ay.var,
                         _covariance(ctx, fit.phases, ax.var, ay.var), ctx.Float)

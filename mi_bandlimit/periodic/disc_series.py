@@ -62,10 +62,8 @@ def series_terms(scale: tuple, radii: np.ndarray) -> list:
     return out
 
 
-def series_probability(centre: tuple, terms: list, mx, my, vx, vy, cxy):
-    """E[disc indicator] for (X, Y) ~ N((mx, my), [[vx, cxy], [cxy, vy]]) by the series
-    ``terms`` of :func:`series_terms` (module docstring), the discs' centre ``centre``."""
-    dx, dy = mx - centre[0], my - centre[1]
+def _rotations(dx, dy) -> dict:
+    """(cos, sin) of 2 pi k d per axis and k <= KMAX, by rotation from one sincos per axis."""
     sx, cx = dr.sincos(2.0 * math.pi * dx)
     sy, cy = dr.sincos(2.0 * math.pi * dy)
     rot = {}
@@ -74,12 +72,51 @@ def series_probability(centre: tuple, terms: list, mx, my, vx, vy, cxy):
         for k in range(KMAX + 1):
             rot[(axis, k)] = (cs, sn)
             sn, cs = sn * c1 + cs * s1, cs * c1 - sn * s1
+    return rot
+
+
+def _phase(rot: dict, k: int, l: int):
+    """(cos, sin) of 2 pi (k dx + l dy)."""
+    ckx, skx = rot[("x", abs(k))]
+    skx = skx if k >= 0 else -skx
+    cly, sly = rot[("y", l)]
+    return ckx * cly - skx * sly, skx * cly + ckx * sly
+
+
+def series_probability(centre: tuple, terms: list, mx, my, vx, vy, cxy):
+    """E[disc indicator] for (X, Y) ~ N((mx, my), [[vx, cxy], [cxy, vy]]) by the series
+    ``terms`` of :func:`series_terms` (module docstring), the discs' centre ``centre``."""
+    rot = _rotations(mx - centre[0], my - centre[1])
     out = 0.0
     for k, l, c in terms:
-        ckx, skx = rot[("x", abs(k))]
-        skx = skx if k >= 0 else -skx
-        cly, sly = rot[("y", l)]
-        phase = ckx * cly - skx * sly
-        out = out + c * phase * dr.exp(-2.0 * math.pi ** 2 * (k * k * vx + l * l * vy
-                                                               + 2.0 * k * l * cxy))
+        out = out + c * _phase(rot, k, l)[0] * dr.exp(-2.0 * math.pi ** 2 * (k * k * vx + l * l * vy
+                                                                             + 2.0 * k * l * cxy))
     return out
+
+
+def series_sinusoid(centre: tuple, terms: list, axis: int, alpha: float, gamma: float,
+                    mx, my, vx, vy, cxy):
+    """(P, Re J_1, Im J_1, Re J_2, Im J_2), J_n = E[disc indicator e^{i n theta}], theta =
+    alpha X_axis + gamma: each term A cos(u) e^{i n theta} = A (e^{i (n theta + u)} +
+    e^{i (n theta - u)}) / 2, u = 2 pi (k (X - cx) + l (Y - cy)), and E e^{i w.Z} =
+    e^{i w.m - w^T Sigma w / 2} (the frequency w shifted by n alpha along the axis)."""
+    rot = _rotations(mx - centre[0], my - centre[1])
+    p = series_probability(centre, terms, mx, my, vx, vy, cxy)
+    theta = alpha * (mx if axis == 0 else my) + gamma
+    out = [p]
+    for n in (1, 2):
+        shift = n * alpha
+        re, im = 0.0, 0.0
+        for k, l, c in terms:
+            cu, su = _phase(rot, k, l)
+            wk, wl = 2.0 * math.pi * k, 2.0 * math.pi * l
+            amp = []
+            for sign in (1.0, -1.0):            # w = +-(2 pi k, 2 pi l) + shift e_axis
+                w1 = sign * wk + (shift if axis == 0 else 0.0)
+                w2 = sign * wl + (shift if axis == 1 else 0.0)
+                amp.append(dr.exp(-0.5 * (w1 * w1 * vx + w2 * w2 * vy + 2.0 * w1 * w2 * cxy)))
+            re = re + (0.5 * c) * cu * (amp[0] + amp[1])
+            im = im + (0.5 * c) * su * (amp[0] - amp[1])
+        st, ct = dr.sincos(n * theta)        # e^{i n theta(m)} (re + i im)
+        out += [re * ct - im * st, re * st + im * ct]
+    return tuple(out)

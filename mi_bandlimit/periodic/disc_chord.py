@@ -1,0 +1,144 @@
+"""The chord quadrature of the tiled discs' local form (:mod:`.disc2d`): P(Z in the unit disc)
+for a Gaussian Z, exact along the whitened normal of the boundary nearest the mean, Gauss-Legendre
+(or Gauss-Hermite) along the tangent; the w1 integrand may be another function of the chord
+(:mod:`.disc_factor` weights it by a sinusoid). The method: :mod:`.disc2d`'s docstring.
+"""
+
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+import numpy as np
+
+from ..kernels import normal_pdf_cdf
+from .branch import choose
+
+QUAD_NODES = 16
+W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
+CONDITIONAL_FLOOR = 1e-6    # Var(Y | X) >= this times Var(Y): axis ratios up to ~700 stay exact
+
+_GL_S, _GL_W = np.polynomial.legendre.leggauss(QUAD_NODES)
+# Gauss-Legendre in s on [-1, 1], t = sin(pi s / 2): the chord's square-root ends become
+# smooth; (t, weight dt/ds)
+_NODES = [(math.sin(0.5 * math.pi * s), 0.5 * math.pi * w * math.cos(0.5 * math.pi * s))
+          for s, w in zip(_GL_S.tolist(), _GL_W.tolist())]
+HERMITE_NODES = 8
+HERMITE_CHORD = 6.0         # Gauss-Hermite where the chord's ends are beyond +-6 in w1
+_HE_X, _HE_W = np.polynomial.hermite_e.hermegauss(HERMITE_NODES)
+# probabilists' Gauss-Hermite: sum wt f(x) = E f(W), W standard normal
+_HERMITE = [(float(x), float(w) / math.sqrt(2.0 * math.pi)) for x, w in zip(_HE_X, _HE_W)]
+
+
+def _boundary_normal(ax, ay, vx, vy, cxy):
+    """nu, the normal of the unit circle's boundary nearest the mean a in sigmas, of two: the
+    radial a / |a| or Sigma's major axis e, whichever supporting line nu . z = +-1 is fewer
+    sigmas from a, |1 - |nu . a|| / sqrt(nu^T Sigma nu). Radial is the nearest for an isotropic
+    Sigma; for a thin footprint inside or beside the disc, the sides its major axis crosses."""
+    r = dr.sqrt(ax * ax + ay * ay)
+    flat = r < 1e-12
+    inv_r = 1.0 / dr.maximum(r, 1e-30)
+    r1, r2 = dr.select(flat, 1.0, ax * inv_r), dr.select(flat, 0.0, ay * inv_r)
+    spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
+    major = 0.5 * (vx + vy) + spread
+    e1 = dr.select(vx >= vy, major - vy, cxy)       # (Sigma - major I) e = 0
+    e2 = dr.select(vx >= vy, cxy, major - vx)
+    inv_e = dr.rsqrt(dr.maximum(e1 * e1 + e2 * e2, 1e-30))
+    e1, e2 = e1 * inv_e, e2 * inv_e
+    radial_var = r1 * r1 * vx + 2.0 * r1 * r2 * cxy + r2 * r2 * vy
+    along = 1.0 - dr.abs(e1 * ax + e2 * ay)
+    use_major = (spread > 1e-3 * major) & (along * along * radial_var < (1.0 - r) ** 2 * major)
+    return dr.select(use_major, e1, r1), dr.select(use_major, e2, r2)
+
+
+def _disc_line(ax, ay, vx, vy, cxy):
+    """The whitened frame of P(Z in the unit disc), Z ~ N((ax, ay), [[vx, cxy], [cxy, vy]]):
+    (line, lo, hi, d), the w1 chord [lo, hi] meeting the disc where d > 0 (module docstring)."""
+    l11 = dr.sqrt(vx)
+    l21 = cxy / l11
+    l22 = dr.sqrt(dr.maximum(vy - l21 * l21, CONDITIONAL_FLOOR * vy))
+    nu1, nu2 = _boundary_normal(ax, ay, vx, vy, cxy)
+    n1, n2 = l11 * nu1 + l21 * nu2, l22 * nu2       # L^T nu
+    norm = dr.sqrt(n1 * n1 + n2 * n2)
+    tiny = norm < 1e-12
+    inv = 1.0 / dr.maximum(norm, 1e-30)
+    n1, n2 = dr.select(tiny, 1.0, n1 * inv), dr.select(tiny, 0.0, n2 * inv)
+    t1, t2 = -n2, n1
+    A1, A2 = l11 * t1, l21 * t1 + l22 * t2          # L t
+    B1, B2 = l11 * n1, l21 * n1 + l22 * n2          # L n
+    bb = B1 * B1 + B2 * B2
+    inv_bb = 1.0 / bb
+    # the w1 where the line meets the disc: c2 w1^2 + 2 c1 w1 + c0 >= 0, c2 = -det(L)^2
+    ba, bA, aA, AA = B1 * ax + B2 * ay, B1 * A1 + B2 * A2, ax * A1 + ay * A2, A1 * A1 + A2 * A2
+    det2 = dr.maximum(bb * AA - bA * bA, 1e-30)
+    c1 = ba * bA - bb * aA
+    c0 = ba * ba - bb * (ax * ax + ay * ay - 1.0)
+    d = c1 * c1 + det2 * c0
+    sq = dr.sqrt(dr.maximum(d, 0.0))
+    return (ax, ay, A1, A2, B1, B2, bb, inv_bb), (c1 - sq) / det2, (c1 + sq) / det2, d
+
+
+def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
+    """P(Z in the unit disc), Z ~ N((ax, ay), [[vx, cxy], [cxy, vy]]): exact along the whitened
+    normal L^T nu (:func:`_boundary_normal`), Gauss-Legendre along the tangent (module docstring).
+    ``integrand(line, w1)``: what is integrated over w1 instead of the chord mass (a tuple)."""
+    line, lo, hi, d = _disc_line(ax, ay, vx, vy, cxy)
+    integrand = integrand or _chord_mass
+    long_chord = (d > 0.0) & (lo < -HERMITE_CHORD) & (hi > HERMITE_CHORD)
+    return choose(long_chord, lambda: _hermite(line, integrand),
+                  lambda: _clipped(line, dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE), d, integrand),
+                  like=line + (lo, hi, d))
+
+
+def _axpy(total, weight, value):
+    """total + weight value, for an array or a tuple of arrays (a number: as many zeros)."""
+    if isinstance(value, tuple):
+        totals = total if isinstance(total, tuple) else (total,) * len(value)
+        return tuple(t + weight * v for t, v in zip(totals, value))
+    return total + weight * value
+
+
+def chord(line, w):
+    """(q1, q2, w2-, w2+): the point q = a + w A at w1 = w and the disc's interval in w2."""
+    ax, ay, A1, A2, B1, B2, bb, inv_bb = line
+    q1, q2 = ax + w * A1, ay + w * A2
+    bq = B1 * q1 + B2 * q2
+    disc = bq * bq - bb * (q1 * q1 + q2 * q2 - 1.0)
+    root = dr.sqrt(dr.maximum(disc, 0.0))
+    return q1, q2, (-root - bq) * inv_bb, (root - bq) * inv_bb
+
+
+def _chord_mass(line, w):
+    """P(w2 in the disc's interval | w1 = w) = Phi(w2+) - Phi(w2-) (module docstring)."""
+    _, _, lo, hi = chord(line, w)
+    _, hi_p = normal_pdf_cdf(hi)
+    _, lo_p = normal_pdf_cdf(lo)
+    return hi_p - lo_p
+
+
+def _hermite(line, integrand=_chord_mass):
+    """The w1 integral by :data:`HERMITE_NODES`-node Gauss-Hermite where the chord holds all
+    the nodes (a footprint small against the disc: the chord mass is smooth there)."""
+    out = 0.0
+    for x, wt in _HERMITE:
+        out = _axpy(out, wt, integrand(line, x))
+    return out
+
+
+def _clipped(line, lo, hi, d, integrand=_chord_mass):
+    """The w1 integral over the chord [lo, hi] (clipped to +-W_RANGE) by Gauss-Legendre in s,
+    w1 = mid + half sin(pi s / 2), over the same quadrature of phi alone times phi's mass."""
+    meets = (d > 0.0) & (hi > lo)
+    mid, half = 0.5 * (hi + lo), dr.maximum(0.5 * (hi - lo), 0.0)
+    out, mass = 0.0, 0.0
+    for t, wt in _NODES:             # w1 = mid + half t
+        w = mid + half * t
+        dens = wt * dr.exp(-0.5 * w * w)
+        out, mass = _axpy(out, dens, integrand(line, w)), mass + dens
+    # the quadrature's own error in the density's mass on [lo, hi] cancels in the ratio
+    _, p_hi = normal_pdf_cdf(hi)
+    _, p_lo = normal_pdf_cdf(lo)
+    if isinstance(out, tuple):
+        scale = (p_hi - p_lo) / dr.maximum(mass, 1e-30)
+        return tuple(dr.select(meets, x * scale, 0.0) for x in out)
+    return dr.select(meets, out / dr.maximum(mass, 1e-30) * (p_hi - p_lo), 0.0)

@@ -1,0 +1,205 @@
+"""Tiled discs times a sinusoid of the same phases (color_circles' colour factors).
+
+A *disc-factor region* is ``D g`` or ``(F D) g`` (a ``mul``, either order) with D the root of a
+disc region (:mod:`.disc2d`), g = c0 + c1 sin(theta), theta = alpha X_a + gamma affine in one of
+the disc's phases X_a (a sin or cos of an affine function of the phase's own base: sin(u / 10)
+against the phase u / 20), and F a factor that shares no input with the phases (independent of
+them: E[F D g] = E F E[D g], as the per-node product takes it). The per-node product takes D and g
+independent; they are not (the same phases). With 1 = the disc indicator,
+D = v_out + (v_in - v_out) 1 and J_n = E[1 e^{i n theta}]:
+
+    E[D g] = v_out E g + (v_in - v_out) (c0 P + c1 Im J_1),
+    E[D g^2] = v_out^2 E g^2 + (v_in^2 - v_out^2) (c0^2 P + 2 c0 c1 Im J_1 + c1^2 (P - Re J_2) / 2),
+
+E g, E g^2 from the Gaussian's characteristic function (E e^{i theta} = e^{i theta(m) - alpha^2 v / 2}).
+
+* Local: the disc rule's cells and chord quadrature (:func:`.disc2d._local`), the w1 nodes
+  weighted by I_n(w1) = int_chord phi(w2) e^{i n alpha xi} dw2 instead of the chord mass (xi the
+  position in the cell along X_a, affine in w2: xi = p + beta w2): with the chord's exact
+  moments M0, M1, M2 (mean wbar, variance s2) and kappa = n alpha beta,
+
+      I_n = M0 e^{i n alpha xi(wbar)} (1 - kappa^2 s2 / 2 + R),   R = E[e^{i t} - 1 - i t + t^2 / 2],
+
+  t = kappa (w2 - wbar), R by :data:`CHORD_NODES`-node Gauss-Legendre on the chord (clipped to
+  +-W_RANGE) weighted by phi, over the same quadrature of phi (exact to second order; R is
+  O(kappa^3) and the chord spans at most 2 n alpha r in xi: float64 error of I_1 below 1.2e-4 over
+  chords up to 2 rad).
+* Wide: the disc's Fourier series (:mod:`.disc_series`) times e^{i n theta}: each term's
+  frequency shifted by n alpha along X_a (:func:`.disc_series.series_sinusoid`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+
+from ..ir import Program
+from ..kernels import normal_pdf_cdf
+from .branch import choose
+from .disc2d import DiscFit, _is_local, _local, _varying_nodes, cell_radii, floored
+from .disc_chord import W_RANGE, _disc_probability, chord
+from .disc_series import series_sinusoid
+from .regions import affine_of
+
+CHORD_NODES = 5
+MAX_CHORD_PHASE = 1.25      # alpha r (radians): the sinusoid turns at most this from a disc's centre
+_CHORD_X, _CHORD_W = (x.tolist() for x in np.polynomial.legendre.leggauss(CHORD_NODES))
+SINUSOIDS = {"sin": 0.0, "cos": 0.5 * math.pi}      # cos t = sin(t + pi / 2)
+
+
+@dataclass
+class SinusoidFactor:
+    """Host data of a disc-factor region (module docstring)."""
+
+    disc: DiscFit
+    axis: int               # theta = alpha X_axis + gamma
+    alpha: float
+    gamma: float
+    c0: float
+    c1: float
+    factor: int | None      # F's node, or None
+    root: int
+
+
+def _sinusoid(program: Program, g: int, fit: DiscFit):
+    """(axis, alpha, gamma, c0, c1, sin node) with g = c0 + c1 sin(alpha X_axis + gamma), or None."""
+    c1, c0, s = affine_of(program, g)
+    n = program.nodes[s]
+    if c1 == 0.0 or n.op not in SINUSOIDS:
+        return None
+    a_t, b_t, base = affine_of(program, n.args[0])
+    for axis, phase in enumerate(fit.phases):
+        a_x, b_x, base_x = affine_of(program, phase)
+        if base == base_x and a_t != 0.0 and a_x != 0.0:
+            alpha = a_t / a_x
+            rho = fit.radius_max / fit.scale[axis]
+            if abs(alpha) * rho > MAX_CHORD_PHASE:
+                return None
+            return axis, alpha, b_t - alpha * b_x + SINUSOIDS[n.op], c0, c1, s
+    return None
+
+
+def find_factors(program: Program, discs: list) -> list[tuple[SinusoidFactor, set]]:
+    """(factor, members) of every disc-factor region over the disc regions ``discs``
+    ((fit, members) pairs)."""
+    consumers = program.consumers()
+    out = []
+    for fit, members in discs:
+        phase_inputs = program.nodes[fit.phases[0]].deps | program.nodes[fit.phases[1]].deps
+        products = [(fit.root, None)]
+        for c in consumers.get(fit.root, ()):
+            n = program.nodes[c]
+            if n.op == "mul" and n.args[0] != n.args[1]:
+                f = n.args[1] if n.args[0] == fit.root else n.args[0]
+                if not program.nodes[f].deps & phase_inputs:
+                    products.append((c, f))
+        for a, f in products:
+            for r in consumers.get(a, ()):
+                n = program.nodes[r]
+                if n.op != "mul" or n.args[0] == n.args[1]:
+                    continue
+                g = n.args[1] if n.args[0] == a else n.args[0]
+                sin = _sinusoid(program, g, fit)
+                under = None if sin is None else _varying_nodes(program, g, {program.nodes[sin[5]].args[0]})
+                if under is None:
+                    continue
+                more = {r, a} | under
+                out.append((SinusoidFactor(fit, *sin[:5], f, r), set(members) | more))
+    return out
+
+
+def _chord_integrand(alpha: float, axis: int, r_axis):
+    """w1 -> (M0, Re I_1, Im I_1, Re I_2, Im I_2) (module docstring), xi = r_axis q_axis."""
+    def integrand(line, w):
+        B1, B2 = line[4], line[5]
+        q1, q2, lo, hi = chord(line, w)
+        f_hi, p_hi = normal_pdf_cdf(hi)
+        f_lo, p_lo = normal_pdf_cdf(lo)
+        m0 = p_hi - p_lo
+        inv_m0 = 1.0 / dr.maximum(m0, 1e-30)
+        lo_f, hi_f = dr.maximum(lo, -60.0), dr.minimum(hi, 60.0)     # phi w = 0 past |w| ~ 40
+        wbar = dr.clip((f_lo - f_hi) * inv_m0, lo_f, hi_f)            # the chord's moments
+        s2 = dr.clip(1.0 + (lo_f * f_lo - hi_f * f_hi) * inv_m0 - wbar * wbar, 0.0,
+                     dr.minimum(1.0, 0.25 * (hi_f - lo_f) ** 2))
+        kappa = alpha * r_axis * (B1 if axis == 0 else B2)
+        centre = alpha * r_axis * ((q1 if axis == 0 else q2) + wbar * (B1 if axis == 0 else B2))
+        a, b = dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE)
+        mid, half = 0.5 * (a + b), 0.5 * dr.maximum(b - a, 0.0)
+        r1 = [0.0, 0.0]
+        r2 = [0.0, 0.0]
+        mass = 0.0
+        for x, wt in zip(_CHORD_X, _CHORD_W):
+            w2 = mid + half * x
+            dens = wt * dr.exp(-0.5 * w2 * w2)
+            t = kappa * (w2 - wbar)
+            st, ct = dr.sincos(t)
+            tt = t * t
+            r1 = [r1[0] + dens * (ct - 1.0 + 0.5 * tt), r1[1] + dens * (st - t)]
+            s2t, c2t = 2.0 * st * ct, 1.0 - 2.0 * st * st       # e^{2 i t}
+            r2 = [r2[0] + dens * (c2t - 1.0 + 2.0 * tt), r2[1] + dens * (s2t - 2.0 * t)]
+            mass = mass + dens
+        inv_mass = 1.0 / dr.maximum(mass, 1e-30)
+        out = [m0]
+        for n, (re, im) in ((1, r1), (2, r2)):
+            sc, cc = dr.sincos(n * centre)
+            a_re = m0 * (1.0 - 0.5 * n * n * kappa * kappa * s2 + re * inv_mass)
+            a_im = m0 * im * inv_mass
+            out += [a_re * cc - a_im * sc, a_re * sc + a_im * cc]
+        return tuple(out)
+    return integrand
+
+
+def _factor_cell(factor: SinusoidFactor):
+    """The per-cell (P, Re J_1, Im J_1, Re J_2, Im J_2) of cell (i, j), for :func:`.disc2d._local`."""
+    fit, axis = factor.disc, factor.axis
+
+    def cell(_, i, j, dx, dy, vx, vy, cxy, Float):
+        rx, ry = cell_radii(fit, i, j, Float)
+        integrand = _chord_integrand(factor.alpha, axis, rx if axis == 0 else ry)
+        p, *j12 = _disc_probability(dx / rx, dy / ry, vx / (rx * rx), vy / (ry * ry), cxy / (rx * ry),
+                                    integrand)
+        psi = factor.alpha * ((i if axis == 0 else j) + fit.centre[axis]) + factor.gamma
+        out = [p]
+        for n in (1, 2):                   # e^{i n psi} I_n: the cell's centre phase
+            s, c = dr.sincos(n * psi)
+            re, im = j12[2 * n - 2], j12[2 * n - 1]
+            out += [re * c - im * s, re * s + im * c]
+        return tuple(out)
+    return cell
+
+
+def disc_sinusoid(factor: SinusoidFactor, mx, my, vx, vy, cxy, Float):
+    """(P, Re J_1, Im J_1, Re J_2, Im J_2) for (X, Y) ~ N((mx, my), Sigma), phase units."""
+    fit = factor.disc
+    vx, vy, cxy = floored(vx, vy, cxy)
+    return choose(_is_local(fit, vx, vy, cxy),
+                  lambda: _local(fit, mx, my, vx, vy, cxy, Float, cell=_factor_cell(factor), width=5),
+                  lambda: series_sinusoid(fit.centre, fit.terms, factor.axis, factor.alpha,
+                                          factor.gamma, mx, my, vx, vy, cxy),
+                  like=(mx, my, vx, vy, cxy))
+
+
+def factor_moments(factor: SinusoidFactor, x, y, f, cxy, Float):
+    """(mean, variance) of the region's root (module docstring); x, y the phases' RVs, f F's
+    (None: no factor)."""
+    fit = factor.disc
+    p, j1r, j1i, j2r, _ = disc_sinusoid(factor, x.mean, y.mean, x.var, y.var, cxy, Float)
+    a = (x, y)[factor.axis]
+    theta = factor.alpha * a.mean + factor.gamma
+    s1, _ = dr.sincos(theta)
+    _, c2 = dr.sincos(2.0 * theta)
+    damp = dr.exp(-0.5 * factor.alpha ** 2 * a.var)
+    e_sin, e_cos2 = damp * s1, (damp * damp) ** 2 * c2        # e^{-2 alpha^2 v} cos 2 theta
+    c0, c1 = factor.c0, factor.c1
+    e_g = c0 + c1 * e_sin
+    e_g2 = c0 * c0 + 2.0 * c0 * c1 * e_sin + 0.5 * c1 * c1 * (1.0 - e_cos2)
+    in_g = c0 * p + c1 * j1i
+    in_g2 = c0 * c0 * p + 2.0 * c0 * c1 * j1i + 0.5 * c1 * c1 * (p - j2r)
+    m1 = fit.v_out * e_g + (fit.v_in - fit.v_out) * in_g
+    m2 = fit.v_out ** 2 * e_g2 + (fit.v_in ** 2 - fit.v_out ** 2) * in_g2
+    if f is not None:
+        m1, m2 = f.mean * m1, (f.var + f.mean * f.mean) * m2
+    return m1, dr.maximum(m2 - m1 * m1, 0.0)
