@@ -390,8 +390,12 @@ class DiscFamily(RegionFamily):
             from .disc_factor import factor_moments
             rv = dict(zip(region.boundary, operands))
             ax, ay = (rv[p] for p in fit.disc.phases)
+            var_live = getattr(getattr(ctx, "plan", None), "var_live", None)
+            need_var = var_live is None or any(g[0] in var_live for g in fit.group)
+            cache = ctx.__dict__.setdefault("_disc_sinusoids", {})   # one cell loop per disc
             return factor_moments(fit, ax, ay, rv.get(fit.factor),
-                                  _covariance(ctx, fit.disc.phases, ax.var, ay.var), ctx.Float)
+                                  _covariance(ctx, fit.disc.phases, ax.var, ay.var), ctx.Float,
+                                  need_var, cache)
         ax, ay = operands
         p = probability(fit, ax.mean, ay.mean, ax.var, ay.var,
                         _covariance(ctx, fit.phases, ax.var, ay.var), ctx.Float)

@@ -41,10 +41,10 @@ from ..kernels import normal_pdf_cdf
 from .branch import choose
 from .disc2d import DiscFit, _is_local, _local, _varying_nodes, cell_radii, floored
 from .disc_chord import W_RANGE, _disc_probability, chord
-from .disc_series import series_sinusoid
+from .disc_series import series_probability, series_sinusoid
 from .regions import affine_of
 
-CHORD_NODES = 5
+CHORD_NODES = 3
 MAX_CHORD_PHASE = 1.25      # alpha r (radians): the sinusoid turns at most this from a disc's centre
 _CHORD_X, _CHORD_W = (x.tolist() for x in np.polynomial.legendre.leggauss(CHORD_NODES))
 SINUSOIDS = {"sin": 0.0, "cos": 0.5 * math.pi}      # cos t = sin(t + pi / 2)
@@ -62,6 +62,8 @@ class SinusoidFactor:
     c1: float
     factor: int | None      # F's node, or None
     root: int
+    group: tuple = ()       # (root, axis, alpha, gamma) of every factor of this disc: one loop
+    index: int = 0          # this factor's place in ``group``
 
 
 def _sinusoid(program: Program, g: int, fit: DiscFit):
@@ -89,7 +91,7 @@ def find_factors(program: Program, discs: list) -> list[tuple[SinusoidFactor, se
     out = []
     for fit, members in discs:
         phase_inputs = program.nodes[fit.phases[0]].deps | program.nodes[fit.phases[1]].deps
-        products = [(fit.root, None)]
+        products, found = [(fit.root, None)], []
         for c in consumers.get(fit.root, ()):
             n = program.nodes[c]
             if n.op == "mul" and n.args[0] != n.args[1]:
@@ -107,14 +109,44 @@ def find_factors(program: Program, discs: list) -> list[tuple[SinusoidFactor, se
                 if under is None:
                     continue
                 more = {r, a} | under
-                out.append((SinusoidFactor(fit, *sin[:5], f, r), set(members) | more))
+                found.append((SinusoidFactor(fit, *sin[:5], f, r), set(members) | more))
+        group = tuple((f.root, f.axis, f.alpha, f.gamma) for f, _ in found)
+        for k, (f, m) in enumerate(found):
+            f.group, f.index = group, k
+        out += found
     return out
 
 
-def _chord_integrand(alpha: float, axis: int, r_axis):
-    """w1 -> (M0, Re I_1, Im I_1, Re I_2, Im I_2) (module docstring), xi = r_axis q_axis."""
+_COS = [(-1.0) ** k / math.factorial(2 * k) for k in range(8)]
+_SIN = [(-1.0) ** k / math.factorial(2 * k + 1) for k in range(8)]
+
+
+def _remainders(t):
+    """(Re, Im) of e^{i t} - 1 - i t + t^2 / 2 and of e^{2 i t} - 1 - 2 i t + 2 t^2, by Taylor
+    series to t^11 (|t| <= 2.5 on a chord: error below 1.2e-4 of R, far less of I_n)."""
+    u = t * t
+    re, im = _COS[5], _SIN[5]
+    for k in range(4, 1, -1):
+        re, im = re * u + _COS[k], im * u + _SIN[k]
+    re, im = re * (u * u), (im * u + _SIN[1]) * (u * t)        # from t^4 and t^3 on
+    ct, st = 1.0 - 0.5 * u + re, t + im
+    return (re, im), (2.0 * (t - st) * (t + st), 2.0 * (st * ct - t))
+
+
+def _small_sincos(x):
+    """(sin x, cos x) by Taylor series to x^15 (|x| <= 1.25: error below 1e-9)."""
+    u = x * x
+    c, s = _COS[7], _SIN[7]
+    for k in range(6, -1, -1):
+        c, s = c * u + _COS[k], s * u + _SIN[k]
+    return s * x, c
+
+
+def _chord_integrand(specs: list, orders: tuple):
+    """w1 -> (M0, then per (alpha, axis, r_axis) of ``specs`` and n of ``orders``: Re I_n, Im I_n)
+    (module docstring), xi = r_axis q_axis; the chord's moments and nodes shared."""
     def integrand(line, w):
-        B1, B2 = line[4], line[5]
+        B = line[4], line[5]
         q1, q2, lo, hi = chord(line, w)
         f_hi, p_hi = normal_pdf_cdf(hi)
         f_lo, p_lo = normal_pdf_cdf(lo)
@@ -124,81 +156,98 @@ def _chord_integrand(alpha: float, axis: int, r_axis):
         wbar = dr.clip((f_lo - f_hi) * inv_m0, lo_f, hi_f)            # the chord's moments
         s2 = dr.clip(1.0 + (lo_f * f_lo - hi_f * f_hi) * inv_m0 - wbar * wbar, 0.0,
                      dr.minimum(1.0, 0.25 * (hi_f - lo_f) ** 2))
-        kappa = alpha * r_axis * (B1 if axis == 0 else B2)
-        centre = alpha * r_axis * ((q1 if axis == 0 else q2) + wbar * (B1 if axis == 0 else B2))
         a, b = dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE)
         mid, half = 0.5 * (a + b), 0.5 * dr.maximum(b - a, 0.0)
-        r1 = [0.0, 0.0]
-        r2 = [0.0, 0.0]
-        mass = 0.0
-        for x, wt in zip(_CHORD_X, _CHORD_W):
-            w2 = mid + half * x
-            dens = wt * dr.exp(-0.5 * w2 * w2)
-            t = kappa * (w2 - wbar)
-            st, ct = dr.sincos(t)
-            tt = t * t
-            r1 = [r1[0] + dens * (ct - 1.0 + 0.5 * tt), r1[1] + dens * (st - t)]
-            s2t, c2t = 2.0 * st * ct, 1.0 - 2.0 * st * st       # e^{2 i t}
-            r2 = [r2[0] + dens * (c2t - 1.0 + 2.0 * tt), r2[1] + dens * (s2t - 2.0 * t)]
-            mass = mass + dens
-        inv_mass = 1.0 / dr.maximum(mass, 1e-30)
+        nodes = [(mid + half * x - wbar, wt * dr.exp(-0.5 * (mid + half * x) ** 2))
+                 for x, wt in zip(_CHORD_X, _CHORD_W)]
+        inv_mass = 1.0 / dr.maximum(sum(d for _, d in nodes), 1e-30)
         out = [m0]
-        for n, (re, im) in ((1, r1), (2, r2)):
-            sc, cc = dr.sincos(n * centre)
-            a_re = m0 * (1.0 - 0.5 * n * n * kappa * kappa * s2 + re * inv_mass)
-            a_im = m0 * im * inv_mass
-            out += [a_re * cc - a_im * sc, a_re * sc + a_im * cc]
+        for alpha, axis, r_axis in specs:
+            kappa = alpha * r_axis * B[axis]
+            centre = alpha * r_axis * ((q1, q2)[axis] + wbar * B[axis])
+            sums = {n: [0.0, 0.0] for n in orders}
+            for dw, dens in nodes:
+                rem = _remainders(kappa * dw)
+                for n in orders:
+                    sums[n] = [sums[n][0] + dens * rem[n - 1][0], sums[n][1] + dens * rem[n - 1][1]]
+            s1, c1 = _small_sincos(centre)     # |centre| <= alpha r: xi(wbar) lies in the disc
+            for n in orders:
+                sc, cc = (s1, c1) if n == 1 else (2.0 * s1 * c1, 1.0 - 2.0 * s1 * s1)
+                a_re = m0 * (1.0 - 0.5 * n * n * kappa * kappa * s2 + sums[n][0] * inv_mass)
+                a_im = m0 * sums[n][1] * inv_mass
+                out += [a_re * cc - a_im * sc, a_re * sc + a_im * cc]
         return tuple(out)
     return integrand
 
 
-def _factor_cell(factor: SinusoidFactor):
-    """The per-cell (P, Re J_1, Im J_1, Re J_2, Im J_2) of cell (i, j), for :func:`.disc2d._local`."""
-    fit, axis = factor.disc, factor.axis
-
+def _group_cell(fit: DiscFit, group: tuple, orders: tuple):
+    """The per-cell (P, then per factor of ``group`` and n of ``orders``: Re J_n, Im J_n) of
+    cell (i, j), for :func:`.disc2d._local`."""
     def cell(_, i, j, dx, dy, vx, vy, cxy, Float):
         rx, ry = cell_radii(fit, i, j, Float)
-        integrand = _chord_integrand(factor.alpha, axis, rx if axis == 0 else ry)
-        p, *j12 = _disc_probability(dx / rx, dy / ry, vx / (rx * rx), vy / (ry * ry), cxy / (rx * ry),
-                                    integrand)
-        psi = factor.alpha * ((i if axis == 0 else j) + fit.centre[axis]) + factor.gamma
-        out = [p]
-        for n in (1, 2):                   # e^{i n psi} I_n: the cell's centre phase
-            s, c = dr.sincos(n * psi)
-            re, im = j12[2 * n - 2], j12[2 * n - 1]
-            out += [re * c - im * s, re * s + im * c]
+        specs = [(alpha, axis, (rx, ry)[axis]) for _, axis, alpha, _ in group]
+        p, *js = _disc_probability(dx / rx, dy / ry, vx / (rx * rx), vy / (ry * ry), cxy / (rx * ry),
+                                   _chord_integrand(specs, orders))
+        out, k = [p], 0
+        for _, axis, alpha, gamma in group:
+            psi = alpha * ((i, j)[axis] + fit.centre[axis]) + gamma
+            for n in orders:                   # e^{i n psi} I_n: the cell's centre phase
+                s, c = dr.sincos(n * psi)
+                re, im = js[k], js[k + 1]
+                out += [re * c - im * s, re * s + im * c]
+                k += 2
         return tuple(out)
     return cell
 
 
-def disc_sinusoid(factor: SinusoidFactor, mx, my, vx, vy, cxy, Float):
-    """(P, Re J_1, Im J_1, Re J_2, Im J_2) for (X, Y) ~ N((mx, my), Sigma), phase units."""
-    fit = factor.disc
+def disc_sinusoids(fit: DiscFit, group: tuple, orders: tuple, mx, my, vx, vy, cxy, Float):
+    """(P, then per factor of ``group`` and n of ``orders``: Re J_n, Im J_n) for
+    (X, Y) ~ N((mx, my), Sigma), phase units: one cell loop for every factor of the disc."""
     vx, vy, cxy = floored(vx, vy, cxy)
+    width = 1 + 2 * len(orders) * len(group)
+
+    def wide():
+        out = [series_probability(fit.centre, fit.terms, mx, my, vx, vy, cxy)]
+        for _, axis, alpha, gamma in group:
+            out += series_sinusoid(fit.centre, fit.terms, axis, alpha, gamma, orders, mx, my, vx, vy, cxy)
+        return tuple(out)
     return choose(_is_local(fit, vx, vy, cxy),
-                  lambda: _local(fit, mx, my, vx, vy, cxy, Float, cell=_factor_cell(factor), width=5),
-                  lambda: series_sinusoid(fit.centre, fit.terms, factor.axis, factor.alpha,
-                                          factor.gamma, mx, my, vx, vy, cxy),
-                  like=(mx, my, vx, vy, cxy))
+                  lambda: _local(fit, mx, my, vx, vy, cxy, Float, cell=_group_cell(fit, group, orders),
+                                 width=width),
+                  wide, like=(mx, my, vx, vy, cxy))
 
 
-def factor_moments(factor: SinusoidFactor, x, y, f, cxy, Float):
+def group_moments(factor: SinusoidFactor, x, y, cxy, Float, need_var: bool, cache: dict):
+    """(P, Re J_1, Im J_1, Re J_2, Im J_2) of ``factor`` (J_2 None without ``need_var``), from one
+    loop for its whole group, kept in ``cache`` (per evaluation) for the others."""
+    orders = (1, 2) if need_var else (1,)
+    key = (id(factor.disc), factor.group, orders)
+    if key not in cache:
+        cache[key] = disc_sinusoids(factor.disc, factor.group, orders, x.mean, y.mean, x.var, y.var,
+                                    cxy, Float)
+    res = cache[key]
+    k = 1 + 2 * len(orders) * factor.index
+    j = res[k:k + 2 * len(orders)]
+    return (res[0], *j) if need_var else (res[0], *j, None, None)
+
+
+def factor_moments(factor: SinusoidFactor, x, y, f, cxy, Float, need_var: bool = True,
+                   cache: dict | None = None):
     """(mean, variance) of the region's root (module docstring); x, y the phases' RVs, f F's
-    (None: no factor)."""
+    (None: no factor); the variance None without ``need_var``."""
     fit = factor.disc
-    p, j1r, j1i, j2r, _ = disc_sinusoid(factor, x.mean, y.mean, x.var, y.var, cxy, Float)
+    p, _, j1i, j2r, _ = group_moments(factor, x, y, cxy, Float, need_var, {} if cache is None else cache)
     a = (x, y)[factor.axis]
     theta = factor.alpha * a.mean + factor.gamma
-    s1, _ = dr.sincos(theta)
-    _, c2 = dr.sincos(2.0 * theta)
-    damp = dr.exp(-0.5 * factor.alpha ** 2 * a.var)
-    e_sin, e_cos2 = damp * s1, (damp * damp) ** 2 * c2        # e^{-2 alpha^2 v} cos 2 theta
     c0, c1 = factor.c0, factor.c1
-    e_g = c0 + c1 * e_sin
+    damp = dr.exp(-0.5 * factor.alpha ** 2 * a.var)
+    m1 = fit.v_out * (c0 + c1 * damp * dr.sin(theta)) + (fit.v_in - fit.v_out) * (c0 * p + c1 * j1i)
+    if not need_var:
+        return (m1 if f is None else f.mean * m1), None
+    e_sin = damp * dr.sin(theta)
+    e_cos2 = (damp * damp) ** 2 * dr.cos(2.0 * theta)         # e^{-2 alpha^2 v} cos 2 theta
     e_g2 = c0 * c0 + 2.0 * c0 * c1 * e_sin + 0.5 * c1 * c1 * (1.0 - e_cos2)
-    in_g = c0 * p + c1 * j1i
     in_g2 = c0 * c0 * p + 2.0 * c0 * c1 * j1i + 0.5 * c1 * c1 * (p - j2r)
-    m1 = fit.v_out * e_g + (fit.v_in - fit.v_out) * in_g
     m2 = fit.v_out ** 2 * e_g2 + (fit.v_in ** 2 - fit.v_out ** 2) * in_g2
     if f is not None:
         m1, m2 = f.mean * m1, (f.var + f.mean * f.mean) * m2

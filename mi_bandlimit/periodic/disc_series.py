@@ -94,17 +94,16 @@ def series_probability(centre: tuple, terms: list, mx, my, vx, vy, cxy):
     return out
 
 
-def series_sinusoid(centre: tuple, terms: list, axis: int, alpha: float, gamma: float,
-                    mx, my, vx, vy, cxy):
-    """(P, Re J_1, Im J_1, Re J_2, Im J_2), J_n = E[disc indicator e^{i n theta}], theta =
+def series_sinusoid(centre: tuple, terms: list, axis: int, alpha: float, gamma: float, orders: tuple,
+                    mx, my, vx, vy, cxy) -> list:
+    """[Re J_n, Im J_n per n of ``orders``], J_n = E[disc indicator e^{i n theta}], theta =
     alpha X_axis + gamma: each term A cos(u) e^{i n theta} = A (e^{i (n theta + u)} +
     e^{i (n theta - u)}) / 2, u = 2 pi (k (X - cx) + l (Y - cy)), and E e^{i w.Z} =
     e^{i w.m - w^T Sigma w / 2} (the frequency w shifted by n alpha along the axis)."""
     rot = _rotations(mx - centre[0], my - centre[1])
-    p = series_probability(centre, terms, mx, my, vx, vy, cxy)
     theta = alpha * (mx if axis == 0 else my) + gamma
-    out = [p]
-    for n in (1, 2):
+    out = []
+    for n in orders:
         shift = n * alpha
         re, im = 0.0, 0.0
         for k, l, c in terms:
@@ -119,4 +118,4 @@ def series_sinusoid(centre: tuple, terms: list, axis: int, alpha: float, gamma: 
             im = im + (0.5 * c) * su * (amp[0] - amp[1])
         st, ct = dr.sincos(n * theta)        # e^{i n theta(m)} (re + i im)
         out += [re * ct - im * st, re * st + im * ct]
-    return tuple(out)
+    return out
