@@ -281,3 +281,4 @@ def test_the_colour_factors_of_color_circles_are_disc_regions():
     sp = mb.smooth(fn, shapes=shaders.shapes_for(fn))
     roots = {sp.program.nodes[r.root].op for r in sp.plan.regions.values() if r.family == "disc2d"}
     assert len([r for r in sp.plan.regions.values() if r.family == "disc2d"]) == 3 and "mul" in roots
+

@@ -34,6 +34,8 @@ h = v_out + (v_in - v_out) sum_ij 1[Z in disc_ij] and, for (X, Y) ~ N(m, Sigma),
   (:mod:`.disc_series`; where r varies, the coverage averaged over the cells).
 
 The two are joined by :func:`.branch.choose`. Regions that read a uniform keep the per-node rules.
+A disc times a sinusoid of its phases (color_circles' colour factors): :mod:`.disc_factor`
+(regions of this family too: one family's regions may overlap).
 """
 
 from __future__ import annotations
@@ -392,7 +394,7 @@ class DiscFamily(RegionFamily):
             ax, ay = (rv[p] for p in fit.disc.phases)
             var_live = getattr(getattr(ctx, "plan", None), "var_live", None)
             need_var = var_live is None or any(g[0] in var_live for g in fit.group)
-            cache = ctx.__dict__.setdefault("_disc_sinusoids", {})   # one cell loop per disc
+            cache = getattr(ctx, "__dict__", {}).setdefault("_disc_sinusoids", {})  # a loop per disc
             return factor_moments(fit, ax, ay, rv.get(fit.factor),
                                   _covariance(ctx, fit.disc.phases, ax.var, ay.var), ctx.Float,
                                   need_var, cache)
