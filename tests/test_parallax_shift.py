@@ -201,33 +201,32 @@ def test_gradients_through_the_shifted_coordinates_are_finite(kind):
         assert s == 0.0 or np.any(np.array(dr.grad(means[iu])) != 0.0)
 
 
-def test_grid_weights_and_slopes_by_recurrence_match_the_direct_formulas():
-    """The 1-D grid's weights, Stein slopes and sin / cos leaves (built by recurrences) against
-    the wrapped-Gaussian density and its derivative written out in float64, for sigmas from 0
-    (every point at the mean) through the local form's images to the wide Fourier form."""
-    from mi_bandlimit.periodic.perturbed import POINTS_1D, _grid_1d
+def test_grid_weights_and_slopes_match_the_wrapped_gaussian():
+    """The 1-D grid's weights, Stein slopes and sin / cos leaves (host constants, one exp and
+    recurrences) against the wrapped-Gaussian density (its images summed in float64) and its
+    derivative at the grid's points, for sigmas from 0 (every point at the mean) through the
+    local form to the wide Fourier form."""
+    from mi_bandlimit.periodic.perturbed import POINTS_1D, WIDE_1D, _grid_1d
     period = 2.0 * math.pi
     sig = np.array([0.0, 1e-6, 0.01, 0.3, 0.7, 1.5, 3.0, 9.0])
     m = np.linspace(-40.0, 250.0, sig.size)
     pts, w, slopes = _grid_1d(0, Float(m), Float(sig * sig), period)
-    span = np.minimum(8.0 * sig, period)
+    span = np.where(sig < WIDE_1D * period, 8.0 * sig, period)
     d = span[None, :] * ((np.arange(POINTS_1D)[:, None] + 0.5) / POINTS_1D - 0.5)
     v = np.maximum(sig * sig, 1e-30)[None, :]
-    local = sum(np.exp(-(d + c) ** 2 / (2 * v)) for c in (-period, 0.0, period))
-    local_slope = sum((d + c) / v * np.exp(-(d + c) ** 2 / (2 * v)) for c in (-period, 0.0, period))
-    j = np.arange(1, 4)[:, None, None]
-    damp = np.exp(-2.0 * math.pi ** 2 * j * j * v / period ** 2)
-    wide = 1.0 + 2.0 * np.sum(damp * np.cos(2 * math.pi * j * d / period), axis=0)
-    wide_slope = 2.0 * np.sum(damp * (2 * math.pi * j / period) * np.sin(2 * math.pi * j * d / period), axis=0)
-    small = sig < 0.25 * period
-    dens, slope = np.where(small, local, wide), np.where(small, local_slope, wide_slope)
+    images = [c * period for c in range(-40, 41)]
+    dens = sum(np.exp(-(d + c) ** 2 / (2 * v)) for c in images)
+    slope = sum((d + c) / v * np.exp(-(d + c) ** 2 / (2 * v)) for c in images)
     ref_w, ref_s = dens / dens.sum(0), slope / dens.sum(0)
     got_w = np.array([np.array(x) for x in w])
     got_s = np.array([np.array(x[0]) for x in slopes])
-    np.testing.assert_allclose(got_w, ref_w, atol=2e-6)
+    np.testing.assert_allclose(got_w.sum(0), 1.0, atol=1e-6)
+    np.testing.assert_allclose(got_w[:, 1:], ref_w[:, 1:], atol=2e-6)   # lane 0: all points at m
+    np.testing.assert_allclose(got_s[:, 0], 0.0)
     scale = np.maximum(np.abs(ref_s).max(axis=0), 1e-12)     # slopes ~ 1 / sigma: per lane
-    np.testing.assert_allclose(got_s / scale, ref_s / scale, atol=2e-5)
+    np.testing.assert_allclose(got_s[:, 1:] / scale[1:], ref_s[:, 1:] / scale[1:], atol=2e-5)
     z = m[None, :] + d
     for key, f in (("cos", np.cos), ("sin", np.sin)):
         got = np.array([np.array(p[(key, 0)]) for p in pts])
         np.testing.assert_allclose(got, f(z), atol=2e-5)
+    np.testing.assert_allclose(np.array([np.array(p[0]) for p in pts]), z, rtol=1e-6, atol=1e-5)

@@ -23,22 +23,24 @@ The smoothed moments: the slow operands at their means, the phases z ~ N(m, C) w
 their affine gradients (the linearised footprint, exact for an affine phase),
 E f = sum_k w_k f(z_k), E f^2 alike (var = E f^2 - (E f)^2):
 
-* one phase of period P: N points d_k = span (k + 1/2 - N/2) / N, span = min(8 s, P), weights
-  the wrapped Gaussian density at d_k, normalised: locally (s < P/4) the density and its two
-  nearest images, widely its Fourier series 1 + 2 sum_{j<=3} e^{-2 pi^2 j^2 s^2/P^2}
-  cos(2 pi j d / P) (:func:`mi_bandlimit.periodic.branch.choose`);
+* one phase of period P: N points d_k = span (k + 1/2 - N/2) / N, weights the wrapped
+  Gaussian density at d_k, normalised: locally (s < P/10, span 8 s) the density alone (its
+  images lie below e^-18), widely (span P) its Fourier series 1 + 2 sum_{j<=7}
+  e^{-2 pi^2 j^2 s^2/P^2} cos(2 pi j d / P) (:func:`mi_bandlimit.periodic.branch.choose`);
 * two phases: a rank-1 (Fibonacci) lattice of :data:`LATTICE` points shifted per lane by a
   hash of the input means; locally, through Box-Muller and the Cholesky factor of C (radii at
-  the lattice's midpoints, angles shifted per lane: randomised in angle, equal weights); widely (the smallest variance of C along any
-  direction >= (0.4 P)^2), on one period cell with weights the wrapped Gaussian's Fourier
-  series to the first harmonics, 1 + 2 sum e^{-2 pi^2 k.C k / P^2} cos(2 pi k.d / P),
-  k in {(1, 0), (0, 1), (1, 1), (1, -1)} (the next ones are below 1e-5).
+  the lattice's midpoints, angles shifted per lane: randomised in angle, equal weights); widely
+  (the smallest variance of C along any direction >= (0.4 P)^2), on one period cell with
+  weights the wrapped Gaussian's Fourier series to the first harmonics,
+  1 + 2 sum e^{-2 pi^2 k.C k / P^2} cos(2 pi k.d / P), k in {(1, 0), (0, 1), (1, 1), (1, -1)}
+  (the next ones are below 1e-5).
 
 Points and member values are shared by the regions of one phase set within an evaluation, and
 with the shifted texture coordinates (:mod:`.shifted`), which also read the weights' slopes
-(-grad p at each point: E[grad f] = sum_k D_k f(z_k), Stein's identity). The points are built
-with few transcendental ops per lane (angle addition and Gaussian-ratio recurrences; the
-ripples' sin / cos leaves from the grid's own rotation): docs/parallax.md has the op counts.
+(-grad p at each point: E[grad f] = sum_k D_k f(z_k), Stein's identity). What does not depend
+on the lane (the local grid's weights, the wide forms' cosines at the fixed points) is computed
+on the host; per lane the 1-D grid takes one exp and one sincos, the lattice four exp and two
+sincos: docs/parallax.md has the op counts.
 """
 
 from __future__ import annotations
@@ -61,6 +63,8 @@ PHASE_PERIOD = {"sin": 2.0 * math.pi, "cos": 2.0 * math.pi, "fract": 1.0}
 LINEAR_OPS = frozenset({"add", "sub", "mul", "neg", "div"})
 TANGENT_INPUTS = ("dpdu", "dpdv")
 POINTS_1D = 16                  # one phase: grid points
+WIDE_1D = 0.1                   # one phase: the wide form from s = WIDE_1D P
+HARMONICS_1D = 7                # one phase: the wide density's harmonics
 LATTICE = (34, 21)              # two phases: Fibonacci lattice (points, generator)
 
 
@@ -257,71 +261,78 @@ def _rotations(c0, s0, cd, sd, n: int) -> list:
 
 
 def _grid_1d(phase: int, m, var, period: float | None):
-    """N points around m and their wrapped-Gaussian weights (module docstring). The points are
-    equally spaced, x_k = x_0 + k h: the local density's terms e^{-(x_k + c)^2 / 2 var} follow
-    e_{k+1} = e_k r_k, r_{k+1} = r_k e^{-h^2 / var}, and the wide form's cos, sin (j w x_k) the
-    angle-addition recurrence; the images c = +-P only where s >= P / 10 (elsewhere below e^-18)."""
+    """N points around m and their wrapped-Gaussian weights (module docstring), built with one
+    exp and one sincos per lane. Locally (s < P/10) the points are d_k = s t_k, t_k fixed over
+    +-4, so the weights e^{-t_k^2/2} / sum and the slopes t_k / s of them are host constants
+    (the images at +-P are below e^-18 there). Widely the points are the period's fixed grid
+    and the density's Fourier series 1 + 2 sum_{j<=7} e_j cos(j w d_k) (e_j = e_1^{j^2}, its
+    truncation below 4e-6 at s = P/10) has host-constant cosines and sum 16 (the grid sums every
+    harmonic below 16 to 0). cos, sin of the phase at the points: one sincos of m + d_0, then
+    the angle-addition recurrence by the step h (cos h, sin h by their Taylor series, h <= P/16)."""
     n = POINTS_1D
     s = dr.sqrt(dr.maximum(var, 0.0))
-    span = 8.0 * s if period is None else dr.minimum(8.0 * s, period)
-    h = span / n
-    x0 = 0.5 * h - 0.5 * span
-    d = [x0 + k * h for k in range(n)]
-    inv_v = 1.0 / dr.maximum(var, 1e-30)
+    t = [8.0 * ((k + 0.5) / n - 0.5) for k in range(n)]
+    gauss = [math.exp(-0.5 * x * x) for x in t]
+    w_local = [g / sum(gauss) for g in gauss]
+    inv_s = dr.select(s > 0.0, 1.0 / dr.maximum(s, 1e-30), 0.0)
 
-    def local():            # density p, and -p' = sum (x + c) / var e^{-(x + c)^2 / 2 var}
-        dens, slope = [0.0] * n, [0.0] * n
-        ratio_step = dr.exp(-h * h * inv_v)
-        for c in ((0.0,) if period is None else (0.0, -period, period)):
-            x = x0 + c
-            e, r = dr.exp(-0.5 * x * x * inv_v), dr.exp(-(x * h + 0.5 * h * h) * inv_v)
-            if c != 0.0:
-                images = s >= 0.1 * period
-                e, r = dr.select(images, e, 0.0), dr.select(images, r, 1.0)
-            for k in range(n):
-                dens[k] = dens[k] + e
-                slope[k] = slope[k] + (d[k] + c) * inv_v * e
-                e, r = e * r, r * ratio_step
-        return tuple(dens) + tuple(slope)
+    def local():            # -p'(d) / sum p = (d / var) w = t_k w_k / s
+        return tuple(w_local) + tuple(x * wk * inv_s for x, wk in zip(t, w_local))
 
-    def wide():             # p = 1 + 2 sum e_j cos(j w x), -p' = 2 sum e_j j w sin(j w x)
+    if period is None:
+        small, step, first = True, 8.0 / n * s, t[0] * s
+    else:
+        small = s < WIDE_1D * period
+        step = dr.select(small, 8.0 / n * s, period / n)
+        first = dr.select(small, t[0] * s, period * (0.5 / n - 0.5))
         om = 2.0 * math.pi / period
-        damp = [dr.exp(-2.0 * math.pi ** 2 * j * j * var / period ** 2) for j in (1, 2, 3)]
-        dens, slope = [], []
-        for c1, s1 in _rotations(dr.cos(om * x0), dr.sin(om * x0), dr.cos(om * h), dr.sin(om * h), n):
-            c2, s2 = 2.0 * c1 * c1 - 1.0, 2.0 * s1 * c1
-            c3, s3 = 2.0 * c1 * c2 - c1, 2.0 * c1 * s2 - s1
-            dens.append(1.0 + 2.0 * (damp[0] * c1 + damp[1] * c2 + damp[2] * c3))
-            slope.append(2.0 * om * (damp[0] * s1 + 2.0 * damp[1] * s2 + 3.0 * damp[2] * s3))
+        d_wide = [period * ((k + 0.5) / n - 0.5) for k in range(n)]
+        js = range(1, HARMONICS_1D + 1)
+        cos_jd = [[math.cos(j * om * d) for d in d_wide] for j in js]
+        sin_jd = [[math.sin(j * om * d) for d in d_wide] for j in js]
+
+    def wide():             # p = 1 + 2 sum e_j cos(j w d), -p' = 2 sum e_j j w sin(j w d)
+        e1 = dr.exp(-2.0 * math.pi ** 2 * var / period ** 2)
+        e1_sq, damp, e, odd = e1 * e1, [], e1, e1 * e1 * e1      # e_{j+1} = e_j e_1^{2j+1}
+        for _ in js:
+            damp.append(e)
+            e, odd = e * odd, odd * e1_sq
+        dens = [(1.0 + 2.0 * sum(dj * c[k] for dj, c in zip(damp, cos_jd))) / n for k in range(n)]
+        slope = [2.0 * om / n * sum(j * dj * sn[k] for j, dj, sn in zip(js, damp, sin_jd))
+                 for k in range(n)]
         return tuple(dens) + tuple(slope)
 
-    small = True if period is None else s < 0.25 * period
     res = choose(small, local, wide, like=(m, var))
     w, slope = res[:n], res[n:]
-    total = sum(w)
-    total = dr.select(total > 0.0, total, 1.0)
-    trig = _rotations(dr.cos(m + x0), dr.sin(m + x0), dr.cos(h), dr.sin(h), n)
-    points = [{phase: m + x, ("cos", phase): cz, ("sin", phase): sz} for x, (cz, sz) in zip(d, trig)]
-    return points, [wk / total for wk in w], [(sk / total,) for sk in slope]
+    d = [first + k * step for k in range(n)]
+    sz, cz = dr.sincos(m + first)
+    trig = _rotations(cz, sz, *_cos_sin_small(step), n)
+    points = [{phase: m + x, ("cos", phase): c, ("sin", phase): sn} for x, (c, sn) in zip(d, trig)]
+    return points, list(w), [(sk,) for sk in slope]
+
+
+def _cos_sin_small(x):
+    """(cos x, sin x) for |x| <= pi / 8 by their Taylor series to x^10 / x^11 (error < 1e-11)."""
+    x2 = x * x
+    c = 1.0 + x2 * (-1 / 2 + x2 * (1 / 24 + x2 * (-1 / 720 + x2 * (1 / 40320 - x2 / 3628800))))
+    sn = x * (1.0 + x2 * (-1 / 6 + x2 * (1 / 120 + x2 * (-1 / 5040 + x2 * (1 / 362880 - x2 / 39916800)))))
+    return c, sn
 
 
 def _lattice_2d(ctx, phases, means, cov, period: float | None):
-    """Fibonacci-lattice points for N(means, cov) and their weights (module docstring)."""
+    """Fibonacci-lattice points for N(means, cov) and their weights (module docstring). The
+    lattice's shifted angles cos, sin 2 pi (s + c_k) are cos, sin 2 pi s (one sincos per
+    shift) against host constants of the fixed lattice c_k, and so are the wide weights'
+    harmonics cos, sin 2 pi f.(s + c_k); the wide weights sum to n (the lattice sums each
+    harmonic f to 0)."""
     n, g = LATTICE
     a, b, c = cov[0][0], cov[0][1], cov[1][1]
     seed = lowbias32(ctx.seed() ^ 0x2545F491) if hasattr(ctx, "seed") else None
     s1 = 0.0 if seed is None else ctx.Float(seed >> 8) * INV_2_24
     s2 = 0.0 if seed is None else ctx.Float(lowbias32(seed) >> 8) * INV_2_24
-    cells = []
-    for k in range(n):
-        u1, u2 = s1 + (k + 0.5) / n, s2 + (k * g % n) / n
-        cells.append((u1 - dr.floor(u1), u2 - dr.floor(u2)))
     two_pi = 2.0 * math.pi
-    # cos, sin of 2 pi u1 and 2 pi u2 at every point: angle addition (u2 steps by g / n mod 1)
-    rot_a = _rotations(dr.cos(two_pi * (s1 + 0.5 / n)), dr.sin(two_pi * (s1 + 0.5 / n)),
-                       math.cos(two_pi / n), math.sin(two_pi / n), n)
-    rot_b = _rotations(dr.cos(two_pi * s2), dr.sin(two_pi * s2),
-                       math.cos(two_pi * g / n), math.sin(two_pi * g / n), n)
+    cells = [((k + 0.5) / n, (k * g % n) / n) for k in range(n)]      # the unshifted lattice
+    sin_2, cos_2 = dr.sincos(two_pi * s2)
 
     def local():            # slopes C^-1 (z - m) / n = L^-T (x, y) / n
         l11 = dr.sqrt(dr.maximum(a, 0.0))
@@ -330,28 +341,36 @@ def _lattice_2d(ctx, phases, means, cov, period: float | None):
         i11 = dr.select(l11 > 0.0, 1.0 / dr.maximum(l11, 1e-30), 0.0)
         i22 = dr.select(l22 > 1e-3 * dr.sqrt(a + c), 1.0 / dr.maximum(l22, 1e-30), 0.0)
         out, slope = [], []
-        for k, (cb, sb) in enumerate(rot_b):     # radii at the midpoints (k + 1/2) / n, on the host
+        for k, (_, u2) in enumerate(cells):     # radii at the midpoints (k + 1/2) / n, on the host
             r = math.sqrt(-2.0 * math.log(1.0 - (k + 0.5) / n))
-            x, y = r * cb, r * sb
+            rc, rs = r * math.cos(two_pi * u2), r * math.sin(two_pi * u2)
+            x, y = cos_2 * rc - sin_2 * rs, sin_2 * rc + cos_2 * rs
             out += [means[0] + l11 * x, means[1] + l21 * x + l22 * y]
             slope += [(x - l21 * y * i22) * i11 / n, y * i22 / n]
         return tuple(out) + (1.0 / n,) * n + tuple(slope)
 
-    def wide():             # -grad p = 2 sum e_k (2 pi k / P) sin(2 pi k.u)
+    def wide():             # p = 1 + 2 sum e_f cos 2 pi f.u, -grad p = 2 sum e_f (2 pi f / P) sin 2 pi f.u
         freqs = ((1, 0), (0, 1), (1, 1), (1, -1))
-        damp = [dr.exp(-2.0 * math.pi ** 2 * (p * p * a + 2 * p * q * b + q * q * c) / period ** 2)
-                for p, q in freqs]
+        k2 = -2.0 * math.pi ** 2 / period ** 2      # (products of e^a, e^b, e^c would overflow)
+        damp = [dr.exp(k2 * (p * p * a + 2 * p * q * b + q * q * c)) for p, q in freqs]
+        sin_1, cos_1 = dr.sincos(two_pi * s1)
+        cos_s = (cos_1, cos_2, cos_1 * cos_2 - sin_1 * sin_2, cos_1 * cos_2 + sin_1 * sin_2)
+        sin_s = (sin_1, sin_2, sin_1 * cos_2 + cos_1 * sin_2, sin_1 * cos_2 - cos_1 * sin_2)
+        # cos 2 pi f.(s + c) = A cos 2 pi f.c + B sin 2 pi f.c, and sin alike: per-lane A, B
+        wa = [2.0 * e * cf for e, cf in zip(damp, cos_s)]
+        wb = [-2.0 * e * sf for e, sf in zip(damp, sin_s)]
+        sa = [2.0 * e * sf * (two_pi / period) for e, sf in zip(damp, sin_s)]
+        sb = [2.0 * e * cf * (two_pi / period) for e, cf in zip(damp, cos_s)]
         out, w, slope = [], [], []
-        for (u1, u2), (ca, sa), (cb, sb) in zip(cells, rot_a, rot_b):
-            out += [means[0] + period * u1, means[1] + period * u2]
-            cos_k = (ca, cb, ca * cb - sa * sb, ca * cb + sa * sb)
-            sin_k = (sa, sb, sa * cb + ca * sb, sa * cb - ca * sb)
-            w.append(1.0 + 2.0 * sum(e * ck for e, ck in zip(damp, cos_k)))
-            sines = [2.0 * e * sk * (two_pi / period) for e, sk in zip(damp, sin_k)]
-            slope += [sum(sn * p for sn, (p, _) in zip(sines, freqs)),
-                      sum(sn * q for sn, (_, q) in zip(sines, freqs))]
-        total = sum(w)
-        return tuple(out) + tuple(wk / total for wk in w) + tuple(sk / total for sk in slope)
+        for u1, u2 in cells:
+            out += [means[0] + period * (s1 + u1), means[1] + period * (s2 + u2)]
+            cf = [math.cos(two_pi * (p * u1 + q * u2)) for p, q in freqs]
+            sf = [math.sin(two_pi * (p * u1 + q * u2)) for p, q in freqs]
+            w.append((1.0 + sum(x * y for x, y in zip(wa, cf)) + sum(x * y for x, y in zip(wb, sf))) / n)
+            sines = [x * ck + y * sk for x, y, sk, ck in zip(sa, sb, sf, cf)]   # 2 e (2 pi / P) sin
+            slope += [sum(sn * p for sn, (p, _) in zip(sines, freqs) if p) / n,
+                      sum(sn * q for sn, (_, q) in zip(sines, freqs) if q) / n]
+        return tuple(out) + tuple(w) + tuple(slope)
 
     if period is None:
         small = True
