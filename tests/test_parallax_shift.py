@@ -230,3 +230,32 @@ def test_grid_weights_and_slopes_match_the_wrapped_gaussian():
         got = np.array([np.array(p[(key, 0)]) for p in pts])
         np.testing.assert_allclose(got, f(z), atol=2e-5)
     np.testing.assert_allclose(np.array([np.array(p[0]) for p in pts]), z, rtol=1e-6, atol=1e-5)
+
+
+def test_points_cost_few_ops_per_lane():
+    """The lane-independent parts of the points are host constants (docs/parallax.md, "Cost"):
+    kernel op counts of the 1-D grid's weights, slopes and leaves (1522 before) and of the
+    lattice's (2910 before, with a 34-point trivial integrand) stay well below the old forms."""
+    from mi_bandlimit.interpreter import kernel_ops
+    from mi_bandlimit.periodic.perturbed import _grid_1d, _lattice_2d
+    m, var = Float([0.3, 40.0]), Float([0.01, 9.0])
+    dr.eval(m, var)
+
+    def grid():
+        pts, w, slopes = _grid_1d(0, m, var, 2.0 * math.pi)
+        return [sum(wk * p[("sin", 0)] for wk, p in zip(w, pts)),
+                sum(s[0] * p[("cos", 0)] for s, p in zip(slopes, pts))]
+
+    class Ctx:
+        Float = Float
+
+    a, b, c = Float([0.01, 3.0]), Float([0.001, 0.2]), Float([0.02, 2.0])
+    dr.eval(a, b, c)
+
+    def lattice():
+        pts, w, slopes = _lattice_2d(Ctx(), (0, 1), [m, m], [[a, b], [b, c]], 1.0)
+        return [sum(wk * p[0] * p[1] for wk, p in zip(w, pts)),
+                sum(s[0] * p[0] + s[1] * p[1] for s, p in zip(slopes, pts))]
+
+    assert kernel_ops(grid)[1] <= 900
+    assert kernel_ops(lattice)[1] <= 2600
