@@ -32,7 +32,10 @@ normal n and ray offsets (do, dd) = (o_x - o, d_x - d)::
 
 solved in one step by Cramer's rule (:func:`_tangent_plane_uv_partials`).
 
-*n* -- only when a shader reads ``n``: the chain rule through the shape's own normal
+*n* -- only when a shader reads ``n`` and some shape's normal varies (:func:`constant_normal`:
+a mesh with face normals, or whose vertex normals are all equal, e.g. the paper's plane, has
+dn/dx = 0; then the partials stay literal zeros and :func:`features` gives ``n`` no Jacobian,
+so the program treats it as an exact input and emits no variance code for it): the chain rule through the shape's own normal
 partials (RayFlags.dNSdUV), dn/dx = dn/dq dq/dx. Mitsuba's analytic shapes give them
 w.r.t. uv (q = uv); a mesh w.r.t. its barycentrics (q = b), with dq/dx = M^-1 duv/dx and
 M = d uv / d b, whose columns are uv(b + e_k) - uv(b) (exact: uv is affine in b on a
@@ -72,6 +75,7 @@ from typing import Iterable
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
 from mi_bandlimit.signature import EXACT_FEATURES, FEATURES
 
@@ -88,6 +92,32 @@ PARTIALS_OF = {"u": "uv", "v": "uv", "p": "uv", "view": "uv", "n": "n"}
 def partials_for(features: Iterable[str]) -> frozenset:
     """The partials (``"uv"``, ``"n"``) that the Jacobians of ``features`` need."""
     return frozenset(PARTIALS_OF[f] for f in features if f in PARTIALS_OF)
+
+
+_CONSTANT_NORMAL: dict = {}     # (id(shape), normals buffer variable) -> constant_normal(shape)
+
+
+def constant_normal(shape: mi.Shape) -> bool:
+    """True when ``shape``'s shading normal has no screen-space derivative: a mesh with face
+    normals (each triangle flat: Mitsuba's dN/dUV is 0) or whose vertex normals are all equal
+    (a plane). False for anything else (analytic shapes included: not inspected).
+
+    The vertex normals are read back once per buffer (cached by its Dr.Jit variable, which a
+    ``mi.traverse`` update replaces)."""
+    if not shape.is_mesh():
+        return False
+    if not shape.has_vertex_normals():
+        return True
+    buf = shape.vertex_normals_buffer()
+    key = (id(shape), buf.index, dr.width(buf))
+    hit = _CONSTANT_NORMAL.get(key)
+    if hit is None:
+        n = np.asarray(buf, dtype=np.float32).reshape(-1, 3)
+        hit = bool((n == n[:1]).all())
+        if len(_CONSTANT_NORMAL) > 1024:
+            _CONSTANT_NORMAL.clear()
+        _CONSTANT_NORMAL[key] = hit
+    return hit
 
 
 def _same(a, b) -> bool:
@@ -157,6 +187,8 @@ def camera_hit(scene: mi.Scene, ray: mi.RayDifferential3f, active: mi.Bool,
     """
     active = mi.Bool(active)
     need = partials_for(features)
+    if "n" in need and all(constant_normal(shape) for shape in scene.shapes()):
+        need = need - {"n"}            # dn/dx = 0 everywhere: literal zeros below
     pi = scene.ray_intersect_preliminary(ray, True, active)
     si = pi.compute_surface_interaction(ray, RAY_FLAGS if "n" in need else mi.RayFlags.All, active)
     if not getattr(ray, "has_differentials", False) or not need:
@@ -272,7 +304,7 @@ def features(si: mi.SurfaceInteraction3f, names: Iterable[str], A=IDENTITY, b=(0
 
     Returns ``(values, jacobian)``: ``values[name]`` is a list of 1 or 3 Floats;
     ``jacobian[name]`` a list (per component) of ``(d/dx, d/dy)`` pairs, or None for an
-    exact input. ``A, b`` is the to_uv transform (``uv' = A uv + b``); ``time`` and
+    exact input (and for ``n`` where its partials are literal zeros: :func:`constant_normal`). ``A, b`` is the to_uv transform (``uv' = A uv + b``); ``time`` and
     ``light`` are the exact inputs ``t`` and ``light``. Chain rule: module docstring.
     """
     names = set(names)
@@ -314,8 +346,9 @@ def features(si: mi.SurfaceInteraction3f, names: Iterable[str], A=IDENTITY, b=(0
         n = si.sh_frame.n
         s = dr.select(dr.dot(n, view) < 0, -1.0, 1.0)    # face the viewer
         values["n"] = [s * n.x, s * n.y, s * n.z]
-        if with_jacobian:
-            jac["n"] = [(s * dn_dx[i], s * dn_dy[i]) for i in range(3)]
+        if with_jacobian:      # literal-zero partials (constant_normal): n is exact here
+            constant = all(_is_literal_zero(c) for d in (dn_dx, dn_dy) for c in (d.x, d.y, d.z))
+            jac["n"] = None if constant else [(s * dn_dx[i], s * dn_dy[i]) for i in range(3)]
     if names & {"dpdu", "dpdv"}:
         det = a00 * a11 - a01 * a10                      # tangents of uv' = A uv + b
         i00, i01, i10, i11 = a11 / det, -a01 / det, -a10 / det, a00 / det
@@ -334,5 +367,5 @@ def features(si: mi.SurfaceInteraction3f, names: Iterable[str], A=IDENTITY, b=(0
 
 
 __all__ = ["FEATURES", "EXACT_FEATURES", "VECTOR_FEATURES", "IDENTITY", "FOOTPRINT_ORDERS",
-           "partials_for", "camera_hit", "has_footprint", "screen_partials", "depth_rate",
+           "partials_for", "constant_normal", "camera_hit", "has_footprint", "screen_partials", "depth_rate",
            "gaussian_footprint", "features"]

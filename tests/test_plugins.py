@@ -124,7 +124,10 @@ def test_footprint_matches_finite_differences(geometry):
         for c in range(len(vals[name])):
             fdx = (np.array(shifted["xp"][name][c]) - np.array(shifted["xm"][name][c]))[ok] / (2 * h)
             fdy = (np.array(shifted["yp"][name][c]) - np.array(shifted["ym"][name][c]))[ok] / (2 * h)
-            jx, jy = np.array(jac[name][c][0])[ok], np.array(jac[name][c][1])[ok]
+            if jac[name] is None:           # no Jacobian: an exact input (a constant normal)
+                jx = jy = np.zeros(int(ok.sum()))
+            else:
+                jx, jy = np.array(jac[name][c][0])[ok], np.array(jac[name][c][1])[ok]
             size = np.abs(fdx) + np.abs(fdy)
             if np.median(size) < 1e-7:      # a constant component (the plane's normal)
                 assert np.max(np.abs(jx) + np.abs(jy)) < 1e-5, f"{name}[{c}] should not vary"
@@ -341,7 +344,8 @@ def test_closed_form_footprint_is_the_derivative(geometry):
     got = {"duv_dx": si.duv_dx, "duv_dy": si.duv_dy, "dn_dx": si.dn_du, "dn_dy": si.dn_dv}
     want = {"duv_dx": duv_x, "duv_dy": duv_y, "dn_dx": dn_x, "dn_dy": dn_y}
     for key in got:
-        g, w = np.array(got[key])[:, ok], want[key][:, ok]
+        # a constant normal's partials are literal zeros (width 1): broadcast to the lanes
+        g, w = np.broadcast_to(np.array(got[key]), want[key].shape)[:, ok], want[key][:, ok]
         scale = np.abs(want["duv_dx" if key.startswith("duv") else "dn_dx"][:, ok]).max() + 1e-12
         assert np.abs(g - w).max() <= 1e-3 * scale + 1e-9, f"{geometry} {key}: {np.abs(g - w).max()}"
 
