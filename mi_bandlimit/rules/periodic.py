@@ -89,11 +89,29 @@ def window_fract_floor(k: Kernel, mu, s):
     return m, e1, e2, f1, dr.maximum(pa + pc - f1 * f1, 0.0)
 
 
+NEAR_SIGMAS = 6.0     # fract_step: the nearest edge alone where the others lie this many sigma away
+
+
+def square_wave_nearest_edge(k: Kernel, r, inv, c: float):
+    """E[fract(Y) > c], Y = r + s W (r in [0, 1], inv = 1 / s), from the edge nearest to r alone:
+    the up edge at c (0 left of it, 1 right: P(Y > c) = 1 - G((c - r) / s)) or the down edge
+    at 0 or 1 (1 left, 0 right: P(Y < edge) = G((edge - r) / s)). Where every other edge lies
+    NEAR_SIGMAS sigma away (s below min(c, 1 - c) / (2 NEAR_SIGMAS)), each one left out changes
+    the mean by at most the kernel's tail mass beyond NEAR_SIGMAS (Gaussian: Phi(-6) ~ 1e-9):
+    one CDF instead of five."""
+    d_up = c - r
+    d_down = dr.select(r < 0.5, -r, 1.0 - r)
+    up = dr.abs(d_up) < dr.abs(d_down)
+    g = k.cdf_moments(dr.select(up, d_up, d_down) * inv, 0)[0]
+    return dr.select(up, 1.0 - g, g)
+
+
 def _fract_step(k: Kernel, mu, var, params):
     """Square wave w(x) = [fract(x) > c] (or its complement [fract(x) < c]); w^2 = w, var = m (1 - m).
 
     sigma < 1/8: exact window sum over its edges within 8 sigma, in the local frame
-    Y = r + s W: P(c-1 <= Y < 0) + P(c <= Y < 1) + P(Y >= 1 + c). Above: the periodic form.
+    Y = r + s W: P(c-1 <= Y < 0) + P(c <= Y < 1) + P(Y >= 1 + c), per packet from the nearest
+    edge alone where that holds (:func:`square_wave_nearest_edge`). Above: the periodic form.
     """
     c, above = params
     c = min(max(float(c), 0.0), 1.0)
@@ -105,8 +123,14 @@ def _fract_step(k: Kernel, mu, var, params):
     def G(x):
         return k.cdf_moments((x - r) * inv, 0)[0]
 
-    def window():
+    def every_edge():
         return (G(0.0) - G(c - 1.0)) + (G(1.0) - G(c)) + (1.0 - G(1.0 + c))
+
+    def window():
+        if not 0.0 < c < 1.0:
+            return every_edge()
+        near = s < min(c, 1.0 - c) / (2.0 * NEAR_SIGMAS)
+        return choose(near, lambda: square_wave_nearest_edge(k, r, inv, c), every_edge, like=(r, inv))
     m = choose(s < SMALL_SIGMA, window,
                lambda: k.expect_periodic(r, dr.maximum(s, SMALL_SIGMA), square_wave(c)), like=(r, s))
     m = dr.clip(m, 0.0, 1.0)
