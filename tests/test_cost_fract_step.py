@@ -25,7 +25,7 @@ def _every_edge(mu, s, c):
 
 def _lanes(c, n=6000, seed=4):
     rng = np.random.default_rng(seed)
-    lim = min(c, 1.0 - c) / (2.0 * RP.NEAR_SIGMAS)
+    lim = min(c, 1.0 - c) / (2.0 * RP.NEAR_SIGMAS)     # the nearest form holds for every mean
     mu = rng.uniform(-3.0, 3.0, n)
     k = rng.integers(-3, 3, n)
     edges = np.concatenate([k[: n // 4] + c, k[n // 4: n // 2] + 0.0])          # on an edge

@@ -96,14 +96,24 @@ def square_wave_nearest_edge(k: Kernel, r, inv, c: float):
     """E[fract(Y) > c], Y = r + s W (r in [0, 1], inv = 1 / s), from the edge nearest to r alone:
     the up edge at c (0 left of it, 1 right: P(Y > c) = 1 - G((c - r) / s)) or the down edge
     at 0 or 1 (1 left, 0 right: P(Y < edge) = G((edge - r) / s)). Where every other edge lies
-    NEAR_SIGMAS sigma away (s below min(c, 1 - c) / (2 NEAR_SIGMAS)), each one left out changes
-    the mean by at most the kernel's tail mass beyond NEAR_SIGMAS (Gaussian: Phi(-6) ~ 1e-9):
-    one CDF instead of five."""
+    NEAR_SIGMAS sigma away (:func:`nearest_edge_holds`), each one left out changes the mean by
+    at most the kernel's tail mass beyond NEAR_SIGMAS (Gaussian: Phi(-6) ~ 1e-9): one CDF
+    instead of five."""
     d_up = c - r
     d_down = dr.select(r < 0.5, -r, 1.0 - r)
     up = dr.abs(d_up) < dr.abs(d_down)
     g = k.cdf_moments(dr.select(up, d_up, d_down) * inv, 0)[0]
     return dr.select(up, 1.0 - g, g)
+
+
+def nearest_edge_holds(r, s, c: float):
+    """Whether at most one edge of [fract(Y) > c] (of c - 1, 0, c, 1, 1 + c: those of the
+    window sum) lies within NEAR_SIGMAS s of r (r in [0, 1])."""
+    reach = NEAR_SIGMAS * s
+    count = 0
+    for edge in (c - 1.0, 0.0, c, 1.0, 1.0 + c):
+        count = count + dr.select(dr.abs(edge - r) < reach, 1, 0)
+    return count <= 1
 
 
 def _fract_step(k: Kernel, mu, var, params):
@@ -129,8 +139,7 @@ def _fract_step(k: Kernel, mu, var, params):
     def window():
         if not 0.0 < c < 1.0:
             return every_edge()
-        near = s < min(c, 1.0 - c) / (2.0 * NEAR_SIGMAS)
-        return choose(near, lambda: square_wave_nearest_edge(k, r, inv, c), every_edge, like=(r, inv))
+        return choose(nearest_edge_holds(r, s, c), lambda: square_wave_nearest_edge(k, r, inv, c), every_edge, like=(r, inv))
     m = choose(s < SMALL_SIGMA, window,
                lambda: k.expect_periodic(r, dr.maximum(s, SMALL_SIGMA), square_wave(c)), like=(r, s))
     m = dr.clip(m, 0.0, 1.0)
