@@ -46,3 +46,12 @@ def test_jump_cov_picks_per_lane(jumps):
     near = np.array(two_phase._nearest_cov(jumps, *lanes), np.float64)
     assert np.max(np.abs(got - every)) <= 1e-6
     assert np.max(np.abs(near - every)) > 1e-4
+
+
+def test_one_jump_near_is_decided_per_lane():
+    """A mean on a checker jump with sigma above the gap-based limit (1/24) still has only that
+    jump within 6 sigma; at the midpoint between two jumps both are within 6 sigma of 0.25."""
+    m = Float(np.array([0.0, 0.0, 0.25, 0.25], np.float32))
+    s = Float(np.array([0.06, 0.09, 0.03, 0.05], np.float32))
+    got = np.array(two_phase._one_jump_near([0.0, 0.5], m, s))
+    assert got.tolist() == [True, False, True, False]

@@ -342,12 +342,25 @@ def _nearest_cov(jumps: list, mx, my, sx, sy, rho):
     return w * _plackett(h, k, rho)
 
 
+def _one_jump_near(positions, m, s):
+    """Per lane: at most one image of the jumps at ``positions`` lies within NEAR_SIGMAS s of
+    the mean m (each jump's nearest image at t = |d - round(d)| and the next at 1 - t)."""
+    reach = NEAR_SIGMAS * s
+    count = 0
+    for p in positions:
+        d = p - m
+        t = dr.abs(d - dr.round(d))
+        count = count + dr.select(t < reach, 1, 0) + dr.select(1.0 - t < reach, 1, 0)
+    return count <= 1
+
+
 def _jump_cov(jumps: list, mx, my, sx, sy, rho):
-    """The local covariance: :func:`_nearest_cov` per packet where it holds, else every pair."""
+    """The local covariance: :func:`_nearest_cov` per packet where it holds (per lane, at most
+    one jump of each phase within NEAR_SIGMAS sigma), else every pair."""
     ps, qs = {p for p, _, _ in jumps}, {q for _, q, _ in jumps}
     if len(ps) * len(qs) == 1:
         return _local_cov(jumps, mx, my, sx, sy, rho)
-    near = (sx < _nearest_gap(list(ps)) / (2.0 * NEAR_SIGMAS)) & (sy < _nearest_gap(list(qs)) / (2.0 * NEAR_SIGMAS))
+    near = _one_jump_near(ps, mx, sx) & _one_jump_near(qs, my, sy)
     return choose(near, lambda: _nearest_cov(jumps, mx, my, sx, sy, rho),
                   lambda: _local_cov(jumps, mx, my, sx, sy, rho), like=(mx, my, sx, sy, rho))
 
