@@ -55,3 +55,31 @@ def test_one_jump_near_is_decided_per_lane():
     s = Float(np.array([0.06, 0.09, 0.03, 0.05], np.float32))
     got = np.array(two_phase._one_jump_near([0.0, 0.5], m, s))
     assert got.tolist() == [True, False, True, False]
+
+
+def test_a_far_nearest_pair_skips_its_integral():
+    """Lanes whose nearest pair has a jump 6 sigma away get exactly 0 (no Plackett integral),
+    in a branch of their own (each side guarded by a reduction over the packet's lanes)."""
+    import drjit as dr
+
+    mx = Float(np.array([0.25, 0.25, 0.001, 0.0], np.float32))     # 0.25: 6.25 sigma from both jumps
+    my = Float(np.array([0.0, 0.3, 0.001, 0.0], np.float32))
+    s = Float(np.full(4, 0.04, np.float32))
+    rho = Float(np.full(4, 0.5, np.float32))
+    flag = dr.flag(dr.JitFlag.KernelHistory)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.eval(mx, my, s, rho)
+        dr.kernel_history()
+        got = two_phase._nearest_cov(CHECKER, mx, my, s, s, rho)
+        dr.eval(got)
+        irs = [k.get("ir", "") for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT]
+        ir = "\n".join(x.getvalue() if hasattr(x, "getvalue") else str(x) for x in irs)
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, flag)
+    got = np.array(got)
+    every = np.array(two_phase._local_cov(CHECKER, mx, my, s, s, rho))
+    assert got[0] == 0.0 and got[1] == 0.0 and abs(got[3]) > 0.05
+    assert np.max(np.abs(got - every)) <= 1e-6
+    if "reduce.or" in ir:
+        assert ir.count("reduce.or") >= 2

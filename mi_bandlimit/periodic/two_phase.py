@@ -320,7 +320,7 @@ def _nearest_cov(jumps: list, mx, my, sx, sy, rho):
     one (at least half the smallest gap away) lies NEAR_SIGMAS sigma away: the integrand is at
     most exp(-max(h^2, k^2) / 2) (the quadratic form's minimum over the other variable), so each
     pair left out adds below |W| rho e^-18 / (2 pi) ~ 2.4e-9 |W|. One Plackett integral instead
-    of one per pair."""
+    of one per pair, and none per packet where the nearest pair is that far too."""
     std = _standardised(jumps, mx, my, sx, sy)
     ps, qs = list(dict.fromkeys(p for p, _, _ in jumps)), list(dict.fromkeys(q for _, q, _ in jumps))
     weights = {(p, q): w for p, q, w in jumps}
@@ -339,7 +339,11 @@ def _nearest_cov(jumps: list, mx, my, sx, sy, rho):
         for j, q in enumerate(qs):
             if weights.get((p, q), 0.0) != 0.0:
                 w = dr.select((ix == i) & (iy == j), weights[(p, q)], w)
-    return w * _plackett(h, k, rho)
+    # the nearest pair itself is as negligible where one of its jumps lies NEAR_SIGMAS away
+    # (most lanes: inside a cell, away from the other phase's edges): no integral per packet
+    far = dr.maximum(dr.abs(h), dr.abs(k)) >= NEAR_SIGMAS
+    return choose(far, lambda: dr.zeros(type(h), dr.width(h)), lambda: w * _plackett(h, k, rho),
+                  like=(h, k, rho, w))
 
 
 def _one_jump_near(positions, m, s):
