@@ -40,7 +40,7 @@ import numpy as np
 from ..families.base import Region as FamilyRegion, RegionFamily
 from ..ir import Program
 from ..kernels import KERNELS
-from . import series
+from . import jacobi_mixture, series
 from .branch import choose
 from .family import _fit
 from . import fit
@@ -347,9 +347,8 @@ def group_moments(jfs: list, cs: list, mx, my, vx, vy, cxy, shared: dict | None 
     for jf, c in zip(jfs, cs):
         rotation_tables(jf, mx, my, c, shared)  # outside the branch: shared by the phase's regions
 
-    def local():
-        return tuple(v for jf, c in zip(jfs, cs)
-                     for v in local_moments(jf, mx, my, vx, vy, cxy, c, slopes))
+    def local():        # a Gaussian mixture over Y where sin is not linear over its spread
+        return jacobi_mixture.group_local(local_moments, jfs, cs, mx, my, vx, vy, cxy, slopes)
 
     def wide():
         # a copy: what the series makes inside this branch stays in it (a symbolic branch's

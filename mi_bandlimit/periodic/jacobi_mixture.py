@@ -1,0 +1,81 @@
+"""The local form of a sinusoidally perturbed phase as a Gaussian mixture over the sinusoid's input.
+
+A perturbed phase x = X + b sin(g Y + d) + c (:mod:`.jacobi`) with (X, Y) jointly Gaussian is
+not Gaussian once g sd(Y) is large: sin of a wide Y is arcsine-like. The single local form
+(x as one Gaussian of its exact mean and variance) then misses the shape of x's distribution
+(zigzag's rule error on the plane, a band in the middle distance where the footprint is long
+along v and narrow along u). Split Y exactly as Y = mY + sY (s T + tau E), s^2 + tau^2 = 1,
+T and E independent standard normals; given T = t, (X, Y) is still jointly Gaussian:
+
+    Y | t ~ N(mY + sY s t, tau^2 vY),   X | t: mean mX + beta sY s t, beta = cXY / vY,
+    Var X | t = vX - beta cXY + beta^2 tau^2 vY,   Cov(X, Y | t) = beta tau^2 vY,
+
+and sin is nearly linear over the narrower Y | t (spread tau sY). So
+E h = sum_j w_j E[h | t_j] over :data:`NODES`-point Gauss-Hermite nodes t_j (probabilists'),
+each E[h | t_j] the single local form, and E h^2 likewise (the variance from the mixture's
+second moment). The mean's slopes in mX, mY are the weighted sums of the nodes' slopes.
+
+Where g^2 vY < :data:`GATE`^2 the single form is already accurate (sin locally linear) and
+runs alone (:func:`.branch.choose`, per SIMD packet).
+
+Measured (plane.xml, 480x320, zigzag, rule error against a 16384-sample footprint-exact
+reference whose noise is 4e-4; docs/periodic.md): single form 0.0052; 4 nodes, tau 0.55:
+0.0015; 5 nodes, tau 0.45: 0.0013; 6 nodes, tau 0.4: 0.0011; 12 nodes, tau 0.25: 0.0008.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import drjit as dr
+import numpy as np
+
+from .branch import choose
+
+NODES = 4          # Gauss-Hermite nodes over T
+TAU = 0.55         # the share of Y's sd left inside each node (s = sqrt(1 - tau^2) across them)
+GATE = 0.15        # g sd(Y) (radians) below which the single local form runs alone
+
+_T, _W = np.polynomial.hermite_e.hermegauss(NODES)
+_W = _W / _W.sum()
+
+
+def _mixture(single: Callable, jf, mx, my, vx, vy, cxy, c, slopes: bool) -> tuple:
+    """(mean, var[, d mean / d mX, d mean / d mY]) of the mixture over the nodes of T."""
+    s = math.sqrt(1.0 - TAU * TAU)
+    vy_safe = dr.maximum(vy, 1e-30)
+    sy = dr.sqrt(vy_safe)
+    beta = cxy / vy_safe
+    v_perp = dr.maximum(vx - beta * cxy, 0.0)
+    vy_t = vy * (TAU * TAU)
+    cxy_t = beta * vy_t
+    vx_t = v_perp + beta * cxy_t
+    m1 = m2 = dx = dy = 0.0
+    for t, w in zip(_T, _W):
+        shift = sy * (s * float(t))
+        mean, var, *d = single(jf, mx + beta * shift, my + shift, vx_t, vy_t, cxy_t, c, slopes)
+        m1 = m1 + float(w) * mean
+        m2 = m2 + float(w) * (var + mean * mean)
+        if slopes:
+            dx, dy = dx + float(w) * d[0], dy + float(w) * d[1]
+    out = (m1, dr.maximum(m2 - m1 * m1, 0.0))
+    return (*out, dx, dy) if slopes else out
+
+
+def group_local(single: Callable, jfs: list, cs: list, mx, my, vx, vy, cxy, slopes: bool = False) -> tuple:
+    """The local form of regions of one phase (one g; :func:`.jacobi.group_moments`), flat:
+    per region (mean, var[, slopes]); ``single(jf, mx, my, vx, vy, cxy, c, slopes)`` is the
+    single-Gaussian local form."""
+    g = jfs[0].phase.g
+
+    def one():
+        return tuple(v for jf, c in zip(jfs, cs) for v in single(jf, mx, my, vx, vy, cxy, c, slopes))
+
+    def mixture():
+        return tuple(v for jf, c in zip(jfs, cs) for v in _mixture(single, jf, mx, my, vx, vy, cxy, c, slopes))
+    like = tuple(x for x in (mx, my, vx, vy, cxy, *cs) if dr.is_array_v(x))
+    return choose((g * g) * vy < GATE * GATE, one, mixture, like=like)
+
+
+__all__ = ["NODES", "TAU", "GATE", "group_local"]
