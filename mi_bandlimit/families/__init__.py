@@ -42,6 +42,7 @@ from ..periodic.disc2d import DiscFamily  # noqa: E402  (the Gaussian rule's, ti
 from ..periodic.jacobi import JacobiFamily  # noqa: E402  (the Gaussian rule's, a perturbed phase)
 from ..periodic.perturbed import PerturbedFamily  # noqa: E402  (the Gaussian rule's, parallax normals)
 from ..periodic.quadratic import QuadraticFamily  # noqa: E402  (the Gaussian rule's, a quadratic phase)
+from ..periodic.select_phase import SelectPhaseFamily  # noqa: E402  (the Gaussian rule's, a select of two phases)
 
 register_family(PeriodicFamily())
 register_family(TwoPhaseFamily())
@@ -49,6 +50,7 @@ register_family(DiscFamily())
 register_family(JacobiFamily())
 register_family(PerturbedFamily())
 register_family(QuadraticFamily())
+register_family(SelectPhaseFamily())
 
 
 def has_rule(op: str, rule: str) -> bool:
