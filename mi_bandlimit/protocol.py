@@ -371,6 +371,22 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
+def scene_parameters(scene_path: str, parallax: str, width: int, height: int) -> dict:
+    """The ``$`` parameters every render of the protocol passes to ``scene_path``.
+
+    ``parallax`` is passed only to a scene that reads ``$parallax`` (plane, sphere, ...;
+    Mitsuba rejects unused parameters, and ``lit.xml`` has no mapping); asking for a mapping
+    other than ``none`` on such a scene is an error.
+    """
+    with open(scene_path, encoding="utf-8") as f:
+        reads_parallax = "$parallax" in f.read()
+    if not reads_parallax and parallax != "none":
+        raise SystemExit(f"error: --parallax {parallax} needs a scene with a $parallax parameter; "
+                         f"{os.path.basename(scene_path)} has none (use --parallax none)")
+    base = {"parallax": parallax} if reads_parallax else {}
+    return {**base, "width": str(width), "height": str(height)}
+
+
 def _scene_path(name: str) -> str:
     if os.path.isfile(name):
         return name
@@ -413,7 +429,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .timing import _mi
 
     _mi()
-    base = {"parallax": args.parallax, "width": str(args.width), "height": str(args.height)}
+    base = scene_parameters(scene_path, args.parallax, args.width, args.height)
     per_shader = 1 + 1 + len(RULE_METHODS) + bool(args.tuned) + len(args.ss) + bool(args.reference_samples)
     from tqdm import tqdm
 
@@ -455,7 +471,7 @@ def record(path: str, text: str, args, argv: list[str]) -> None:
 
 
 __all__ = ["equal_error_time", "equal_error_speedup", "error_split", "footprint_reference",
-           "measure_shader", "tuned_choice", "report", "summary_lines", "main", "SS_SPP"]
+           "measure_shader", "scene_parameters", "tuned_choice", "report", "summary_lines", "main", "SS_SPP"]
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -177,3 +177,24 @@ def test_compare_prints_the_error_split(tmp_path, capsys):
     assert "rule_error" not in rows["no AA"] and "rule_error" not in rows["SS 4"]
     assert rows["Gaussian"]["footprint_error"] == rows["Dorn"]["footprint_error"] > 0
     assert cli.main(["compare", plane, "--reference-samples", "-1"]) == 2
+
+
+def test_scene_parameters_pass_parallax_only_to_scenes_that_read_it():
+    from mi_bandlimit import scenes
+
+    assert protocol.scene_parameters(scenes.path("plane"), "ripples", 48, 32) == {
+        "parallax": "ripples", "width": "48", "height": "32"}
+    assert protocol.scene_parameters(scenes.path("lit"), "none", 48, 32) == {"width": "48", "height": "32"}
+    with pytest.raises(SystemExit, match="--parallax ripples needs a scene with a \\$parallax parameter"):
+        protocol.scene_parameters(scenes.path("lit"), "ripples", 48, 32)
+
+
+def test_every_bundled_scene_loads_with_the_protocol_parameters():
+    pytest.importorskip("mitsuba")
+    from mi_bandlimit import measure, scenes
+
+    for name in scenes.names():
+        params = {**protocol.scene_parameters(scenes.path(name), "none", 8, 6), "shader": "zigzag"}
+        for extra in (measure.NO_AA, {**measure.NO_AA, "rule": "gaussian"}, measure.SUPERSAMPLING):
+            scene = measure.load_scene(scenes.path(name), {**params, **extra, "spp": "1"})
+            assert tuple(scene.sensors()[0].film().size()) == (8, 6), name
