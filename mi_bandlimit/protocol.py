@@ -349,7 +349,7 @@ def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m mi_bandlimit.protocol", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--shaders", default=",".join(PAPER_NAMES),
-                    help="comma-separated shaders (default: the paper's seven)")
+                    help="comma-separated shaders: built-in names or package.module:function (default: the paper's seven)")
     ap.add_argument("--scene", default="plane", help="a bundled scene name or a scene file (plane)")
     ap.add_argument("--parallax", default="none", choices=PARALLAX,
                     help="parallax mapping each shader is seen through (none)")
@@ -369,6 +369,22 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--report", metavar="FILE.json",
                     help="measure nothing: print (and --write) the tables of an earlier --json output")
     return ap
+
+
+def check_shaders(shaders: Sequence[str]) -> None:
+    """SystemExit unless every entry is a built-in shader or an importable
+    ``package.module:function`` (:func:`mi_bandlimit.shaders.resolve`; e.g. a test shader)."""
+    from .shaders import NAMES, resolve
+
+    bad = []
+    for s in shaders:
+        try:
+            resolve(s)
+        except ValueError as e:
+            bad.append(f"{s} ({e})" if ":" in s else s)
+    if bad or not shaders:
+        raise SystemExit(f"error: unknown shader(s) {bad}; allowed: {', '.join(NAMES)} or an "
+                         "importable 'package.module:function'")
 
 
 def scene_parameters(scene_path: str, parallax: str, width: int, height: int) -> dict:
@@ -411,12 +427,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             record(args.write, text, parser().parse_args(saved["argv"]), saved["argv"])
             print(f"recorded in {args.write}")
         return 0
-    from .shaders import NAMES
-
     shaders = [s for s in args.shaders.split(",") if s]
-    bad = [s for s in shaders if s not in NAMES]
-    if bad or not shaders:
-        raise SystemExit(f"error: unknown shader(s) {bad}; allowed: {', '.join(NAMES)}")
+    check_shaders(shaders)
     for name in ("width", "height", "gt_spp", "repeats"):
         if getattr(args, name) < 1:
             raise SystemExit(f"error: --{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
@@ -471,7 +483,7 @@ def record(path: str, text: str, args, argv: list[str]) -> None:
 
 
 __all__ = ["equal_error_time", "equal_error_speedup", "error_split", "footprint_reference",
-           "measure_shader", "scene_parameters", "tuned_choice", "report", "summary_lines", "main", "SS_SPP"]
+           "measure_shader", "check_shaders", "scene_parameters", "tuned_choice", "report", "summary_lines", "main", "SS_SPP"]
 
 if __name__ == "__main__":
     sys.exit(main())

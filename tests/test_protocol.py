@@ -198,3 +198,13 @@ def test_every_bundled_scene_loads_with_the_protocol_parameters():
         for extra in (measure.NO_AA, {**measure.NO_AA, "rule": "gaussian"}, measure.SUPERSAMPLING):
             scene = measure.load_scene(scenes.path(name), {**params, **extra, "spp": "1"})
             assert tuple(scene.sensors()[0].film().size()) == (8, 6), name
+
+
+def test_shaders_may_be_built_in_or_importable_functions():
+    protocol.check_shaders(["checkerboard", "_plugin_shaders:wave"])    # tests/ is on the path
+    with pytest.raises(SystemExit, match=r"unknown shader\(s\) \['brick'\]; allowed: checkerboard"):
+        protocol.check_shaders(["brick"])
+    with pytest.raises(SystemExit, match="_plugin_shaders:nosuch .*has no attribute 'nosuch'"):
+        protocol.check_shaders(["_plugin_shaders:nosuch"])
+    with pytest.raises(SystemExit, match="unknown shader"):
+        protocol.check_shaders([])
