@@ -4,7 +4,7 @@
 
 Each file is a ``python -m mi_bandlimit.protocol ... --json FILE`` output; its scene and
 mapping come from the command it records. Per file one table (shader x no AA, all-gaussian,
-SS 4 / 8 / 16, rule / footprint error) with the verdicts of the targets that apply to it:
+SS 4 / 8 / 16, rule / footprint error and the footprint-exact reference's noise) with the verdicts of the targets that apply to it:
 
 * ``eyelevel``: every shader's all-gaussian error <= SS 4's;
 * a parallax mapping: the median over shaders of the all-gaussian error <= the median of SS 8's;
@@ -44,6 +44,7 @@ def values(res: dict) -> dict:
     split = res.get("split") or {}
     out["rule"] = split.get("rule_error", nan)
     out["footprint"] = split.get("footprint_error", nan)
+    out["noise"] = split.get("noise", nan)        # the footprint-exact reference's Monte Carlo noise
     return out
 
 
@@ -63,10 +64,10 @@ def table(run: dict) -> list[str]:
     grazing = any(":" in s for s, _ in rows)
     if grazing:
         checks.append(("footprint <= SS 16", lambda v: v["footprint"] <= v["SS 16"]))
-    cols = ["no AA", "all-gaussian", "SS 4", "SS 8", "SS 16", "rule", "footprint"]
+    cols = ["no AA", "all-gaussian", "SS 4", "SS 8", "SS 16", "rule", "footprint", "noise"]
     title = scene + ("" if mapping == "none" else f", parallax {mapping}")
     lines = [f"**{title}**", "",
-             "| shader | no AA | all-gaussian (x no AA) | SS 4 | SS 8 | SS 16 | rule error | footprint error | "
+             "| shader | no AA | all-gaussian (x no AA) | SS 4 | SS 8 | SS 16 | rule error | footprint error | reference noise | "
              + " | ".join(c for c, _ in checks) + (" |" if checks else ""),
              "|---" * (len(cols) + 1 + len(checks)) + "|"]
     for shader, v in rows:
