@@ -147,12 +147,13 @@ def tuned_choice(folder: str, shader: str, parallax: str = "none") -> dict | Non
     return None
 
 
-def method_rows(shader: str, none_file: str, tuned: str | None = None) -> list[tuple[str, dict]]:
-    """(label, scene parameters) of every 1-spp method, no AA first."""
+def method_rows(shader: str, none_file: str, tuned: str | None = None,
+                rules: Sequence[str] = RULE_METHODS) -> list[tuple[str, dict]]:
+    """(label, scene parameters) of every 1-spp method (no AA, all-``rule`` for ``rules``), no AA first."""
     from .measure import NO_AA
 
     rows = [("no AA", dict(NO_AA))]
-    for rule in RULE_METHODS:
+    for rule in rules:
         rows.append((f"all-{rule}", {**NO_AA, "rule": none_file if rule == "none" else rule}))
     if tuned:
         rows.append(("tuned", {**NO_AA, "rule": os.path.abspath(tuned)}))
@@ -170,7 +171,7 @@ def measure_shader(scene_path: str, shader: str, base: dict, args, none_file: st
     timer = timing.InterleavedTimer(measure.load_scene(scene_path, {**params, **measure.NO_AA, "spp": "1"}))
     tuned = tuned_choice(args.tuned, shader, params.get("parallax", "none")) if args.tuned else None
     rows = []
-    for label, extra in method_rows(shader, none_file, tuned and tuned["path"]):
+    for label, extra in method_rows(shader, none_file, tuned and tuned["path"], args.methods):
         scene = measure.load_scene(scene_path, {**params, **extra, "spp": "1"})
         fn = timing.frozen_render(1)
         img, info = timing.first_render(scene, fn)
@@ -343,6 +344,13 @@ def _spp_list(text: str) -> list[int]:
     return values
 
 
+def _method_list(text: str) -> tuple[str, ...]:
+    methods = tuple(m for m in text.split(",") if m.strip())
+    if "gaussian" not in methods or any(m not in RULE_METHODS for m in methods):
+        raise SystemExit(f"error: --methods takes rules among {', '.join(RULE_METHODS)}, gaussian included, got {text!r}")
+    return tuple(m for m in RULE_METHODS if m in methods)
+
+
 def parser() -> argparse.ArgumentParser:
     from .shaders import PAPER_NAMES, PARALLAX
 
@@ -359,6 +367,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--reference-samples", type=int, default=1024,
                     help="footprint-exact reference samples for the error split (1024; 0 = off)")
     ap.add_argument("--ss", default=",".join(map(str, SS_SPP)), help="supersampling curve (1,...,64)")
+    ap.add_argument("--methods", default=",".join(RULE_METHODS),
+                    help="the all-<rule> rows besides no AA (none,gaussian,box,dorn,dorn2015)")
     ap.add_argument("--repeats", type=int, default=5, help="interleaved timing pairs per method (5)")
     ap.add_argument("--tuned", metavar="DIR", help="tuning output(s) with frontier.json: adds a 'tuned' row")
     ap.add_argument("--write", metavar="FILE.md", help="append the tables to this markdown file")
@@ -394,8 +404,7 @@ def scene_parameters(scene_path: str, parallax: str, width: int, height: int) ->
     Mitsuba rejects unused parameters, and ``lit.xml`` has no mapping); asking for a mapping
     other than ``none`` on such a scene is an error.
     """
-    with open(scene_path, encoding="utf-8") as f:
-        reads_parallax = "$parallax" in f.read()
+    reads_parallax = "$parallax" in open(scene_path, encoding="utf-8").read()
     if not reads_parallax and parallax != "none":
         raise SystemExit(f"error: --parallax {parallax} needs a scene with a $parallax parameter; "
                          f"{os.path.basename(scene_path)} has none (use --parallax none)")
@@ -437,12 +446,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.tuned and not os.path.isdir(args.tuned):
         raise SystemExit(f"error: --tuned {args.tuned!r} is not a folder")
     args.ss = _spp_list(args.ss)
+    args.methods = _method_list(args.methods)
     scene_path = _scene_path(args.scene)
     from .timing import _mi
 
     _mi()
     base = scene_parameters(scene_path, args.parallax, args.width, args.height)
-    per_shader = 1 + 1 + len(RULE_METHODS) + bool(args.tuned) + len(args.ss) + bool(args.reference_samples)
+    per_shader = 1 + 1 + len(args.methods) + bool(args.tuned) + len(args.ss) + bool(args.reference_samples)
     from tqdm import tqdm
 
     results = []

@@ -4,7 +4,8 @@
 
 Each file is a ``python -m mi_bandlimit.protocol ... --json FILE`` output; its scene and
 mapping come from the command it records. Per file one table (shader x no AA, all-gaussian,
-SS 4 / 8 / 16, rule / footprint error and the footprint-exact reference's noise) with the verdicts of the targets that apply to it:
+SS 4 / 8 / 16, rule / footprint error and the footprint-exact reference's noise) with the
+verdicts of the targets that apply to it:
 
 * ``eyelevel``: every shader's all-gaussian error <= SS 4's;
 * a parallax mapping: the median over shaders of the all-gaussian error <= the median of SS 8's;

@@ -208,3 +208,20 @@ def test_shaders_may_be_built_in_or_importable_functions():
         protocol.check_shaders(["_plugin_shaders:nosuch"])
     with pytest.raises(SystemExit, match="unknown shader"):
         protocol.check_shaders([])
+
+
+def test_methods_subset_on_the_lit_scene(tmp_path):
+    """``--methods`` keeps no AA and the listed rules; lit.xml (no ``$parallax``) runs."""
+    pytest.importorskip("mitsuba")
+    out_json = tmp_path / "lit.json"
+    argv = ["--scene", "lit", "--shaders", "zigzag", "--methods", "gaussian", "--width", "16", "--height", "12",
+            "--gt-spp", "16", "--reference-samples", "4", "--ss", "4", "--repeats", "1", "--no-progress",
+            "--cache", str(tmp_path / "cache"), "--json", str(out_json)]
+    assert protocol.main(argv) == 0
+    res = json.loads(out_json.read_text())["results"][0]
+    assert [r["method"] for r in res["rows"]] == ["no AA", "all-gaussian"]
+    assert res["rows"][1]["ops"] > res["rows"][0]["ops"] > 0 and [s["spp"] for s in res["ss"]] == [4]
+    assert res["split"]["footprint_error"] > 0
+    for bad in ("box", "gaussian,nope"):
+        with pytest.raises(SystemExit, match="--methods takes rules among none, gaussian"):
+            protocol.main(argv[:4] + ["--methods", bad] + argv[6:])
