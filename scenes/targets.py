@@ -68,8 +68,8 @@ def table(run: dict) -> list[str]:
     cols = ["no AA", "all-gaussian", "SS 4", "SS 8", "SS 16", "rule", "footprint", "noise"]
     title = scene + ("" if mapping == "none" else f", parallax {mapping}")
     lines = [f"**{title}**", "",
-             "| shader | no AA | all-gaussian (x no AA) | SS 4 | SS 8 | SS 16 | rule error | footprint error | reference noise | "
-             + " | ".join(c for c, _ in checks) + (" |" if checks else ""),
+             "| " + " | ".join(["shader", "no AA", "all-gaussian (x no AA)", "SS 4", "SS 8", "SS 16", "rule error",
+                                "footprint error", "reference noise"] + [c for c, _ in checks]) + " |",
              "|---" * (len(cols) + 1 + len(checks)) + "|"]
     for shader, v in rows:
         cells = [f"{v['no AA']:.4f}", f"{v['all-gaussian']:.4f} ({v['all-gaussian'] / v['no AA']:.2f}x)"]
