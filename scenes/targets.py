@@ -4,7 +4,8 @@
 
 Each file is a ``python -m mi_bandlimit.protocol ... --json FILE`` output; its scene and
 mapping come from the command it records. Per file one table (shader x no AA, all-gaussian,
-SS 4 / 8 / 16, rule / footprint error and the footprint-exact reference's noise) with the
+SS 4 / 8 / 16, rule / footprint error, the footprint-exact reference's noise, all-gaussian's
+time over no AA and kernel ops) with the
 verdicts of the targets that apply to it:
 
 * ``eyelevel``: every shader's all-gaussian error <= SS 4's;
@@ -42,6 +43,8 @@ def values(res: dict) -> dict:
     out = {"no AA": rows.get("no AA", nan), "all-gaussian": rows.get("all-gaussian", nan),
            "SS 4": nan, "SS 8": nan, "SS 16": nan}
     out.update({f"SS {s['spp']}": s["error"] for s in res["ss"]})
+    gauss = next((r for r in res["rows"] if r["method"] == "all-gaussian"), {})
+    out["time"], out["ops"] = gauss.get("time", nan), gauss.get("ops", 0)    # indicative on a loaded machine
     split = res.get("split") or {}
     out["rule"] = split.get("rule_error", nan)
     out["footprint"] = split.get("footprint_error", nan)
@@ -69,15 +72,16 @@ def table(run: dict) -> list[str]:
     title = scene + ("" if mapping == "none" else f", parallax {mapping}")
     lines = [f"**{title}**", "",
              "| " + " | ".join(["shader", "no AA", "all-gaussian (x no AA)", "SS 4", "SS 8", "SS 16", "rule error",
-                                "footprint error", "reference noise"] + [c for c, _ in checks]) + " |",
-             "|---" * (len(cols) + 1 + len(checks)) + "|"]
+                                "footprint error", "reference noise", "all-gaussian time, ops"]
+                               + [c for c, _ in checks]) + " |",
+             "|---" * (len(cols) + 2 + len(checks)) + "|"]
     for shader, v in rows:
         cells = [f"{v['no AA']:.4f}", f"{v['all-gaussian']:.4f} ({v['all-gaussian'] / v['no AA']:.2f}x)"]
-        cells += [f"{v[c]:.4f}" for c in cols[2:]]
+        cells += [f"{v[c]:.4f}" for c in cols[2:]] + [f"{v['time']:.2f}x, {v['ops']}"]
         cells += [_verdict(ok(v)) for _, ok in checks]
         lines.append(f"| {shader} | " + " | ".join(cells) + " |")
     med = {c: statistics.median(v[c] for _, v in rows) for c in cols}
-    lines.append("| **median** | " + " | ".join(f"{med[c]:.4f}" for c in cols) + " |" + " |" * len(checks))
+    lines.append("| **median** | " + " | ".join(f"{med[c]:.4f}" for c in cols) + " |" + " |" * (len(checks) + 1))
     lines.append("")
     for name, ok in checks:
         good = [s for s, v in rows if ok(v)]

@@ -9,7 +9,7 @@ from mi_bandlimit.scenes import targets
 
 def _result(shader, plain, gauss, ss, rule=0.01, footprint=0.002):
     return {"shader": shader, "rows": [{"method": "no AA", "error": plain}, {"method": "all-none", "error": plain},
-                                       {"method": "all-gaussian", "error": gauss}],
+                                       {"method": "all-gaussian", "error": gauss, "time": 2.0, "ops": 5000}],
             "ss": [{"spp": n, "error": e} for n, e in zip((1, 2, 4, 8, 16), ss)],
             "split": {"rule_error": rule, "footprint_error": footprint, "noise": 0.001}}
 
@@ -27,7 +27,7 @@ def test_eyelevel_checks_ss4_and_no_aa(tmp_path):
     run = targets.load(path)
     assert run["scene"] == "eyelevel"
     text = "\n".join(targets.table(run))
-    assert "| checkerboard | 0.0800 | 0.0150 (0.19x) | 0.0200 | 0.0150 | 0.0100 | 0.0100 | 0.0020 | 0.0010 | PASS | PASS |" in text
+    assert "| checkerboard | 0.0800 | 0.0150 (0.19x) | 0.0200 | 0.0150 | 0.0100 | 0.0100 | 0.0020 | 0.0010 | 2.00x, 5000 | PASS | PASS |" in text
     assert "| fire | 0.0600 | 0.0700 (1.17x) |" in text and text.count("| MISS") == 2
     assert "- <= SS 4: 1 of 2 PASS (MISS: fire)" in text and "- <= no AA: 1 of 2 PASS (MISS: fire)" in text
     assert "median SS 8" not in text
