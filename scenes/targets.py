@@ -52,6 +52,10 @@ def values(res: dict) -> dict:
     return out
 
 
+def _num(x: float) -> str:
+    return "-" if x != x else f"{x:.4f}"          # NaN: not measured in that run
+
+
 def _verdict(ok: bool) -> str:
     return "PASS" if ok else "MISS"
 
@@ -77,11 +81,11 @@ def table(run: dict) -> list[str]:
              "|---" * (len(cols) + 2 + len(checks)) + "|"]
     for shader, v in rows:
         cells = [f"{v['no AA']:.4f}", f"{v['all-gaussian']:.4f} ({v['all-gaussian'] / v['no AA']:.2f}x)"]
-        cells += [f"{v[c]:.4f}" for c in cols[2:]] + [f"{v['time']:.2f}x, {v['ops']}"]
+        cells += [_num(v[c]) for c in cols[2:]] + [f"{v['time']:.2f}x, {v['ops']}"]
         cells += [_verdict(ok(v)) for _, ok in checks]
         lines.append(f"| {shader} | " + " | ".join(cells) + " |")
     med = {c: statistics.median(v[c] for _, v in rows) for c in cols}
-    lines.append("| **median** | " + " | ".join(f"{med[c]:.4f}" for c in cols) + " |" + " |" * (len(checks) + 1))
+    lines.append("| **median** | " + " | ".join(_num(med[c]) for c in cols) + " |" + " |" * (len(checks) + 1))
     lines.append("")
     for name, ok in checks:
         good = [s for s, v in rows if ok(v)]

@@ -48,3 +48,10 @@ def test_grazing_shader_checks_the_footprint_error(tmp_path):
     text = "\n".join(targets.table(targets.load(_write(tmp_path, "g.json", ["--scene", "plane.xml"], "none", [res]))))
     assert "footprint <= SS 16" in text and "- footprint <= SS 16: 1 of 1 PASS" in text
     assert targets.main([]) == 2
+
+
+def test_counts_a_run_did_not_measure_show_as_dashes(tmp_path):
+    res = _result("zigzag", 0.09, 0.01, (0.05, 0.04, 0.02, 0.015, 0.01))
+    res["ss"] = [s for s in res["ss"] if s["spp"] in (4, 16)]
+    text = "\n".join(targets.table(targets.load(_write(tmp_path, "s.json", ["--scene", "sphere"], "none", [res]))))
+    assert "| zigzag | 0.0900 | 0.0100 (0.11x) | 0.0200 | - | 0.0100 |" in text and "nan" not in text
