@@ -2,7 +2,7 @@
 
     python -m mi_bandlimit.protocol [--shaders a,b] [--scene plane] [--parallax none]
         [--width 480 --height 320] [--gt-spp 1024] [--reference-samples 1024] [--tuned DIR]
-        [--write BENCHMARKS.md]
+        [--methods none,gaussian,box,dorn,dorn2015] [--write BENCHMARKS.md]
 
 Protocol (Yang & Barnes 2018, sec. 7; docs/protocol.md): plane.xml, parallax none, 480x320;
 ``--parallax ripples|spheres`` renders each shader through that parallax mapping
