@@ -2,7 +2,7 @@
 
     python -m mi_bandlimit.protocol [--shaders a,b] [--scene plane] [--parallax none]
         [--width 480 --height 320] [--gt-spp 1024] [--reference-samples 1024] [--tuned DIR]
-        [--write BENCHMARKS.md]
+        [--methods none,gaussian,box,dorn,dorn2015] [--write BENCHMARKS.md]
 
 Protocol (Yang & Barnes 2018, sec. 7; docs/protocol.md): plane.xml, parallax none, 480x320;
 ``--parallax ripples|spheres`` renders each shader through that parallax mapping
@@ -147,12 +147,13 @@ def tuned_choice(folder: str, shader: str, parallax: str = "none") -> dict | Non
     return None
 
 
-def method_rows(shader: str, none_file: str, tuned: str | None = None) -> list[tuple[str, dict]]:
-    """(label, scene parameters) of every 1-spp method, no AA first."""
+def method_rows(shader: str, none_file: str, tuned: str | None = None,
+                rules: Sequence[str] = RULE_METHODS) -> list[tuple[str, dict]]:
+    """(label, scene parameters) of every 1-spp method (no AA, all-``rule`` for ``rules``), no AA first."""
     from .measure import NO_AA
 
     rows = [("no AA", dict(NO_AA))]
-    for rule in RULE_METHODS:
+    for rule in rules:
         rows.append((f"all-{rule}", {**NO_AA, "rule": none_file if rule == "none" else rule}))
     if tuned:
         rows.append(("tuned", {**NO_AA, "rule": os.path.abspath(tuned)}))
@@ -170,7 +171,7 @@ def measure_shader(scene_path: str, shader: str, base: dict, args, none_file: st
     timer = timing.InterleavedTimer(measure.load_scene(scene_path, {**params, **measure.NO_AA, "spp": "1"}))
     tuned = tuned_choice(args.tuned, shader, params.get("parallax", "none")) if args.tuned else None
     rows = []
-    for label, extra in method_rows(shader, none_file, tuned and tuned["path"]):
+    for label, extra in method_rows(shader, none_file, tuned and tuned["path"], args.methods):
         scene = measure.load_scene(scene_path, {**params, **extra, "spp": "1"})
         fn = timing.frozen_render(1)
         img, info = timing.first_render(scene, fn)
@@ -343,13 +344,20 @@ def _spp_list(text: str) -> list[int]:
     return values
 
 
+def _method_list(text: str) -> tuple[str, ...]:
+    methods = tuple(m for m in text.split(",") if m.strip())
+    if "gaussian" not in methods or any(m not in RULE_METHODS for m in methods):
+        raise SystemExit(f"error: --methods takes rules among {', '.join(RULE_METHODS)}, gaussian included, got {text!r}")
+    return tuple(m for m in RULE_METHODS if m in methods)
+
+
 def parser() -> argparse.ArgumentParser:
     from .shaders import PAPER_NAMES, PARALLAX
 
     ap = argparse.ArgumentParser(prog="python -m mi_bandlimit.protocol", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--shaders", default=",".join(PAPER_NAMES),
-                    help="comma-separated shaders (default: the paper's seven)")
+                    help="comma-separated shaders: built-in names or package.module:function (default: the paper's seven)")
     ap.add_argument("--scene", default="plane", help="a bundled scene name or a scene file (plane)")
     ap.add_argument("--parallax", default="none", choices=PARALLAX,
                     help="parallax mapping each shader is seen through (none)")
@@ -359,6 +367,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--reference-samples", type=int, default=1024,
                     help="footprint-exact reference samples for the error split (1024; 0 = off)")
     ap.add_argument("--ss", default=",".join(map(str, SS_SPP)), help="supersampling curve (1,...,64)")
+    ap.add_argument("--methods", default=",".join(RULE_METHODS),
+                    help="the all-<rule> rows besides no AA (none,gaussian,box,dorn,dorn2015)")
     ap.add_argument("--repeats", type=int, default=5, help="interleaved timing pairs per method (5)")
     ap.add_argument("--tuned", metavar="DIR", help="tuning output(s) with frontier.json: adds a 'tuned' row")
     ap.add_argument("--write", metavar="FILE.md", help="append the tables to this markdown file")
@@ -369,6 +379,37 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--report", metavar="FILE.json",
                     help="measure nothing: print (and --write) the tables of an earlier --json output")
     return ap
+
+
+def check_shaders(shaders: Sequence[str]) -> None:
+    """SystemExit unless every entry is a built-in shader or an importable
+    ``package.module:function`` (:func:`mi_bandlimit.shaders.resolve`; e.g. a test shader)."""
+    from .shaders import NAMES, resolve
+
+    bad = []
+    for s in shaders:
+        try:
+            resolve(s)
+        except ValueError as e:
+            bad.append(f"{s} ({e})" if ":" in s else s)
+    if bad or not shaders:
+        raise SystemExit(f"error: unknown shader(s) {bad}; allowed: {', '.join(NAMES)} or an "
+                         "importable 'package.module:function'")
+
+
+def scene_parameters(scene_path: str, parallax: str, width: int, height: int) -> dict:
+    """The ``$`` parameters every render of the protocol passes to ``scene_path``.
+
+    ``parallax`` is passed only to a scene that reads ``$parallax`` (plane, sphere, ...;
+    Mitsuba rejects unused parameters, and ``lit.xml`` has no mapping); asking for a mapping
+    other than ``none`` on such a scene is an error.
+    """
+    reads_parallax = "$parallax" in open(scene_path, encoding="utf-8").read()
+    if not reads_parallax and parallax != "none":
+        raise SystemExit(f"error: --parallax {parallax} needs a scene with a $parallax parameter; "
+                         f"{os.path.basename(scene_path)} has none (use --parallax none)")
+    base = {"parallax": parallax} if reads_parallax else {}
+    return {**base, "width": str(width), "height": str(height)}
 
 
 def _scene_path(name: str) -> str:
@@ -395,12 +436,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             record(args.write, text, parser().parse_args(saved["argv"]), saved["argv"])
             print(f"recorded in {args.write}")
         return 0
-    from .shaders import NAMES
-
     shaders = [s for s in args.shaders.split(",") if s]
-    bad = [s for s in shaders if s not in NAMES]
-    if bad or not shaders:
-        raise SystemExit(f"error: unknown shader(s) {bad}; allowed: {', '.join(NAMES)}")
+    check_shaders(shaders)
     for name in ("width", "height", "gt_spp", "repeats"):
         if getattr(args, name) < 1:
             raise SystemExit(f"error: --{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
@@ -409,12 +446,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.tuned and not os.path.isdir(args.tuned):
         raise SystemExit(f"error: --tuned {args.tuned!r} is not a folder")
     args.ss = _spp_list(args.ss)
+    args.methods = _method_list(args.methods)
     scene_path = _scene_path(args.scene)
     from .timing import _mi
 
     _mi()
-    base = {"parallax": args.parallax, "width": str(args.width), "height": str(args.height)}
-    per_shader = 1 + 1 + len(RULE_METHODS) + bool(args.tuned) + len(args.ss) + bool(args.reference_samples)
+    base = scene_parameters(scene_path, args.parallax, args.width, args.height)
+    per_shader = 1 + 1 + len(args.methods) + bool(args.tuned) + len(args.ss) + bool(args.reference_samples)
     from tqdm import tqdm
 
     results = []
@@ -455,7 +493,7 @@ def record(path: str, text: str, args, argv: list[str]) -> None:
 
 
 __all__ = ["equal_error_time", "equal_error_speedup", "error_split", "footprint_reference",
-           "measure_shader", "tuned_choice", "report", "summary_lines", "main", "SS_SPP"]
+           "measure_shader", "check_shaders", "scene_parameters", "tuned_choice", "report", "summary_lines", "main", "SS_SPP"]
 
 if __name__ == "__main__":
     sys.exit(main())

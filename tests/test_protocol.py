@@ -177,3 +177,51 @@ def test_compare_prints_the_error_split(tmp_path, capsys):
     assert "rule_error" not in rows["no AA"] and "rule_error" not in rows["SS 4"]
     assert rows["Gaussian"]["footprint_error"] == rows["Dorn"]["footprint_error"] > 0
     assert cli.main(["compare", plane, "--reference-samples", "-1"]) == 2
+
+
+def test_scene_parameters_pass_parallax_only_to_scenes_that_read_it():
+    from mi_bandlimit import scenes
+
+    assert protocol.scene_parameters(scenes.path("plane"), "ripples", 48, 32) == {
+        "parallax": "ripples", "width": "48", "height": "32"}
+    assert protocol.scene_parameters(scenes.path("lit"), "none", 48, 32) == {"width": "48", "height": "32"}
+    with pytest.raises(SystemExit, match="--parallax ripples needs a scene with a \\$parallax parameter"):
+        protocol.scene_parameters(scenes.path("lit"), "ripples", 48, 32)
+
+
+def test_every_bundled_scene_loads_with_the_protocol_parameters():
+    pytest.importorskip("mitsuba")
+    from mi_bandlimit import measure, scenes
+
+    for name in scenes.names():
+        params = {**protocol.scene_parameters(scenes.path(name), "none", 8, 6), "shader": "zigzag"}
+        for extra in (measure.NO_AA, {**measure.NO_AA, "rule": "gaussian"}, measure.SUPERSAMPLING):
+            scene = measure.load_scene(scenes.path(name), {**params, **extra, "spp": "1"})
+            assert tuple(scene.sensors()[0].film().size()) == (8, 6), name
+
+
+def test_shaders_may_be_built_in_or_importable_functions():
+    protocol.check_shaders(["checkerboard", "_plugin_shaders:wave"])    # tests/ is on the path
+    with pytest.raises(SystemExit, match=r"unknown shader\(s\) \['brick'\]; allowed: checkerboard"):
+        protocol.check_shaders(["brick"])
+    with pytest.raises(SystemExit, match="_plugin_shaders:nosuch .*has no attribute 'nosuch'"):
+        protocol.check_shaders(["_plugin_shaders:nosuch"])
+    with pytest.raises(SystemExit, match="unknown shader"):
+        protocol.check_shaders([])
+
+
+def test_methods_subset_on_the_lit_scene(tmp_path):
+    """``--methods`` keeps no AA and the listed rules; lit.xml (no ``$parallax``) runs."""
+    pytest.importorskip("mitsuba")
+    out_json = tmp_path / "lit.json"
+    argv = ["--scene", "lit", "--shaders", "zigzag", "--methods", "gaussian", "--width", "16", "--height", "12",
+            "--gt-spp", "16", "--reference-samples", "4", "--ss", "4", "--repeats", "1", "--no-progress",
+            "--cache", str(tmp_path / "cache"), "--json", str(out_json)]
+    assert protocol.main(argv) == 0
+    res = json.loads(out_json.read_text())["results"][0]
+    assert [r["method"] for r in res["rows"]] == ["no AA", "all-gaussian"]
+    assert res["rows"][1]["ops"] > res["rows"][0]["ops"] > 0 and [s["spp"] for s in res["ss"]] == [4]
+    assert res["split"]["footprint_error"] > 0
+    for bad in ("box", "gaussian,nope"):
+        with pytest.raises(SystemExit, match="--methods takes rules among none, gaussian"):
+            protocol.main(argv[:4] + ["--methods", bad] + argv[6:])
