@@ -46,6 +46,8 @@ from .regions import affine_of
 
 CHORD_NODES = 3
 MAX_CHORD_PHASE = 1.25      # alpha r (radians): the sinusoid turns at most this from a disc's centre
+CLEAR_SIGMAS = 6.0          # a disc's edge this many sigmas from the mean: P = 1 or 0 (1.5e-8)
+SMALL_KAPPA = 0.21          # the chord's moment form (no nodes) where kappa is at most this
 _CHORD_X, _CHORD_W = (x.tolist() for x in np.polynomial.legendre.leggauss(CHORD_NODES))
 SINUSOIDS = {"sin": 0.0, "cos": 0.5 * math.pi}      # cos t = sin(t + pi / 2)
 
@@ -142,9 +144,11 @@ def _small_sincos(x):
     return s * x, c
 
 
-def _chord_integrand(specs: list, orders: tuple):
+def _chord_integrand(specs: list, orders: tuple, remainder: bool = True):
     """w1 -> (M0, then per (alpha, axis, r_axis) of ``specs`` and n of ``orders``: Re I_n, Im I_n)
-    (module docstring), xi = r_axis q_axis; the chord's moments and nodes shared."""
+    (module docstring), xi = r_axis q_axis; the chord's moments and nodes shared. Without
+    ``remainder`` (the moment form, for a small kappa), R is its leading term -i kappa^3 mu3 / 6
+    (mu3 the chord's third central moment, exact from the same phi's: no nodes)."""
     def integrand(line, w):
         B = line[4], line[5]
         q1, q2, lo, hi = chord(line, w)
@@ -154,40 +158,93 @@ def _chord_integrand(specs: list, orders: tuple):
         inv_m0 = 1.0 / dr.maximum(m0, 1e-30)
         lo_f, hi_f = dr.maximum(lo, -60.0), dr.minimum(hi, 60.0)     # phi w = 0 past |w| ~ 40
         wbar = dr.clip((f_lo - f_hi) * inv_m0, lo_f, hi_f)            # the chord's moments
-        s2 = dr.clip(1.0 + (lo_f * f_lo - hi_f * f_hi) * inv_m0 - wbar * wbar, 0.0,
-                     dr.minimum(1.0, 0.25 * (hi_f - lo_f) ** 2))
-        a, b = dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE)
-        mid, half = 0.5 * (a + b), 0.5 * dr.maximum(b - a, 0.0)
-        nodes = [(mid + half * x - wbar, wt * dr.exp(-0.5 * (mid + half * x) ** 2))
-                 for x, wt in zip(_CHORD_X, _CHORD_W)]
-        inv_mass = 1.0 / dr.maximum(sum(d for _, d in nodes), 1e-30)
+        s2_raw = 1.0 + (lo_f * f_lo - hi_f * f_hi) * inv_m0 - wbar * wbar
+        s2 = dr.clip(s2_raw, 0.0, dr.minimum(1.0, 0.25 * (hi_f - lo_f) ** 2))
+        if remainder:
+            a, b = dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE)
+            mid, half = 0.5 * (a + b), 0.5 * dr.maximum(b - a, 0.0)
+            nodes = [(mid + half * x - wbar, wt * dr.exp(-0.5 * (mid + half * x) ** 2))
+                     for x, wt in zip(_CHORD_X, _CHORD_W)]
+            inv_mass = 1.0 / dr.maximum(sum(d for _, d in nodes), 1e-30)
+        else:       # mu3 = E w^3 - 3 wbar E w^2 + 2 wbar^3, E w^3 = 2 wbar + [w^2 phi] / M0
+            e3 = 2.0 * wbar + (lo_f * lo_f * f_lo - hi_f * hi_f * f_hi) * inv_m0
+            top = dr.minimum(1.0, 0.125 * (hi_f - lo_f) ** 3)
+            mu3 = dr.clip(e3 - wbar * (3.0 * s2_raw + wbar * wbar), -top, top)
         out = [m0]
         for alpha, axis, r_axis in specs:
             kappa = alpha * r_axis * B[axis]
             centre = alpha * r_axis * ((q1, q2)[axis] + wbar * B[axis])
             sums = {n: [0.0, 0.0] for n in orders}
-            for dw, dens in nodes:
+            for dw, dens in (nodes if remainder else ()):
                 rem = _remainders(kappa * dw)
                 for n in orders:
                     sums[n] = [sums[n][0] + dens * rem[n - 1][0], sums[n][1] + dens * rem[n - 1][1]]
             s1, c1 = _small_sincos(centre)     # |centre| <= alpha r: xi(wbar) lies in the disc
             for n in orders:
                 sc, cc = (s1, c1) if n == 1 else (2.0 * s1 * c1, 1.0 - 2.0 * s1 * s1)
-                a_re = m0 * (1.0 - 0.5 * n * n * kappa * kappa * s2 + sums[n][0] * inv_mass)
-                a_im = m0 * sums[n][1] * inv_mass
+                k2 = n * n * kappa * kappa
+                if remainder:
+                    a_re = m0 * (1.0 - 0.5 * k2 * s2 + sums[n][0] * inv_mass)
+                    a_im = m0 * sums[n][1] * inv_mass
+                else:
+                    a_re = m0 * (1.0 - 0.5 * k2 * s2)
+                    a_im = m0 * ((-1.0 / 6.0) * n * kappa * k2 * mu3)
                 out += [a_re * cc - a_im * sc, a_re * sc + a_im * cc]
         return tuple(out)
     return integrand
 
 
-def _group_cell(fit: DiscFit, group: tuple, orders: tuple):
+def small_kappa(group: tuple, orders: tuple, vx, vy):
+    """Where the moment form holds for every factor of ``group``: kappa = n alpha dxi/dw2 is at
+    most n |alpha| sigma_axis (|dxi/dw2| <= sigma_axis), so kappa <= :data:`SMALL_KAPPA`
+    bounds the dropped terms of R by kappa^4 mu4 / 24 <= kappa^4 / 8 of M0 (2.4e-4 at 0.21)."""
+    top = 0.0
+    for _, axis, alpha, _ in group:
+        top = dr.maximum(top, abs(alpha) * dr.sqrt((vx, vy)[axis]))
+    return max(orders) * top <= SMALL_KAPPA
+
+
+def _clear_of_edge(ax, ay, vx, vy, cxy):
+    """(inside, outside): the unit disc's edge lies more than :data:`CLEAR_SIGMAS` sigmas of
+    Sigma's major axis from the mean a (then P(Z crosses it) <= e^{-CLEAR_SIGMAS^2 / 2})."""
+    spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
+    reach = CLEAR_SIGMAS * dr.sqrt(0.5 * (vx + vy) + spread)
+    r = dr.sqrt(ax * ax + ay * ay)
+    return 1.0 - r > reach, r - 1.0 > reach
+
+
+def _group_cell(fit: DiscFit, group: tuple, orders: tuple, branch: bool = False):
     """The per-cell (P, then per factor of ``group`` and n of ``orders``: Re J_n, Im J_n) of
-    cell (i, j), for :func:`.disc2d._local`."""
+    cell (i, j), for :func:`.disc2d._local`. ``branch`` (one branch per packet, off the AD
+    path): a disc whose edge is clear of the footprint (:func:`_clear_of_edge`) gives P = 1 and
+    I_n = e^{i n alpha d - n^2 alpha^2 v / 2} (d, v the mean's offset from the disc's centre and
+    the variance along the factor's axis), or 0; elsewhere the moment form of
+    :func:`_chord_integrand` where :func:`small_kappa` holds."""
     def cell(_, i, j, dx, dy, vx, vy, cxy, Float):
         rx, ry = cell_radii(fit, i, j, Float)
         specs = [(alpha, axis, (rx, ry)[axis]) for _, axis, alpha, _ in group]
-        p, *js = _disc_probability(dx / rx, dy / ry, vx / (rx * rx), vy / (ry * ry), cxy / (rx * ry),
-                                   _chord_integrand(specs, orders))
+        ax, ay, sx, sy, sxy = dx / rx, dy / ry, vx / (rx * rx), vy / (ry * ry), cxy / (rx * ry)
+        like = (dx, dy, vx, vy, cxy, rx, ry)
+
+        def chords(remainder: bool):
+            return lambda: _disc_probability(ax, ay, sx, sy, sxy, _chord_integrand(specs, orders, remainder))
+
+        def clear():                    # the disc holds the footprint (P = 1) or misses it (0)
+            out = [dr.select(inside, 1.0, 0.0)]
+            for _, axis, alpha, _ in group:
+                d, v = (dx, dy)[axis], (vx, vy)[axis]
+                for n in orders:
+                    s, c = dr.sincos(n * alpha * d)
+                    e = dr.select(inside, dr.exp(-0.5 * (n * alpha) ** 2 * v), 0.0)
+                    out += [e * c, e * s]
+            return tuple(out)
+        if branch:
+            inside, outside = _clear_of_edge(ax, ay, sx, sy, sxy)
+            small = small_kappa(group, orders, vx, vy)
+            p, *js = choose(~(inside | outside),     # (a NaN lane takes the first thunk)
+                            lambda: choose(small, chords(False), chords(True), like=like), clear, like=like)
+        else:
+            p, *js = chords(True)()
         out, k = [p], 0
         for _, axis, alpha, gamma in group:
             psi = alpha * ((i, j)[axis] + fit.centre[axis]) + gamma
@@ -205,6 +262,8 @@ def disc_sinusoids(fit: DiscFit, group: tuple, orders: tuple, mx, my, vx, vy, cx
     (X, Y) ~ N((mx, my), Sigma), phase units: one cell loop for every factor of the disc."""
     vx, vy, cxy = floored(vx, vy, cxy)
     width = 1 + 2 * len(orders) * len(group)
+    inputs = (mx, my, vx, vy, cxy)          # a branch per packet only off the unrolled (AD) path
+    branch = all(dr.is_jit_v(x) for x in inputs) and not any(dr.grad_enabled(x) for x in inputs)
 
     def wide():
         out = [series_probability(fit.centre, fit.terms, mx, my, vx, vy, cxy)]
@@ -212,7 +271,7 @@ def disc_sinusoids(fit: DiscFit, group: tuple, orders: tuple, mx, my, vx, vy, cx
             out += series_sinusoid(fit.centre, fit.terms, axis, alpha, gamma, orders, mx, my, vx, vy, cxy)
         return tuple(out)
     return choose(_is_local(fit, vx, vy, cxy),
-                  lambda: _local(fit, mx, my, vx, vy, cxy, Float, cell=_group_cell(fit, group, orders),
+                  lambda: _local(fit, mx, my, vx, vy, cxy, Float, cell=_group_cell(fit, group, orders, branch),
                                  width=width),
                   wide, like=(mx, my, vx, vy, cxy))
 
