@@ -107,5 +107,9 @@ def test_the_branches_are_in_the_kernel_only_off_the_ad_path():
     assert ops(_lanes(64)) > ops(_lanes(64), force_full=True)
     lanes = _lanes(64)
     dr.enable_grad(lanes[0])
-    ops(lanes)
+    DF._group_cell = spy
+    try:                                # traced only: the unrolled AD cells compile slowly
+        DF.disc_sinusoids(factor.disc, factor.group, (1,), *lanes, Float)
+    finally:
+        DF._group_cell = saved
     assert seen == [True, False]

@@ -24,6 +24,11 @@ E g, E g^2 from the Gaussian's characteristic function (E e^{i theta} = e^{i the
   +-W_RANGE) weighted by phi, over the same quadrature of phi (exact to second order; R is
   O(kappa^3) and the chord spans at most 2 n alpha r in xi: float64 error of I_1 below 1.2e-4 over
   chords up to 2 rad).
+  Per SIMD packet (off the AD path) two cheaper forms of a cell: a disc whose edge lies more
+  than :data:`CLEAR_SIGMAS` major-axis sigmas from the mean gives P = 1 and
+  I_n = e^{i n alpha d - n^2 alpha^2 v / 2} (inside) or 0; where kappa <= :data:`SMALL_KAPPA`
+  (bounded by n |alpha| sigma_a), R is its leading term -i kappa^3 mu3 / 6, mu3 the chord's
+  third central moment from the same phi's (no nodes). docs/cost.md has the measurements.
 * Wide: the disc's Fourier series (:mod:`.disc_series`) times e^{i n theta}: each term's
   frequency shifted by n alpha along X_a (:func:`.disc_series.series_sinusoid`).
 """
