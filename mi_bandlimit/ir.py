@@ -305,6 +305,19 @@ class Program:
                 out[a].append(i)
         return out
 
+    def ancestors(self, root: int, follow, stop=frozenset()) -> set[int]:
+        """``root`` and the nodes reached from it through arguments ``a`` with ``follow(a)``
+        true; a node in ``stop`` is included but its arguments are not walked."""
+        seen, stack = set(), [root]
+        while stack:
+            i = stack.pop()
+            if i in seen:
+                continue
+            seen.add(i)
+            if i not in stop:
+                stack.extend(a for a in self.nodes[i].args if follow(a))
+        return seen
+
     def approximable(self) -> list[NodeChoices]:
         """Every op node that depends on a varying input, with the rules it may take.
 

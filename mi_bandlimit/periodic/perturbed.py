@@ -115,15 +115,7 @@ def classify(program: Program) -> tuple[set, set, set]:
 
 def member_ancestors(program: Program, root: int, members: set, leaves: set) -> set:
     """``root`` and its member ancestors, down to the phase leaves."""
-    anc, stack = set(), [root]
-    while stack:
-        j = stack.pop()
-        if j in anc:
-            continue
-        anc.add(j)
-        if j not in leaves:
-            stack.extend(a for a in program.nodes[j].args if a in members)
-    return anc
+    return program.ancestors(root, members.__contains__, leaves)
 
 
 def region_data(program: Program, root: int, anc: set, leaves: set) -> Perturbed | None:

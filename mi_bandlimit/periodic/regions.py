@@ -142,18 +142,9 @@ def _worth_collapsing(program: Program, members: list[int], leaves: dict, trig_o
 def _members(program: Program, root: int, labels: dict, leaves: dict) -> list[int]:
     """Op nodes of the region under ``root``: nodes with a phase label of z, down to the leaves."""
     z = labels[root][0]
-    seen, stack = set(), [root]
-    while stack:
-        i = stack.pop()
-        if i in seen:
-            continue
-        seen.add(i)
-        if i in leaves:
-            continue
-        for a in program.nodes[i].args:
-            if isinstance(labels.get(a), tuple) and labels[a][0] == z:
-                stack.append(a)
-    return sorted(seen)
+    def labelled_z(a: int) -> bool:
+        return isinstance(labels.get(a), tuple) and labels[a][0] == z
+    return sorted(program.ancestors(root, labelled_z, leaves))
 
 
 def find_regions(program: Program, trig_only: bool = False) -> list[Region]:
