@@ -23,7 +23,7 @@ def test_rule_lists_come_from_the_registry():
     names = [f.name for f in FAM.families()]
     assert mb.RULES == R.RULES == FAM.rule_names()
     assert mb.ALL_RULES == R.ALL_RULES == FAM.rule_names(tunable_only=False)
-    assert set(mb.RULES) < set(mb.ALL_RULES)
+    assert set(mb.RULES) <= set(mb.ALL_RULES)
     assert set(FAM.rule_names()) <= set(names)
     assert set(K.KERNELS) <= set(FAM.kernel_names()) and set(FAM.kernel_names()) <= set(names)
     for r in FAM.rule_names(tunable_only=False):
@@ -147,9 +147,12 @@ def _gauss_expect(f, mu, s, n=200001):
     return float(np.sum(w * f(mu + s * z)) / np.sum(w))
 
 
-def test_dorn2015_is_a_baseline_rule():
-    assert "dorn2015" in FAM.rule_names(tunable_only=False) and "dorn2015" not in mb.RULES
-    assert "dorn2015" not in mb.choices_for("fract")[0]      # not in the tuner's genome
+def test_dorn2015_is_a_gene_of_the_tuner():
+    """Dorn et al.'s published rules are one of the tuner's per-node choices (Yang & Barnes 2018,
+    sec. 5), and the all-dorn2015 program is one of the initial individuals."""
+    from tuning.space import INITIAL_RULES
+    assert "dorn2015" in mb.RULES and "dorn2015" in mb.choices_for("fract")[0]
+    assert "dorn2015" in mb.choices_for("add")[0] and "dorn2015" in INITIAL_RULES
 
 
 def test_dorn2015_steps_the_band_limited_fract():

@@ -136,7 +136,7 @@ def test_smooth_passes_the_uv_covariance_to_the_rule(name):
 def test_registered_rules_and_choices():
     for name in OPS:
         rules, rhos = mb.choices_for(name)
-        assert rules == ("none", "dorn", "gaussian", "box", "tent", "mc"), rules
+        assert rules == ("none", "dorn", "gaussian", "box", "tent", "mc", "dorn2015"), rules
         assert "affine" in rhos
         assert not [m for m in mb.missing_rules() if m[0] == name]
     mu, s1, s2, rho = footprints(6, 3.0, 1.0)

@@ -76,7 +76,9 @@ def test_space_layout(space):
     assert space.subtrees[ids.index("n4")] == (ids.index("n4"),)
     assert set(space.subtrees[ids.index("n5")]) == {ids.index(i) for i in ("n2", "n3", "n4", "n5")}
     init = space.initial()
-    assert len(init) == len(set(init)) == 5 + 5           # none/gaussian/dorn/box/tent + mc x5
+    # none/gaussian/dorn/box/tent + mc x5; this fake's nodes allow no dorn2015, so its all-same
+    # individual falls back to all-gaussian, a duplicate, and is dropped
+    assert len(init) == len(set(init)) == 5 + 5
     floor = ids.index("n6")
     box = space.uniform("box")
     assert box[floor][0] == "gaussian" and box[0][0] == "box"    # per-node fallback

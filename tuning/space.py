@@ -20,7 +20,7 @@ Gene = tuple[str, str, int]
 Genome = tuple[Gene, ...]
 
 #: Rules of the all-same initial individuals, in order (mc is added once per sample count).
-INITIAL_RULES = ("none", "gaussian", "dorn", "box", "tent")
+INITIAL_RULES = ("none", "gaussian", "dorn", "dorn2015", "box", "tent")
 #: Per node, the rule used when a node does not allow the one asked for.
 FALLBACK = ("gaussian", "box", "tent", "dorn", "mc", "none")
 DEFAULT_SAMPLES = MC_SAMPLES

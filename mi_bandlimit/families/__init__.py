@@ -5,7 +5,7 @@ none        the plain op at the mean; variance passed on by Dorn's rule
 dorn        Dorn et al. 2015, improved variant: Gaussian-smoothed mean,
             standard deviations propagated (:data:`DORN_STD`)
 dorn2015    Dorn et al. 2015 as published: their band-limited primitives
-            only (a baseline, not in the tuner's genome)
+            only (the baseline of the charts, and a gene of the tuner)
 <kernel>    one per kernel of :data:`mi_bandlimit.kernels.KERNELS` (gaussian,
             box, tent): mean f-hat, variance (f^2)-hat - f-hat^2
 mc          N Gaussian samples of the operands (N in :data:`MC_SAMPLES`)
@@ -14,8 +14,8 @@ mc          N Gaussian samples of the operands (N in :data:`MC_SAMPLES`)
 The interface (node rules and sub-DAG region rules) is documented in
 :mod:`.base`. ``RULES`` (the tuner's rules, in order) is derived from the
 registry when read, so a kernel added to KERNELS later is listed too;
-``ALL_RULES`` adds the baselines outside the genome (``dorn2015``): every name a
-node may choose.
+``ALL_RULES`` adds any selectable family outside the genome (none today:
+``dorn2015``, once only a baseline, is a gene too): every name a node may choose.
 """
 
 from __future__ import annotations

@@ -49,7 +49,7 @@ class Dorn2015Family(Family):
 
     name = "dorn2015"
     order = 4.0
-    tunable = False        # a baseline for the charts, not a gene of the tuner
+    tunable = True         # a baseline for the charts and a gene of the tuner
     var_exact_at_zero = True
 
     def plain_mean(self, op: str, params: tuple) -> bool:
