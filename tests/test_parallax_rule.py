@@ -3,26 +3,22 @@ moments against float64 quadrature of the plain function over the pixel's Gaussi
 
 from __future__ import annotations
 
-import math
-from contextlib import contextmanager
 from functools import lru_cache
 
 import numpy as np
 import pytest
 
 import mi_bandlimit as mb
-from conftest import Float
 from mi_bandlimit import shaders
-from mi_bandlimit.families import family, register_family, unregister_family
-from mi_bandlimit.periodic.perturbed import PerturbedFamily, find_perturbed
+from mi_bandlimit.periodic.perturbed import find_perturbed
 from mi_bandlimit.shaders.lighting import diffuse, specular
 from mi_bandlimit.shaders.parallax import apply_mapping
-
-LIGHT = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
-VIEW = np.array([0.2, 0.6, 0.77]) / np.linalg.norm([0.2, 0.6, 0.77])
-FIXED = {"n": (0.0, 0.0, 1.0), "dpdu": (1.0, 0.0, 0.0), "dpdv": (0.0, 1.0, 0.0),
-         "light": tuple(LIGHT), "view": tuple(VIEW)}
-
+from parallax_support import (LIGHT, VIEW, footprint_grid, height_slopes_np)
+from parallax_support import evaluate as _evaluate
+from parallax_support import footprint as _footprint
+from parallax_support import inputs as _inputs
+from parallax_support import smooth as _smooth
+from parallax_support import without_perturbed as _without_perturbed
 
 def _lit(kind: str, highlight: bool):
     def fn(u, v, n, light, view, dpdu, dpdv):
@@ -33,15 +29,7 @@ def _lit(kind: str, highlight: bool):
 
 def _normal_np(kind: str, u, v):
     """n' on the plane (T, B, N the axes), float64: normalize(-dh/du, -dh/dv, 1)."""
-    if kind == "ripples":
-        r = np.sqrt(u * u + v * v + 1e-12)
-        c = np.cos(3.0 * r)
-        hu, hv = c * u / r, c * v / r
-    else:
-        fu, fv = 2.0 * (u / 2 - np.floor(u / 2)) - 1.0, 2.0 * (v / 2 - np.floor(v / 2)) - 1.0
-        h2 = 1.0 - fu * fu - fv * fv
-        h = np.sqrt(np.maximum(h2, 1e-5))
-        hu, hv = np.where(h2 > 0, -fu / h, 0.0), np.where(h2 > 0, -fv / h, 0.0)
+    hu, hv = height_slopes_np(kind, u, v)
     inv = 1.0 / np.sqrt(hu * hu + hv * hv + 1.0)
     return -hu * inv, -hv * inv, inv
 
@@ -57,48 +45,10 @@ def _lit_np(kind: str, highlight: bool, u, v):
 
 
 def _reference(kind, highlight, mu, mv, F, n=801):
-    """E f, E f^2 of f(u, v), (u, v) = (mu, mv) + F W, W ~ N(0, I_2): midpoint rule on [-7, 7]^2."""
-    w = -7.0 + 14.0 * (np.arange(n) + 0.5) / n
-    pw = np.exp(-0.5 * w * w)
-    pw /= pw.sum()
-    w1, w2 = w[:, None], w[None, :]
-    f = _lit_np(kind, highlight, mu + F[0][0] * w1 + F[0][1] * w2, mv + F[1][0] * w1 + F[1][1] * w2)
-    p = pw[:, None] * pw[None, :]
+    """E f, E f^2 of f(u, v) over the footprint F (midpoint rule on [-7, 7]^2)."""
+    u, v, p = footprint_grid(mu, mv, F, n)
+    f = _lit_np(kind, highlight, u, v)
     return float(np.sum(p * f)), float(np.sum(p * f * f))
-
-
-def _inputs(sp, mu, mv, F):
-    """The program's input means and factor rows: u, v of the footprint F, the rest FIXED."""
-    means, rows = [], []
-    for name in sp.program.inputs:
-        base, _, comp = name.partition(".")
-        if base in ("u", "v"):
-            means.append(Float(mu if base == "u" else mv))
-            row = F[0] if base == "u" else F[1]
-            rows.append([Float(row[0] + 0 * np.asarray(mu)), Float(row[1] + 0 * np.asarray(mu))])
-        else:
-            means.append(Float(FIXED[base]["xyz".index(comp)] + 0 * np.asarray(mu)))
-            rows.append(None)
-    return means, rows
-
-
-def _evaluate(sp, mu, mv, F):
-    (mean, var), = sp.evaluate(*_inputs(sp, mu, mv, F))
-    return np.array(mean), np.array(var)
-
-
-@contextmanager
-def _without_perturbed():
-    fam = family(PerturbedFamily.name)
-    unregister_family(fam.name)
-    try:
-        yield
-    finally:
-        register_family(fam)
-
-
-def _smooth(fn):
-    return mb.smooth(fn, rule="gaussian", shapes=shaders.shapes_for(fn))
 
 
 MEANS = {"ripples": (np.array([30.0, -12.0, 25.1, 3.3]), np.array([40.0, 35.3, -20.7, -44.0])),
@@ -111,11 +61,6 @@ def _programs(kind: str, highlight: bool):
     with _without_perturbed():
         per_node = _smooth(fn)
     return _smooth(fn), per_node
-
-
-def _footprint(s: float, rho: float):
-    """u, v with standard deviations s and 1.5 s, correlation rho."""
-    return [[s, 0.0], [rho * s * 1.5, math.sqrt(1.0 - rho * rho) * s * 1.5]]
 
 
 @pytest.mark.parametrize("kind", ["ripples", "spheres"])

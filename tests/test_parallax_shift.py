@@ -17,7 +17,12 @@ from mi_bandlimit import shaders
 from mi_bandlimit.interpreter import Interpreter
 from mi_bandlimit.periodic.shifted import find_shifted
 from mi_bandlimit.shaders.parallax import apply_mapping
-from test_parallax_rule import VIEW, _evaluate, _footprint, _inputs, _smooth, _without_perturbed
+from parallax_support import VIEW, footprint_grid, height_np
+from parallax_support import evaluate as _evaluate
+from parallax_support import footprint as _footprint
+from parallax_support import inputs as _inputs
+from parallax_support import smooth as _smooth
+from parallax_support import without_perturbed as _without_perturbed
 
 CELL = 20.0
 SIGMAS = (0.05, 0.2, 0.5, 1.0, 2.0, 4.0)
@@ -36,16 +41,9 @@ def _texture_fn(kind: str):
     return fn
 
 
-def _height_np(kind: str, u, v):
-    if kind == "ripples":
-        return np.sin(3.0 * np.sqrt(u * u + v * v + 1e-12)) / 3.0
-    fu, fv = 2.0 * (u / 2 - np.floor(u / 2)) - 1.0, 2.0 * (v / 2 - np.floor(v / 2)) - 1.0
-    return np.sqrt(np.maximum(1.0 - fu * fu - fv * fv, 1e-5))
-
-
 def _plain_np(kind: str, what: str, u, v):
     """u' - u, (u' - u) (u - mu) (for Cov(u', u) - Var u), or the checker of (u', v')."""
-    h = _height_np(kind, u, v)
+    h = height_np(kind, u, v)
     u2, v2 = u + h * VIEW[0], v + h * VIEW[1]
     if what == "shift":
         return u2 - u
@@ -57,14 +55,10 @@ def _plain_np(kind: str, what: str, u, v):
 
 
 def _reference(kind, what, mu, mv, F, n=1201):
-    """E f, Var f of f(u, v), (u, v) = (mu, mv) + F W, W ~ N(0, I_2): midpoint rule on [-7, 7]^2
-    (float64; 1201^2 points resolve a sigma-0.05 footprint's steps to ~1e-3)."""
-    w = -7.0 + 14.0 * (np.arange(n) + 0.5) / n
-    pw = np.exp(-0.5 * w * w)
-    pw /= pw.sum()
-    w1, w2 = w[:, None], w[None, :]
-    f = _plain_np(kind, what, mu + F[0][0] * w1 + F[0][1] * w2, mv + F[1][0] * w1 + F[1][1] * w2)
-    p = pw[:, None] * pw[None, :]
+    """E f, Var f of f(u, v) over the footprint F: midpoint rule on [-7, 7]^2 (float64; 1201^2
+    points resolve a sigma-0.05 footprint's steps to ~1e-3)."""
+    u, v, p = footprint_grid(mu, mv, F, n)
+    f = _plain_np(kind, what, u, v)
     m = float(np.sum(p * f))
     return m, float(np.sum(p * f * f)) - m * m
 
@@ -137,14 +131,8 @@ def test_shifted_moments_against_quadrature(kind):
 
 def _cov_shift_u(kind, mu, mv, F, n=401):
     """Cov(u' - u, u) by the midpoint rule of :func:`_reference`."""
-    w = -7.0 + 14.0 * (np.arange(n) + 0.5) / n
-    pw = np.exp(-0.5 * w * w)
-    pw /= pw.sum()
-    w1, w2 = w[:, None], w[None, :]
-    du = F[0][0] * w1 + F[0][1] * w2
-    f = _plain_np(kind, "shift", mu + du, mv + F[1][0] * w1 + F[1][1] * w2)
-    p = pw[:, None] * pw[None, :]
-    return float(np.sum(p * f * du))
+    u, v, p = footprint_grid(mu, mv, F, n)
+    return float(np.sum(p * _plain_np(kind, "shift", u, v) * (u - mu)))
 
 
 @pytest.mark.parametrize("kind", ["ripples", "spheres"])
