@@ -309,8 +309,8 @@ def rotation_tables(jf: JacobiFit, mx, my, c, shared: dict) -> tuple[list, list]
 
 def local_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, slopes: bool = False):
     """(mean, var) of h of the Gaussian with x's exact mean M and variance V; with ``slopes``
-    also (d / d mX, d / d mY) of the mean: dF/dM by a forward difference of half V's sd,
-    dM/dmX = 1, dM/dmY = b g e^{-g^2 vY / 2} cos(g mY + d) (V's own slope left out)."""
+    also (d / d mX, d / d mY) of the mean: dF/dM analytic (:func:`.series.moments`' slope, V
+    held), dM/dmX = 1, dM/dmY = b g e^{-g^2 vY / 2} cos(g mY + d) (V's own slope left out)."""
     ph = jf.phase
     t = ph.g * my + ph.d
     e1 = dr.exp(-0.5 * ph.g ** 2 * vy)
@@ -320,13 +320,11 @@ def local_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, slopes: bool = False):
     cov = ph.g * cxy * e1 * ct
     mean = mx + ph.b * es + c
     var = dr.maximum(vx + ph.b ** 2 * dr.maximum(var_s, 0.0) + 2.0 * ph.b * cov, 0.0)
-    gauss = KERNELS["gaussian"]
-    out = tuple(series.moments(jf.fit, gauss, mean, var))
+    out = tuple(series.moments(jf.fit, KERNELS["gaussian"], mean, var, slope=slopes))
     if not slopes:
         return out
-    step = 0.5 * dr.sqrt(var) + 1e-6
-    d_mean = (series.moments(jf.fit, gauss, mean + step, var)[0] - out[0]) / step
-    return (*out, d_mean, d_mean * (ph.b * ph.g) * e1 * ct)
+    m1, v, d_mean = out
+    return m1, v, d_mean, d_mean * (ph.b * ph.g) * e1 * ct
 
 
 def moments(jf: JacobiFit, mx, my, vx, vy, cxy, c=0.0, shared: dict | None = None):

@@ -39,7 +39,7 @@ import drjit as dr
 import numpy as np
 
 from ..ir import Program
-from ..kernels import INV_SQRT2PI, Kernel, Periodic, normal_pdf_cdf
+from ..kernels import INV_SQRT2PI, TWO_PI, Kernel, Periodic, normal_pdf_cdf
 from . import fit
 from .branch import choose
 from .regions import Region
@@ -47,6 +47,7 @@ from .regions import Region
 S0_GAUSS = 0.08            # Gaussian: local moments below, Fourier series above
 WINDOW = 6.5               # Gaussian local quadrature: the window r +- 6.5 sigma
 GL_BASE = 10               # ... with 10 + degree Gauss-Legendre nodes per piece and half window
+SLOPE_SIGMA_MIN = 1e-6     # the local slope's sigma floor: a jump at the mean gives phi(0) / 1e-6
 RECURSION_TOL = 2e-6       # moment recursion kept where float32 stays this close (x max h^2)
 HALF_WIDTH_MAX = 0.5       # box splines: local quadrature while the window is within two wraps
 
@@ -92,18 +93,23 @@ def build_function(h, edges: list[float], find_breaks=None) -> PeriodicFit:
 
 
 # ---- Gaussian ---------------------------------------------------------------------------------
-def _piece_moments(p, q, m, s, ends):
+def _piece_moments(p, q, m, s, ends, inv_s=None):
     """(int p(t) N(t; m, s^2), int q(t) N) over the piece's t-range [lo, hi] (t = x - centre).
 
     ``ends`` = (phi, Phi) at both ends in standard units. Truncated-Gaussian moments by the
     recursion I_n = m I_{n-1} + (n-1) s^2 I_{n-2} - s (hi^{n-1} phi(b) - lo^{n-1} phi(a));
     plain arithmetic only (runs on Dr.Jit arrays and on numpy arrays for the build-time check).
+    With ``inv_s`` (1 / s) also d/dm int p N = int p' N - (p(hi) phi(b) - p(lo) phi(a)) / s
+    (d/dm N = -d/dt N, by parts): sum_n n p_n I_{n-1} and the ends' host values of p.
     """
     (pa, Pa), (pb, Pb) = ends
     lo, hi = p.a - p.centre, p.b - p.centre
     I_prev, I = 0.0, Pb - Pa
     acc1, acc2 = p.coef[0] * I, q.coef[0] * I
+    slope = 0.0
     for n in range(1, len(q.coef)):
+        if inv_s is not None and n < len(p.coef) and p.coef[n] != 0.0:
+            slope = slope + (n * p.coef[n]) * I          # I = I_{n-1} here
         I_next = m * I - s * (hi ** (n - 1) * pb - lo ** (n - 1) * pa)
         if n >= 2:
             I_next = I_next + (n - 1) * s * s * I_prev
@@ -112,7 +118,11 @@ def _piece_moments(p, q, m, s, ends):
             acc1 = acc1 + p.coef[n] * I
         if q.coef[n] != 0.0:
             acc2 = acc2 + q.coef[n] * I
-    return acc1, acc2
+    if inv_s is None:
+        return acc1, acc2
+    p_lo = float(sum(c * lo ** n for n, c in enumerate(p.coef)))
+    p_hi = float(sum(c * hi ** n for n, c in enumerate(p.coef)))
+    return acc1, acc2, slope - (p_hi * pb - p_lo * pa) * inv_s
 
 
 def _recursion_error(pf: PeriodicFit, j: int) -> float:
@@ -139,13 +149,14 @@ def _recursion_error(pf: PeriodicFit, j: int) -> float:
     return err
 
 
-def _quadrature(p, m, lo_u, hi_u, windows, n_gl: int):
+def _quadrature(p, m, lo_u, hi_u, windows, n_gl: int, slope: bool = False):
     """(int h p, int h^2 p) over the piece within each window (wa, wb, density): offsets u from
-    the mean r, ``density(u)`` the kernel's density there; Gauss-Legendre with ``n_gl`` nodes.
+    the mean r, ``density(u)`` the kernel's density there; Gauss-Legendre with ``n_gl`` nodes
+    (with ``slope`` also int h u p, the Gaussian's E[h (X - r)]).
 
     ``lo_u``, ``hi_u``: the piece relative to r; ``m`` = r - (k + centre)."""
     xi, wi = np.polynomial.legendre.leggauss(n_gl)
-    m1 = m2 = 0.0
+    m1 = m2 = m3 = 0.0
     for wa, wb, density in windows:
         L = dr.maximum(lo_u, wa)
         U = dr.minimum(hi_u, wb)
@@ -156,23 +167,32 @@ def _quadrature(p, m, lo_u, hi_u, windows, n_gl: int):
             wt = float(w_i) * half_len * density(u)
             hv = _clenshaw(p.cheb, (u + m) * (1.0 / p.half))
             m1, m2 = m1 + wt * hv, m2 + wt * hv * hv
-    return m1, m2
+            if slope:
+                m3 = m3 + wt * hv * u
+    return (m1, m2, m3) if slope else (m1, m2)
 
 
-def _piece_quadrature(p, m, s, lo_u, hi_u):
-    """Gaussian moments of one piece by quadrature within r +- WINDOW s, split at r."""
+def _piece_quadrature(p, m, s, lo_u, hi_u, slope: bool = False):
+    """Gaussian moments of one piece by quadrature within r +- WINDOW s, split at r (with
+    ``slope`` also the piece's share of d E h / d r = E[h (X - r)] / s^2, Stein's lemma)."""
     inv_s = 1.0 / s
 
     def density(u):
         z = u * inv_s
         return inv_s * (INV_SQRT2PI * dr.exp(-0.5 * z * z))
-    return _quadrature(p, m, lo_u, hi_u, ((-WINDOW * s, 0.0, density), (0.0, WINDOW * s, density)),
-                       GL_BASE + len(p.coef) - 1)
+    out = _quadrature(p, m, lo_u, hi_u, ((-WINDOW * s, 0.0, density), (0.0, WINDOW * s, density)),
+                      GL_BASE + len(p.coef) - 1, slope)
+    if not slope:
+        return out
+    inv_floor = 1.0 / dr.maximum(s, SLOPE_SIGMA_MIN)
+    return (*out[:2], out[2] * inv_floor * inv_floor)
 
 
-def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s):
-    """(E h, E h^2) over the pieces and the wraps k = -1, 0 (sigma < S0, r in [-1/2, 1/2])."""
+def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: bool = False):
+    """(E h, E h^2) over the pieces and the wraps k = -1, 0 (sigma < S0, r in [-1/2, 1/2]);
+    with ``slope`` also d E h / d r (sigma held)."""
     inv = 1.0 / dr.maximum(s, 1e-30)
+    inv_slope = 1.0 / dr.maximum(s, SLOPE_SIGMA_MIN) if slope else None
     cache: dict = {}
 
     def at(x: float):                       # (phi, Phi) at the boundary x, shared by two pieces
@@ -181,17 +201,36 @@ def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s):
             cache[key] = normal_pdf_cdf((x - r) * inv)
         return cache[key]
 
-    m1 = m2 = 0.0
+    m1 = m2 = d = 0.0
     sq = dr.maximum(s, 1e-30)
     for k in (-1.0, 0.0):
         for j, (p, q) in enumerate(zip(pf.pieces, pf.pieces_sq)):
             m = r - (k + p.centre)
             if j in pf.quadrature:
-                a1, a2 = _piece_quadrature(p, m, sq, (k + p.a) - r, (k + p.b) - r)
+                a = _piece_quadrature(p, m, sq, (k + p.a) - r, (k + p.b) - r, slope)
             else:
-                a1, a2 = _piece_moments(p, q, m, s, (at(k + p.a), at(k + p.b)))
-            m1, m2 = m1 + a1, m2 + a2
-    return m1, m2
+                a = _piece_moments(p, q, m, s, (at(k + p.a), at(k + p.b)), inv_slope)
+            m1, m2 = m1 + a[0], m2 + a[1]
+            if slope:
+                d = d + a[2]
+    return (m1, m2, d) if slope else (m1, m2)
+
+
+def _fourier_slope(r, s, h: Periodic):
+    """d/dr of :meth:`GaussianKernel.expect_periodic` (the same recurrences, so Dr.Jit merges
+    them with the mean's): sum_k q^(k^2) 2 pi k (b_k cos 2 pi k r - a_k sin 2 pi k r)."""
+    s1, c1 = dr.sincos(TWO_PI * r)
+    q = dr.exp(-2.0 * math.pi ** 2 * dr.minimum(s * s, 10.0))
+    q2 = q * q
+    att, step = q, q2 * q
+    sn, cs = s1, c1
+    out = 0.0
+    for kk, (a, b) in enumerate(h.fourier, start=1):
+        out = out + att * ((TWO_PI * kk) * (b * cs - a * sn))
+        if kk < len(h.fourier):
+            sn, cs = sn * c1 + cs * s1, cs * c1 - sn * s1
+            att, step = att * step, step * q2
+    return out
 
 
 def _clenshaw(cheb, tau):
@@ -289,27 +328,38 @@ def supports(kernel: Kernel) -> bool:
     return form in LOCAL
 
 
-def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None):
+def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None, slope: bool = False):
     """(E h(X), Var h(X)) for X = mean + sqrt(var) W, W ~ ``kernel``.
 
     ``plain``: h(mean), returned where var == 0 (without it, a jump at the mean gives the
-    average of its two sides there)."""
+    average of its two sides there). ``slope`` (Gaussian only): also d E h / d mean at fixed
+    var, analytic in both forms (the pieces' truncated moments of h'; the Fourier series'
+    2 pi i k c_k), in place of a difference of two evaluations."""
     if not supports(kernel):
         raise ValueError(
             f"periodic regions need a kernel of exact form 'gaussian' or a box spline of order "
             f"<= {MAX_ANTIDERIVATIVE_ORDER} (exact form 'antiderivative'); got "
             f"{getattr(kernel, 'name', kernel)!r} (exact form "
             f"{getattr(kernel, 'exact_form', None)!r}, order {getattr(kernel, 'order', None)!r})")
+    if slope and kernel.exact_form != "gaussian":
+        raise ValueError(f"periodic regions: slopes of the smoothed mean for the Gaussian kernel only, "
+                         f"got {getattr(kernel, 'name', kernel)!r} (exact form {kernel.exact_form!r})")
     local, switch = LOCAL[kernel.exact_form]
     s_switch = switch(kernel)
     s = dr.sqrt(dr.maximum(var, 0.0))
     r = mean - dr.round(mean)
     s_wide = dr.maximum(s, s_switch)
-    m1, m2 = choose(s < s_switch, lambda: tuple(local(pf, kernel, r, dr.minimum(s, s_switch))),
-                    lambda: (kernel.expect_periodic(r, s_wide, pf.h), kernel.expect_periodic(r, s_wide, pf.h_sq)),
-                    like=(r, s))
+
+    def near():
+        s_local = dr.minimum(s, s_switch)
+        return tuple(_gauss_local(pf, kernel, r, s_local, True) if slope else local(pf, kernel, r, s_local))
+
+    def wide():
+        out = (kernel.expect_periodic(r, s_wide, pf.h), kernel.expect_periodic(r, s_wide, pf.h_sq))
+        return (*out, _fourier_slope(r, s_wide, pf.h)) if slope else out
+    m1, m2, *d = choose(s < s_switch, near, wide, like=(r, s))
     v = dr.maximum(m2 - m1 * m1, 0.0)
     if plain is None:
-        return m1, v
+        return (m1, v, *d)
     exact = var <= 0.0
-    return dr.select(exact, plain, m1), dr.select(exact, 0.0, v)
+    return (dr.select(exact, plain, m1), dr.select(exact, 0.0, v), *d)
