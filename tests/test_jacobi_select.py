@@ -67,6 +67,14 @@ def test_channels_of_one_phase_share_the_series():
     assert three.kernel_ops() < 2.4 * one.kernel_ops()
 
 
+def test_channels_of_one_phase_share_the_local_form():
+    """The channels' local forms (one x, one mean and variance) as one: the pieces' boundary
+    CDFs once for the three (op counts: 1.3x one channel's; 2.2x each in its own branch)."""
+    one = mb.smooth(lambda u, v: _palette(_phase(u, v))[1])
+    three = mb.smooth(lambda u, v: _palette(_phase(u, v)))
+    assert three.kernel_ops() < 1.6 * one.kernel_ops()
+
+
 def test_grouped_channels_equal_each_channel_alone():
     from mi_bandlimit.periodic import jacobi
     sp = mb.smooth(lambda u, v: _palette(_phase(u, v)))

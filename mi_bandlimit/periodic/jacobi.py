@@ -307,11 +307,12 @@ def rotation_tables(jf: JacobiFit, mx, my, c, shared: dict) -> tuple[list, list]
     return shared[kx], shared[ky]
 
 
-def local_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, slopes: bool = False):
-    """(mean, var) of h of the Gaussian with x's exact mean M and variance V; with ``slopes``
-    also (d / d mX, d / d mY) of the mean: dF/dM analytic (:func:`.series.moments`' slope, V
-    held), dM/dmX = 1, dM/dmY = b g e^{-g^2 vY / 2} cos(g mY + d) (V's own slope left out)."""
-    ph = jf.phase
+def local_moments(jfs: list, mx, my, vx, vy, cxy, c, slopes: bool = False) -> tuple:
+    """Flat (mean, var[, d / d mX, d / d mY]) per region of ``jfs`` (one phase: the same b, g,
+    d and c), each h of the Gaussian with x's exact mean M and variance V (one
+    :func:`.series.group_moments` for all). The slopes: dF/dM analytic (V held), dM/dmX = 1,
+    dM/dmY = b g e^{-g^2 vY / 2} cos(g mY + d) (V's own slope left out)."""
+    ph = jfs[0].phase
     t = ph.g * my + ph.d
     e1 = dr.exp(-0.5 * ph.g ** 2 * vy)
     st, ct = dr.sincos(t)
@@ -320,11 +321,11 @@ def local_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, slopes: bool = False):
     cov = ph.g * cxy * e1 * ct
     mean = mx + ph.b * es + c
     var = dr.maximum(vx + ph.b ** 2 * dr.maximum(var_s, 0.0) + 2.0 * ph.b * cov, 0.0)
-    out = tuple(series.moments(jf.fit, KERNELS["gaussian"], mean, var, slope=slopes))
+    outs = series.group_moments([jf.fit for jf in jfs], KERNELS["gaussian"], mean, var, slopes)
     if not slopes:
-        return out
-    m1, v, d_mean = out
-    return m1, v, d_mean, d_mean * (ph.b * ph.g) * e1 * ct
+        return tuple(v for o in outs for v in o)
+    dm_dy = (ph.b * ph.g) * e1 * ct
+    return tuple(v for m1, v, d in outs for v in (m1, v, d, d * dm_dy))
 
 
 def moments(jf: JacobiFit, mx, my, vx, vy, cxy, c=0.0, shared: dict | None = None):
@@ -340,13 +341,15 @@ def group_moments(jfs: list, cs: list, mx, my, vx, vy, cxy, shared: dict | None 
     the series branch emits the per-term attenuations and rotations once for all of them
     (with ``slopes``: (E h_j, Var h_j, d E h_j / d mX, d E h_j / d mY))."""
     small = vx < jfs[0].switch ** 2
+    keys = [(jf.phase.b, jf.phase.d, jf.phase.c, c if isinstance(c, (int, float)) else id(c))
+            for jf, c in zip(jfs, cs)]          # equal keys: one phase, one local form
     cs = [c + jf.phase.c for jf, c in zip(jfs, cs)]
     shared = {} if shared is None else shared
     for jf, c in zip(jfs, cs):
         rotation_tables(jf, mx, my, c, shared)  # outside the branch: shared by the phase's regions
 
     def local():        # a Gaussian mixture over Y where sin is not linear over its spread
-        return jacobi_mixture.group_local(local_moments, jfs, cs, mx, my, vx, vy, cxy, slopes)
+        return jacobi_mixture.group_local(local_moments, jfs, cs, keys, mx, my, vx, vy, cxy, slopes)
 
     def wide():
         # a copy: what the series makes inside this branch stays in it (a symbolic branch's
@@ -438,7 +441,8 @@ class JacobiFamily(RegionFamily):
             done = ctx.__dict__.setdefault("_jacobi_groups", {})
             key = tuple(root for root, _ in group)
             if key not in done:
-                cs = [_uniform_part(ctx, g.phase) for _, g in group]
+                parts: dict = {}         # one array per distinct set of uniform terms
+                cs = [parts.setdefault(g.phase.uniform_terms, _uniform_part(ctx, g.phase)) for _, g in group]
                 done[key] = dict(zip(key, group_moments([g for _, g in group], cs, mx, Y.mean, vx,
                                                         Y.var, cxy, shared, want_slopes)))
             mean, var, *d = done[key][region.root]

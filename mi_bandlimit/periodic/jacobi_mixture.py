@@ -41,8 +41,9 @@ _T, _W = np.polynomial.hermite_e.hermegauss(NODES)
 _W = _W / _W.sum()
 
 
-def _mixture(single: Callable, jf, mx, my, vx, vy, cxy, c, slopes: bool) -> tuple:
-    """(mean, var[, d mean / d mX, d mean / d mY]) of the mixture over the nodes of T."""
+def _mixture(local: Callable, jfs: list, mx, my, vx, vy, cxy, c, slopes: bool) -> tuple:
+    """Flat (mean, var[, d mean / d mX, d mean / d mY]) per region of the mixture over the
+    nodes of T."""
     s = math.sqrt(1.0 - TAU * TAU)
     vy_safe = dr.maximum(vy, 1e-30)
     sy = dr.sqrt(vy_safe)
@@ -51,29 +52,48 @@ def _mixture(single: Callable, jf, mx, my, vx, vy, cxy, c, slopes: bool) -> tupl
     vy_t = vy * (TAU * TAU)
     cxy_t = beta * vy_t
     vx_t = v_perp + beta * cxy_t
-    m1 = m2 = dx = dy = 0.0
-    for t, w in zip(_T, _W):
+    w = 4 if slopes else 2
+    acc = [0.0] * (w * len(jfs))        # per region: E h, E h^2[, slopes]
+    for t, wt in zip(_T, _W):
         shift = sy * (s * float(t))
-        mean, var, *d = single(jf, mx + beta * shift, my + shift, vx_t, vy_t, cxy_t, c, slopes)
-        m1 = m1 + float(w) * mean
-        m2 = m2 + float(w) * (var + mean * mean)
-        if slopes:
-            dx, dy = dx + float(w) * d[0], dy + float(w) * d[1]
-    out = (m1, dr.maximum(m2 - m1 * m1, 0.0))
-    return (*out, dx, dy) if slopes else out
+        node = local(jfs, mx + beta * shift, my + shift, vx_t, vy_t, cxy_t, c, slopes)
+        for j in range(len(jfs)):
+            mean, var, *d = node[w * j:w * j + w]
+            parts = (mean, var + mean * mean, *d)
+            for q, v in enumerate(parts):
+                acc[w * j + q] = acc[w * j + q] + float(wt) * v
+    out = []
+    for j in range(len(jfs)):
+        m1, m2, *d = acc[w * j:w * j + w]
+        out += [m1, dr.maximum(m2 - m1 * m1, 0.0), *d]
+    return tuple(out)
 
 
-def group_local(single: Callable, jfs: list, cs: list, mx, my, vx, vy, cxy, slopes: bool = False) -> tuple:
+def group_local(local: Callable, jfs: list, cs: list, keys: list, mx, my, vx, vy, cxy,
+                slopes: bool = False) -> tuple:
     """The local form of regions of one phase (one g; :func:`.jacobi.group_moments`), flat:
-    per region (mean, var[, slopes]); ``single(jf, mx, my, vx, vy, cxy, c, slopes)`` is the
-    single-Gaussian local form."""
+    per region (mean, var[, slopes]); ``local(jfs, mx, my, vx, vy, cxy, c, slopes)`` is the
+    single-Gaussian local form of regions with one phase (the same b, d and c), flat; regions
+    with equal ``keys`` share it."""
     g = jfs[0].phase.g
+    groups: dict = {}
+    for j, key in enumerate(keys):
+        groups.setdefault(key, []).append(j)
+    w = 4 if slopes else 2
+
+    def run(form):
+        out = [None] * (w * len(jfs))
+        for idx in groups.values():
+            flat = form([jfs[j] for j in idx], cs[idx[0]])
+            for q, j in enumerate(idx):
+                out[w * j:w * j + w] = flat[w * q:w * q + w]
+        return tuple(out)
 
     def one():
-        return tuple(v for jf, c in zip(jfs, cs) for v in single(jf, mx, my, vx, vy, cxy, c, slopes))
+        return run(lambda sub, c: local(sub, mx, my, vx, vy, cxy, c, slopes))
 
     def mixture():
-        return tuple(v for jf, c in zip(jfs, cs) for v in _mixture(single, jf, mx, my, vx, vy, cxy, c, slopes))
+        return run(lambda sub, c: _mixture(local, sub, mx, my, vx, vy, cxy, c, slopes))
     like = tuple(x for x in (mx, my, vx, vy, cxy, *cs) if dr.is_array_v(x))
     return choose((g * g) * vy < GATE * GATE, one, mixture, like=like)
 

@@ -188,12 +188,13 @@ def _piece_quadrature(p, m, s, lo_u, hi_u, slope: bool = False):
     return (*out[:2], out[2] * inv_floor * inv_floor)
 
 
-def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: bool = False):
+def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: bool = False, cache: dict | None = None):
     """(E h, E h^2) over the pieces and the wraps k = -1, 0 (sigma < S0, r in [-1/2, 1/2]);
-    with ``slope`` also d E h / d r (sigma held)."""
+    with ``slope`` also d E h / d r (sigma held). ``cache``: the boundaries' (phi, Phi), kept
+    for other fits at the same r and s (:func:`group_moments`)."""
     inv = 1.0 / dr.maximum(s, 1e-30)
     inv_slope = 1.0 / dr.maximum(s, SLOPE_SIGMA_MIN) if slope else None
-    cache: dict = {}
+    cache = {} if cache is None else cache
 
     def at(x: float):                       # (phi, Phi) at the boundary x, shared by two pieces
         key = round(x, 12)
@@ -335,6 +336,17 @@ def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None, slope: bool 
     average of its two sides there). ``slope`` (Gaussian only): also d E h / d mean at fixed
     var, analytic in both forms (the pieces' truncated moments of h'; the Fourier series'
     2 pi i k c_k), in place of a difference of two evaluations."""
+    out = group_moments([pf], kernel, mean, var, slope)[0]
+    if plain is None:
+        return out
+    exact = var <= 0.0
+    return (dr.select(exact, plain, out[0]), dr.select(exact, 0.0, out[1]), *out[2:])
+
+
+def group_moments(pfs: list, kernel: Kernel, mean, var, slope: bool = False) -> list[tuple]:
+    """[:func:`moments` of each fit] at one (mean, var) (a colour's channels of one phase) in one
+    branch: the local pieces' boundary (phi, Phi) are computed once for the fits that share
+    them, and Dr.Jit merges the Fourier forms' rotations (a branch is a barrier to that)."""
     if not supports(kernel):
         raise ValueError(
             f"periodic regions need a kernel of exact form 'gaussian' or a box spline of order "
@@ -351,15 +363,22 @@ def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None, slope: bool 
     s_wide = dr.maximum(s, s_switch)
 
     def near():
-        s_local = dr.minimum(s, s_switch)
-        return tuple(_gauss_local(pf, kernel, r, s_local, True) if slope else local(pf, kernel, r, s_local))
+        s_local, cache = dr.minimum(s, s_switch), {}
+        if kernel.exact_form == "gaussian":
+            return tuple(v for pf in pfs for v in _gauss_local(pf, kernel, r, s_local, slope, cache))
+        return tuple(v for pf in pfs for v in local(pf, kernel, r, s_local))
 
     def wide():
-        out = (kernel.expect_periodic(r, s_wide, pf.h), kernel.expect_periodic(r, s_wide, pf.h_sq))
-        return (*out, _fourier_slope(r, s_wide, pf.h)) if slope else out
-    m1, m2, *d = choose(s < s_switch, near, wide, like=(r, s))
-    v = dr.maximum(m2 - m1 * m1, 0.0)
-    if plain is None:
-        return (m1, v, *d)
-    exact = var <= 0.0
-    return (dr.select(exact, plain, m1), dr.select(exact, 0.0, v), *d)
+        out = []
+        for pf in pfs:
+            out += [kernel.expect_periodic(r, s_wide, pf.h), kernel.expect_periodic(r, s_wide, pf.h_sq)]
+            if slope:
+                out.append(_fourier_slope(r, s_wide, pf.h))
+        return tuple(out)
+    flat = choose(s < s_switch, near, wide, like=(r, s))
+    w = 3 if slope else 2
+    out = []
+    for j in range(len(pfs)):
+        m1, m2, *d = flat[w * j:w * j + w]
+        out.append((m1, dr.maximum(m2 - m1 * m1, 0.0), *d))
+    return out
