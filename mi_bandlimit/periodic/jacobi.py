@@ -22,8 +22,8 @@ strongly correlated the attenuation bound does not hold; measured, the series st
 about 0.01 there; docs/fire.md.)
 
 Products w f(z) g(z) of two functions of one phase z times a node w independent of z's inputs
-(zigzag's colour, m (1 - 0.7 k)) are one more such region: q = f g is fitted as a periodic
-function of the slower phase, E = E w E q, E[(w q)^2] = E w^2 E q^2.
+(zigzag's colour, m (1 - 0.7 k)) are one more such region, and a region whose phase is an
+integer multiple of another's is refitted onto the slower one (:mod:`.jacobi_product`).
 
 Regions of one phase are evaluated together (:func:`group_moments`, one branch); where a select
 reads them (:mod:`.select_mix`) they also give the slopes of their means in mX and mY.
@@ -43,10 +43,9 @@ from ..kernels import KERNELS
 from . import jacobi_mixture, series
 from .branch import choose
 from .family import _fit
-from . import fit
-from .regions import MAX_MULTIPLE, _labels, affine_of, find_regions
+from .regions import affine_of, find_regions
+from .jacobi_product import build_product, find_products, one_phase
 from .select_mix import SelectMix, combine, find_selects, mixture
-from .two_phase import _one_phase
 
 SWITCHES = (0.08, 0.1, 0.12, 0.15)   # spread of X (periods) below which the local form runs:
 TERM_BUDGET = 80         # the smallest whose series needs at most this many terms
@@ -165,82 +164,6 @@ def _with_terms(ph: Perturbed, pf) -> JacobiFit | None:
             nmax = max((abs(t[1]) for t in terms), default=0)
             return JacobiFit(ph, pf, terms, kmax, nmax, switch)
     return None
-
-
-# ---- products w * f(z) * g(z) of one phase's functions (zigzag's m * (1 - 0.7 k)) -----------
-def _split(program: Program, i: int, labels: dict):
-    """(scalar node or None, phase node) with node i = scalar * phase, the phase node a function
-    of one phase (label), the scalar independent of its inputs; None otherwise."""
-    lab = labels.get(i)
-    if isinstance(lab, tuple):
-        return None, i
-    n = program.nodes[i]
-    if n.op != "mul":
-        return None
-    for a, b in (n.args, n.args[::-1]):
-        la = labels.get(a)
-        if isinstance(la, tuple) and not isinstance(labels.get(b), tuple) and labels.get(b) != "const" \
-                and not (program.nodes[b].deps & program.nodes[la[0]].deps):
-            return b, a
-    return None
-
-
-def find_products(program: Program) -> list:
-    """(root, scalar node or None, factor nodes) of every mul node w f g: f, g functions of
-    one phase z (their product is one more function of z), w independent of z's inputs."""
-    labels, leaves = _labels(program)
-    out = []
-    for i in program.live:
-        n = program.nodes[i]
-        if n.op != "mul" or isinstance(labels.get(i), tuple) or labels.get(i) == "const":
-            continue
-        parts = [_split(program, a, labels) for a in n.args]
-        if any(p is None for p in parts):
-            continue
-        (w1, f1), (w2, f2) = parts
-        if (w1 is not None and w2 is not None) or labels[f1][0] != labels[f2][0]:
-            continue
-        out.append((i, w1 if w1 is not None else w2,
-                    (_one_phase(program, f1, labels, leaves), _one_phase(program, f2, labels, leaves))))
-    return out
-
-
-def build_product(program: Program, factors) -> JacobiFit | None:
-    """The fit of q(x) = prod_j h_j(x_j), x = f z the slowest factor's phase, x_j = r_j x + o_j."""
-    maps = []
-    for r in factors:
-        alpha, beta, z = affine_of(program, r.arg)
-        maps.append((r.scale * alpha, r.scale * beta, z))
-    if len({m[2] for m in maps}) != 1:
-        return None
-    f = min(abs(m[0]) for m in maps)
-    ratios = [m[0] / f for m in maps]
-    if any(abs(q - round(q)) > 1e-9 or abs(q) > MAX_MULTIPLE for q in ratios):
-        return None
-    ph = perturbed(program, maps[0][2], f)
-    if ph is None:
-        return None
-    hs = [fit.evaluator(program, r)[0] for r in factors]
-
-    def q(x):
-        out = np.ones(len(x))
-        for h, ratio, (_, off, _) in zip(hs, ratios, maps):
-            out = out * h(np.mod(ratio * x + off, 1.0))
-        return out
-    edges = {0.0, 1.0}
-    for r, ratio, (_, off, _) in zip(factors, ratios, maps):
-        bps = fit.breakpoints(program, r)
-        for j in range(int(abs(round(ratio))) + 1):
-            edges.update(((b + j - off) / ratio) % 1.0 for b in [0.0, *bps])
-    edges = sorted(edges)
-    edges = [e for k, e in enumerate(edges) if k == 0 or e - edges[k - 1] > 1e-9]
-    if edges[-1] != 1.0:
-        edges.append(1.0)
-    try:
-        pf = series.build_function(q, edges)
-    except fit.FitError:
-        return None
-    return _with_terms(ph, pf)
 
 
 def _rotations(theta, top: int) -> list:
@@ -384,27 +307,15 @@ class JacobiFamily(RegionFamily):
     order = 199.0            # before the plain periodic family: it takes these regions
 
     def regions(self, program: Program, choices: dict) -> list[FamilyRegion]:
-        out = []
         def gauss(ms) -> bool:
             return all(getattr(choices.get(m), "rule", None) == "gaussian" for m in ms)
-        ones = []
+        ones, products = [], []         # (root, members, jf, scalar)
         for r in find_regions(program):
             if not gauss(r.members):
                 continue
             jf = _cached(program, ("one", r.root), lambda: build(program, r))
             if jf is not None:
                 ones.append((r, jf))
-        selects = find_selects(program, choices, {r.root for r, _ in ones})
-        read = {j for sm in selects for j in (sm.cond, sm.a, sm.b)}     # their slopes are read
-        groups: dict = {}
-        for r, jf in ones:
-            groups.setdefault(_group_key(jf), []).append((r.root, jf))
-        for r, jf in ones:
-            group = tuple(groups[_group_key(jf)])
-            slopes = any(root in read for root, _ in group)
-            out.append(self._region(r.root, r.members, jf, None, (group, slopes)))
-        out += [FamilyRegion(self.name, sm.root, frozenset({sm.root}), (sm.cond, sm.a, sm.b), sm)
-                for sm in selects]
         for root, scalar, factors in find_products(program):
             members = {root, *program.nodes[root].args, *factors[0].members, *factors[1].members}
             members -= {scalar}
@@ -412,8 +323,21 @@ class JacobiFamily(RegionFamily):
                 continue
             jf = _cached(program, ("product", root), lambda: build_product(program, factors))
             if jf is not None:
-                out.append(self._region(root, members, jf, scalar))
-        return out
+                products.append((root, members, jf, scalar))
+        entries = _cached(program, ("one phase",), lambda: one_phase(
+            program, [(r.root, r.members, jf, None, r) for r, jf in ones] + [(*p, None) for p in products]))
+        selects = find_selects(program, choices, {r.root for r, _ in ones})
+        read = {j for sm in selects for j in (sm.cond, sm.a, sm.b)}     # their slopes are read
+        groups: dict = {}
+        for root, _, jf, _ in entries:
+            groups.setdefault(_group_key(jf), []).append((root, jf))
+        out = []
+        for root, members, jf, scalar in entries:
+            group = tuple(groups[_group_key(jf)])
+            slopes = any(r in read for r, _ in group)
+            out.append(self._region(root, members, jf, scalar, (group, slopes)))
+        return out + [FamilyRegion(self.name, sm.root, frozenset({sm.root}), (sm.cond, sm.a, sm.b), sm)
+                      for sm in selects]
 
     def _region(self, root: int, members, jf: JacobiFit, scalar: int | None,
                 group: tuple = ((), False)) -> FamilyRegion:
@@ -437,20 +361,19 @@ class JacobiFamily(RegionFamily):
         vx = sum(wi * wj * cov(i, j) for i, wi in ph.xs for j, wj in ph.xs)
         cxy = sum(w * cov(j, ph.y) for j, w in ph.xs)
         shared = ctx.__dict__.setdefault("_jacobi_tables", {})    # lives as long as ctx
-        if scalar is None:              # the group's regions at once, kept in ctx
-            done = ctx.__dict__.setdefault("_jacobi_groups", {})
-            key = tuple(root for root, _ in group)
-            if key not in done:
-                parts: dict = {}         # one array per distinct set of uniform terms
-                cs = [parts.setdefault(g.phase.uniform_terms, _uniform_part(ctx, g.phase)) for _, g in group]
-                done[key] = dict(zip(key, group_moments([g for _, g in group], cs, mx, Y.mean, vx,
-                                                        Y.var, cxy, shared, want_slopes)))
-            mean, var, *d = done[key][region.root]
-            if d:                       # G = dEh/dmX F^T grad X + dEh/dmY F^T grad Y
-                grad_x = combine([(w, ctx.grad(j)) for j, w in ph.xs])
-                slopes[region.root] = combine([(d[0], grad_x), (d[1], ctx.grad(ph.y))])
+        done = ctx.__dict__.setdefault("_jacobi_groups", {})     # the group's regions at once
+        key = tuple(root for root, _ in group)
+        if key not in done:
+            parts: dict = {}             # one array per distinct set of uniform terms
+            cs = [parts.setdefault(g.phase.uniform_terms, _uniform_part(ctx, g.phase)) for _, g in group]
+            done[key] = dict(zip(key, group_moments([g for _, g in group], cs, mx, Y.mean, vx,
+                                                    Y.var, cxy, shared, want_slopes)))
+        mean, var, *d = done[key][region.root]
+        if d and scalar is None:        # G = dEh/dmX F^T grad X + dEh/dmY F^T grad Y
+            grad_x = combine([(w, ctx.grad(j)) for j, w in ph.xs])
+            slopes[region.root] = combine([(d[0], grad_x), (d[1], ctx.grad(ph.y))])
+        if scalar is None:
             return mean, var
-        mean, var = moments(jf, mx, Y.mean, vx, Y.var, cxy, _uniform_part(ctx, ph), shared)
         w = rv[scalar]          # independent of the phase: E[w q] = E w E q
         sq = (var + mean * mean) * (w.var + w.mean * w.mean)
         mean = mean * w.mean
