@@ -64,3 +64,14 @@ def test_refitted_regions_match_monte_carlo(s):
         w1, w2, w3 = rng.standard_normal((3, 200000))
         ref = _colour_np(mx[i] + s * w1, my[i] + s * (rho * w1 + 0.8 * w2), mw[i] + 0.1 * w3).mean(0)
         assert np.max(np.abs(mean[i] - ref)) < 6e-3, (s, i, mean[i], ref)
+
+
+def test_a_region_left_to_other_rules_is_not_merged():
+    """With the product's root on another rule, m keeps its own phase and switch (the merge is
+    redone for the regions the choices leave to this family)."""
+    merged = mb.smooth(_colour)
+    product = next(r.root for r in merged.plan.regions.values() if r.data[1] is not None)
+    alone = mb.smooth(_colour, rule={f"n{product}": "dorn"})
+    (group,) = _groups(alone)
+    (_, jf), = group
+    assert jf.switch == 0.08 and abs(jf.phase.b - 0.8 / (2 * np.pi)) < 1e-9

@@ -324,7 +324,8 @@ class JacobiFamily(RegionFamily):
             jf = _cached(program, ("product", root), lambda: build_product(program, factors))
             if jf is not None:
                 products.append((root, members, jf, scalar))
-        entries = _cached(program, ("one phase",), lambda: one_phase(
+        taken = (tuple(r.root for r, _ in ones), tuple(p[0] for p in products))     # by the choices
+        entries = _cached(program, ("one phase", taken), lambda: one_phase(
             program, [(r.root, r.members, jf, None, r) for r, jf in ones] + [(*p, None) for p in products]))
         selects = find_selects(program, choices, {r.root for r, _ in ones})
         read = {j for sm in selects for j in (sm.cond, sm.a, sm.b)}     # their slopes are read
