@@ -44,9 +44,8 @@ from . import jacobi_mixture, series
 from .branch import choose
 from .family import _fit
 from . import fit
-from .regions import MAX_MULTIPLE, _labels, affine_of, find_regions
+from .regions import MAX_MULTIPLE, affine_of, find_regions, one_phase_region, phase_labels
 from .select_mix import SelectMix, combine, find_selects, mixture
-from .two_phase import _one_phase
 
 SWITCHES = (0.08, 0.1, 0.12, 0.15)   # spread of X (periods) below which the local form runs:
 TERM_BUDGET = 80         # the smallest whose series needs at most this many terms
@@ -188,7 +187,7 @@ def _split(program: Program, i: int, labels: dict):
 def find_products(program: Program) -> list:
     """(root, scalar node or None, factor nodes) of every mul node w f g: f, g functions of
     one phase z (their product is one more function of z), w independent of z's inputs."""
-    labels, leaves = _labels(program)
+    labels, leaves = phase_labels(program)
     out = []
     for i in program.live:
         n = program.nodes[i]
@@ -201,7 +200,7 @@ def find_products(program: Program) -> list:
         if (w1 is not None and w2 is not None) or labels[f1][0] != labels[f2][0]:
             continue
         out.append((i, w1 if w1 is not None else w2,
-                    (_one_phase(program, f1, labels, leaves), _one_phase(program, f2, labels, leaves))))
+                    (one_phase_region(program, f1, labels, leaves), one_phase_region(program, f2, labels, leaves))))
     return out
 
 

@@ -88,7 +88,7 @@ def _merge(a, b):
     return (a[0], abs(lo), abs(hi))
 
 
-def _labels(program: Program) -> tuple[dict, dict]:
+def phase_labels(program: Program) -> tuple[dict, dict]:
     """Per live node: 'const' (constants only), a phase label (z, fundamental, max) or None."""
     labels: dict[int, object] = {}
     leaves: dict[int, Leaf] = {}
@@ -139,7 +139,7 @@ def _worth_collapsing(program: Program, members: list[int], leaves: dict, trig_o
     return any(program.nodes[m].op not in AFFINE_OPS for m in members if m not in leaves)
 
 
-def _members(program: Program, root: int, labels: dict, leaves: dict) -> list[int]:
+def region_members(program: Program, root: int, labels: dict, leaves: dict) -> list[int]:
     """Op nodes of the region under ``root``: nodes with a phase label of z, down to the leaves."""
     z = labels[root][0]
     def labelled_z(a: int) -> bool:
@@ -147,11 +147,25 @@ def _members(program: Program, root: int, labels: dict, leaves: dict) -> list[in
     return sorted(program.ancestors(root, labelled_z, leaves))
 
 
+def one_phase_region(program: Program, node: int, labels: dict, leaves: dict) -> Region:
+    """The one-phase Region of ``node`` (labelled a function of one phase by :func:`phase_labels`):
+    its members down to the leaves, the boundary x = scale * (operand of a leaf of the
+    fundamental) = fund z + c, and each leaf's operand as slope x + offset."""
+    z, fund, _ = labels[node]
+    members = region_members(program, node, labels, leaves)
+    base = next(leaves[m] for m in members if m in leaves and abs(leaves[m].freq) == fund)
+    scale = fund / base.alpha
+    c = base.beta * scale
+    operands = {m: (leaves[m].alpha / fund, leaves[m].beta - leaves[m].alpha * c / fund)
+                for m in members if m in leaves}
+    return Region(node, z, fund, program.nodes[base.node].args[0], scale, tuple(members), operands)
+
+
 def find_regions(program: Program, trig_only: bool = False) -> list[Region]:
     """The maximal periodic sub-DAGs of ``program`` worth collapsing (see the module docstring).
 
     ``trig_only``: also smooth functions of sin / cos alone (off by default)."""
-    labels, leaves = _labels(program)
+    labels, leaves = phase_labels(program)
     consumers = program.consumers()
     outputs = set(program.outputs)
     regions = []
@@ -162,16 +176,7 @@ def find_regions(program: Program, trig_only: bool = False) -> list[Region]:
         if i not in outputs and all(isinstance(labels[c], tuple) and labels[c][0] == lab[0]
                                     for c in consumers[i]):
             continue            # not a root: every consumer is a function of the same phase
-        members = _members(program, i, labels, leaves)
-        if not _worth_collapsing(program, members, leaves, trig_only):
-            continue
-        z, fund, _ = lab
-        base = next(leaves[m] for m in members if m in leaves and abs(leaves[m].freq) == fund)
-        # boundary x = scale * (base operand) = fund z + c
-        scale = fund / base.alpha
-        c = base.beta * scale
-        operands = {m: (leaves[m].alpha / fund, leaves[m].beta - leaves[m].alpha * c / fund)
-                    for m in members if m in leaves}
-        regions.append(Region(i, z, fund, program.nodes[base.node].args[0], scale,
-                              tuple(members), operands))
+        region = one_phase_region(program, i, labels, leaves)
+        if _worth_collapsing(program, list(region.members), leaves, trig_only):
+            regions.append(region)
     return regions

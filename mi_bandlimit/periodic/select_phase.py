@@ -21,8 +21,8 @@ import numpy as np
 from ..families.base import Region as FamilyRegion
 from ..ir import Program
 from . import fit
-from .regions import Region, _labels, _members, affine_of
-from .two_phase import TwoPhaseFamily, _cached_build, _one_phase
+from .regions import Region, affine_of, one_phase_region, phase_labels, region_members
+from .two_phase import TwoPhaseFamily, cached_build
 
 
 def _two_valued(program: Program, region) -> bool:
@@ -42,7 +42,7 @@ def _on_phase(program: Program, node: int, labels: dict, leaves: dict, like: Reg
     if base != z:
         return None
     shift = like.scale * beta                 # x = fund z + shift
-    members = _members(program, node, labels, leaves)
+    members = region_members(program, node, labels, leaves)
     operands = {m: (leaves[m].alpha / fund, leaves[m].beta - leaves[m].alpha * shift / fund)
                 for m in members if m in leaves}
     return Region(node, z, fund, like.arg, like.scale, tuple(members), operands)
@@ -61,7 +61,7 @@ def find_selects(program: Program) -> list[tuple[int, dict, dict]]:
 
 
 def _find_selects(program: Program) -> list[tuple[int, dict, dict]]:
-    labels, leaves = _labels(program)
+    labels, leaves = phase_labels(program)
     out = []
     for i in program.live:
         n = program.nodes[i]
@@ -75,8 +75,8 @@ def _find_selects(program: Program) -> list[tuple[int, dict, dict]]:
         lb = [labels.get(j) for j in branches]
         if not all(isinstance(x, tuple) for x in lb) or len({x[0] for x in lb}) != 1 or lb[0][0] == lc[0]:
             continue
-        first = _one_phase(program, branches[0], labels, leaves)
-        regions = {c: _one_phase(program, c, labels, leaves), branches[0]: first}
+        first = one_phase_region(program, branches[0], labels, leaves)
+        regions = {c: one_phase_region(program, c, labels, leaves), branches[0]: first}
         for j in branches[1:]:
             regions[j] = _on_phase(program, j, labels, leaves, first)
         if any(r is None for r in regions.values()):
@@ -109,7 +109,7 @@ class SelectPhaseFamily(TwoPhaseFamily):
         for root, regions, terms in find_selects(program):
             if getattr(choices.get(root), "rule", None) != "gaussian":
                 continue
-            pf = _cached_build(program, regions, terms, [root])
+            pf = cached_build(program, regions, terms, [root])
             if pf is None:
                 continue
             factors = tuple(sorted(regions))

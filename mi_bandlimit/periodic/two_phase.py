@@ -37,7 +37,7 @@ from ..families.base import Region as FamilyRegion, RegionFamily
 from ..ir import Program
 from . import fit
 from .branch import choose
-from .regions import Region, _labels, _members
+from .regions import Region, one_phase_region, phase_labels
 
 KMAX = 8                   # correlation terms |k|, |l| <= KMAX
 COEF_TOL = 1e-5            # correction terms with |C_kl| below this are dropped
@@ -70,18 +70,6 @@ class ProductFit:
     corr_sq: list
     jumps: list | None = None       # [(p, q, W)] local covariance weights of h (None: Fourier)
     jumps_sq: list | None = None
-
-
-def _one_phase(program: Program, node: int, labels: dict, leaves: dict) -> Region:
-    """The one-phase Region of ``node`` (as :func:`.regions.find_regions` builds it)."""
-    z, fund, _ = labels[node]
-    members = _members(program, node, labels, leaves)
-    base = next(leaves[m] for m in members if m in leaves and abs(leaves[m].freq) == fund)
-    scale = fund / base.alpha
-    c = base.beta * scale
-    operands = {m: (leaves[m].alpha / fund, leaves[m].beta - leaves[m].alpha * c / fund)
-                for m in members if m in leaves}
-    return Region(node, z, fund, program.nodes[base.node].args[0], scale, tuple(members), operands)
 
 
 def _mul(a: dict, b: dict) -> dict | None:
@@ -134,7 +122,7 @@ def _two_phase(expansion) -> bool:
 
 def find_products(program: Program) -> list[tuple[int, tuple, dict, list]]:
     """(root, phase regions per factor, expansion, members) of every two-phase product region."""
-    labels, leaves = _labels(program)
+    labels, leaves = phase_labels(program)
     consumers = program.consumers()
     found, exps = [], {}
     for i in program.live:
@@ -157,7 +145,7 @@ def find_products(program: Program) -> list[tuple[int, tuple, dict, list]]:
                 continue
             members.add(j)
             stack.extend(program.nodes[j].args)
-        regions = {f: _one_phase(program, f, labels, leaves)
+        regions = {f: one_phase_region(program, f, labels, leaves)
                    for pair in ez[0] for f in pair if f is not None}
         found.append((i, regions, ez[0], sorted(members)))
     return found
@@ -421,7 +409,7 @@ def _fourier_cov(corr: list, mx, my, vx, vy, cxy):
 _BUILDS: dict = {}
 
 
-def _cached_build(program: Program, regions: dict, terms: dict, members: list):
+def cached_build(program: Program, regions: dict, terms: dict, members: list):
     """:func:`build` once per distinct sub-DAG (plans made later, e.g. inside a recorded
     Mitsuba call, must not run the host fit again)."""
     nodes = sorted(set(members).union(*(r.members for r in regions.values())))
@@ -450,7 +438,7 @@ class TwoPhaseFamily(RegionFamily):
         for root, regions, terms, members in find_products(program):
             if any(getattr(choices.get(m), "rule", None) != "gaussian" for m in members):
                 continue
-            pf = _cached_build(program, regions, terms, members)
+            pf = cached_build(program, regions, terms, members)
             if pf is None:
                 continue
             factors = tuple(sorted(regions))
