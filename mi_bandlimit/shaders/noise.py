@@ -35,7 +35,10 @@ cross terms between impulses have expectation 0 over the independent weights)
 minus its own first-order part, so it only adds what the linearisation misses
 and takes over for wide footprints. As the footprint grows the mean fades to 0
 and the variance rises to the noise's own: octaves fade out exactly as
-convolution says, with no hand-tuned frequency clamp.
+convolution says, with no hand-tuned frequency clamp. A cell all of whose filtered
+kernels stay below the plain op's cut (5e-3, Gabor) on every lane of a SIMD packet is
+skipped, hashes included; each term of its impulses is at most about that
+(:func:`_far_cells`).
 
 The ops are added to the smoothing core with :func:`mi_bandlimit.register_op`
 only: this module is the worked example of a user-defined op with its own rule.
@@ -61,6 +64,7 @@ import drjit as dr
 
 from .. import ops as o
 from .. import primitives as P
+from ..periodic.branch import choose
 from ..rules import register_op
 from ..rules.base import every_kernel
 from ._hash import INV_2_24, lowbias32
@@ -89,6 +93,9 @@ class Layout:
         norm: output scale, 1 / (3 sigma_N) for Gabor (so N is mostly in [-1, 1]).
         period: cells repeat with this period (power of two).
         salt: seed mixed into every cell hash.
+        rule_ring: cells the smoothing rule sums beyond ``offsets`` on every side.
+        rule_skip: the rule skips a cell where every filtered kernel in it stays below this
+            on every lane of a SIMD packet (0: never).
     """
 
     cell: float
@@ -104,6 +111,7 @@ class Layout:
     period: int
     salt: int
     rule_ring: int = 0
+    rule_skip: float = 0.0
 
     def widened(self) -> "Layout":
         """The layout the smoothing rule sums over: ``rule_ring`` more cells on every side, so
@@ -152,7 +160,7 @@ def gabor_layout(params: tuple) -> Layout:
     return Layout(cell=cell, offsets=tuple(range(-GABOR_REACH, GABOR_REACH)), centre=0.5,
                   per_cell=per_cell, jitter=True, alpha=alpha, wx=wx, wy=wy, K=K,
                   norm=1.0 / (3.0 * math.sqrt(var)), period=_check_period(period, "gabor"),
-                  salt=int(seed) & 0xFFFF, rule_ring=RULE_RING)
+                  salt=int(seed) & 0xFFFF, rule_ring=RULE_RING, rule_skip=GABOR_CUTOFF)
 
 
 @functools.lru_cache(maxsize=64)
@@ -180,12 +188,17 @@ def _types(*xs):
 GOLDEN = 0x9E3779B9
 
 
-def _impulse_sum(L: Layout, u, v, contrib: Callable, n_out: int):
+def _impulse_sum(L: Layout, u, v, contrib: Callable, n_out: int, far: Callable | None = None,
+                  like: tuple = ()):
     """sum over every impulse i near (u, v) of ``contrib(dx, dy, w)`` (a tuple of n_out values).
 
     (dx, dy) = x - x_i in input units, w the impulse's weight in [-1, 1]. One symbolic Dr.Jit
     loop over the neighbourhood cells x impulses (the kernel stays small whatever the count);
     impulse j of cell c draws its numbers from lowbias32 of (hash(c) + j * golden ratio).
+    ``far(gx, gy)``: lanes where every impulse of a cell whose box lies (gx, gy) away (per axis,
+    input units) adds nothing worth computing; a SIMD packet all of whose lanes hold it skips
+    the impulse, hashes included (``like``: the arrays ``contrib`` reads besides its arguments,
+    see :func:`mi_bandlimit.periodic.branch.choose`).
     """
     Float, UInt32, Int32 = _types(u, v)
     cu, cv = u / L.cell, v / L.cell
@@ -208,17 +221,30 @@ def _impulse_sum(L: Layout, u, v, contrib: Callable, n_out: int):
         cj = cell // n_off
         di = Int32(ci) + off0
         dj = Int32(cj) + off0
-        seed = lowbias32(UInt32((iu + di) & mask) + UInt32((iv + dj) & mask) * L.period + L.salt)
-        s = lowbias32(seed + j * GOLDEN)
-        dx = fu - Float(di)
-        dy = fv - Float(dj)
-        if L.jitter:
-            sx = lowbias32(s ^ 0x68E31DA4)
-            sy = lowbias32(s ^ 0xB5297A4D)
-            dx = dx - Float(sx >> 8) * INV_2_24
-            dy = dy - Float(sy >> 8) * INV_2_24
-        w = Float(s >> 8) * (2.0 * INV_2_24) - 1.0
-        c = contrib(dx * L.cell, dy * L.cell, w)
+        ox, oy = fu - Float(di), fv - Float(dj)
+
+        def impulse():
+            seed = lowbias32(UInt32((iu + di) & mask) + UInt32((iv + dj) & mask) * L.period + L.salt)
+            s = lowbias32(seed + j * GOLDEN)
+            dx, dy = ox, oy
+            if L.jitter:
+                sx = lowbias32(s ^ 0x68E31DA4)
+                sy = lowbias32(s ^ 0xB5297A4D)
+                dx = dx - Float(sx >> 8) * INV_2_24
+                dy = dy - Float(sy >> 8) * INV_2_24
+            w = Float(s >> 8) * (2.0 * INV_2_24) - 1.0
+            return tuple(contrib(dx * L.cell, dy * L.cell, w))
+
+        def zeros():
+            return tuple(dr.zeros(Float, dr.width(ox)) for _ in range(n_out))
+
+        if far is None:
+            c = impulse()
+        else:
+            # the impulse lies in [o - 1, o] (jittered) or at o, in cells, per axis
+            gx, gy = ((dr.maximum(dr.maximum(o - 1.0, -o), 0.0) if L.jitter else dr.abs(o)) * L.cell
+                      for o in (ox, oy))
+            c = choose(~far(gx, gy), impulse, zeros, like=(ox, oy, iu, iv, *like))
         return (k + 1, *[a + b for a, b in zip(acc, c)])
 
     zero = dr.zeros(Float, dr.width(fu))
@@ -274,7 +300,8 @@ class _Filter:
         swx = s11 * wx + s12 * wy
         swy = s12 * wx + s22 * wy
         quad = self.cx * swx + self.cy * swy
-        self.amp = dr.rsqrt(det) * dr.exp(-0.5 * quad)
+        self.peak = dr.rsqrt(det)                     # the envelope's amplitude before the carrier's
+        self.amp = self.peak * dr.exp(-0.5 * quad)
         self.carrier = wx != 0.0 or wy != 0.0
 
     def envelope(self, dx, dy):
@@ -319,12 +346,28 @@ def _noise_rule(layout_of):
             w2 = w * w
             lin = gx * gx * s11 + 2.0 * gx * gy * s12 + gy * gy * s22      # grad^T S grad
             return w * m, w * gx, w * gy, w2 * dr.maximum(sq - m * m, 0.0), w2 * lin
-        mean, gx, gy, diag, diag_lin = _impulse_sum(L, u, v, contrib, 5)
+
+        mean, gx, gy, diag, diag_lin = _impulse_sum(L, u, v, contrib, 5, _far_cells(L, f1, s11, s12, s22),
+                                                    like=(s11, s12, s22))
         delta = gx * gx * s11 + 2.0 * gx * gy * s12 + gy * gy * s22
         var = dr.maximum(delta + diag - diag_lin, 0.0) * (L.K * L.K)
         var = var + (1.0 - _inside_fraction(L, s11, s22)) * _stationary_variance(L, s11, s12, s22)
         return mean * (L.K * L.norm), var * (L.norm * L.norm)
     return rule
+
+
+def _far_cells(L: Layout, f1: _Filter, s11, s12, s22) -> Callable | None:
+    """``far(gx, gy)`` of :func:`_impulse_sum` for the rule (None where ``L.rule_skip`` is 0): a
+    kernel at m adds at most p exp(-alpha q / 2) <= L.rule_skip to the mean, p = det(D)^(-1/2),
+    where q = m^T D^-1 m >= |m|^2 / lambda_max(D) exceeds 2 ln(p / rule_skip) / alpha; its squared
+    kernel (at most det(I + 2 alpha S)^(-1/2) exp(-alpha m^T (I / 2 + alpha S)^-1 m / 2), and
+    I / 2 + alpha S <= D) and its gradient are as small."""
+    if L.rule_skip <= 0.0:
+        return None
+    half, diff = 0.5 * (s11 + s22), 0.5 * (s11 - s22)
+    lam = 1.0 + L.alpha * (half + dr.sqrt(diff * diff + s12 * s12))        # lambda_max(D)
+    reach = (2.0 / L.alpha) * dr.maximum(dr.log(f1.peak * (1.0 / L.rule_skip)), 0.0) * lam
+    return lambda gx, gy: gx * gx + gy * gy > reach
 
 
 def _stationary_variance(L: Layout, s11, s12, s22):
