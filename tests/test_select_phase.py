@@ -42,7 +42,8 @@ def _evaluate(mx, my, sx, sy, rho, family: bool):
 def test_found_on_bricks():
     fn = shaders.get("bricks")
     sp = mb.smooth(fn, shapes=shaders.shapes_for(fn))
-    assert [r.family for r in sp.plan.regions.values()] == ["select_phase"]
+    # the colour's three select trees read the vertical mortar's phases, not its select
+    assert [r.family for r in sp.plan.regions.values()] == ["select_tree"] * 3 + ["select_phase"]
 
 
 @pytest.mark.parametrize("sx,sy,rho", [(0.3, 0.6, 0.8), (0.1, 0.5, 0.95), (3.0, 3.0, 0.5), (0.3, 0.3, 0.0)])

@@ -43,6 +43,7 @@ from ..periodic.jacobi import JacobiFamily  # noqa: E402  (the Gaussian rule's, 
 from ..periodic.perturbed import PerturbedFamily  # noqa: E402  (the Gaussian rule's, parallax normals)
 from ..periodic.quadratic import QuadraticFamily  # noqa: E402  (the Gaussian rule's, a quadratic phase)
 from ..periodic.select_phase import SelectPhaseFamily  # noqa: E402  (the Gaussian rule's, a select of two phases)
+from ..periodic.select_tree import SelectTreeFamily  # noqa: E402  (the Gaussian rule's, bricks' mortar tree)
 
 register_family(PeriodicFamily())
 register_family(TwoPhaseFamily())
@@ -51,6 +52,7 @@ register_family(JacobiFamily())
 register_family(PerturbedFamily())
 register_family(QuadraticFamily())
 register_family(SelectPhaseFamily())
+register_family(SelectTreeFamily())
 
 
 def has_rule(op: str, rule: str) -> bool:

@@ -72,18 +72,18 @@ def _leaf(program: Program, i: int) -> Leaf | None:
     return Leaf(i, alpha, beta, freq)
 
 
-def _is_multiple(big: float, small: float) -> bool:
+def is_multiple(big: float, small: float) -> bool:
     r = big / small
     return abs(r) <= MAX_MULTIPLE + 1e-9 and abs(r - round(r)) < 1e-9 * max(1.0, abs(r))
 
 
-def _merge(a, b):
+def merge_labels(a, b):
     """Combine two phase labels (z, fundamental, largest frequency); None if incompatible."""
     if a is None or b is None or a[0] != b[0]:
         return None
     lo = a[1] if abs(a[1]) <= abs(b[1]) else b[1]
     hi = a[2] if abs(a[2]) >= abs(b[2]) else b[2]
-    if not (_is_multiple(a[1], lo) and _is_multiple(b[1], lo) and _is_multiple(hi, lo)):
+    if not (is_multiple(a[1], lo) and is_multiple(b[1], lo) and is_multiple(hi, lo)):
         return None
     return (a[0], abs(lo), abs(hi))
 
@@ -115,7 +115,7 @@ def phase_labels(program: Program) -> tuple[dict, dict]:
             if not isinstance(la, tuple):
                 lab = None
             else:
-                lab = la if lab == "const" else _merge(lab, la)
+                lab = la if lab == "const" else merge_labels(lab, la)
             if lab is None:
                 break
         # constants only were folded by the tracer: reaching here without a phase means a uniform

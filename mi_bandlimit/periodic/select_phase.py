@@ -21,7 +21,7 @@ import numpy as np
 from ..families.base import Region as FamilyRegion
 from ..ir import Program
 from . import fit
-from .regions import Region, affine_of, one_phase_region, phase_labels, region_members
+from .regions import Region, affine_of, is_multiple, one_phase_region, phase_labels, region_members
 from .two_phase import TwoPhaseFamily, cached_build
 
 
@@ -32,20 +32,24 @@ def _two_valued(program: Program, region) -> bool:
     return bool(np.all((v == 0.0) | (v == 1.0)))
 
 
-def _on_phase(program: Program, node: int, labels: dict, leaves: dict, like: Region) -> Region | None:
+def on_phase(program: Program, node: int, labels: dict, leaves: dict, like: Region,
+             multiples: bool = False) -> Region | None:
     """The one-phase Region of ``node`` on the phase x of ``like`` (same z and fundamental;
-    ``fract(u / 20 + 0.5)`` on the phase of ``fract(u / 20)``), or None."""
+    ``fract(u / 20 + 0.5)`` on the phase of ``fract(u / 20)``; with ``multiples`` a fundamental
+    that is an integer multiple of ``like``'s too: fract(v / 5) on the phase of fract(v / 10)),
+    or None."""
     z, fund, _ = labels[node]
-    if z != like.z or fund != like.freq:
+    if z != like.z or not (is_multiple(fund, like.freq) if multiples else fund == like.freq):
         return None
     alpha, beta, base = affine_of(program, like.arg)
     if base != z:
         return None
-    shift = like.scale * beta                 # x = fund z + shift
+    f = like.freq
+    shift = like.scale * beta                 # x = f z + shift
     members = region_members(program, node, labels, leaves)
-    operands = {m: (leaves[m].alpha / fund, leaves[m].beta - leaves[m].alpha * shift / fund)
+    operands = {m: (leaves[m].alpha / f, leaves[m].beta - leaves[m].alpha * shift / f)
                 for m in members if m in leaves}
-    return Region(node, z, fund, like.arg, like.scale, tuple(members), operands)
+    return Region(node, z, f, like.arg, like.scale, tuple(members), operands)
 
 
 _FOUND: dict = {}
@@ -78,7 +82,7 @@ def _find_selects(program: Program) -> list[tuple[int, dict, dict]]:
         first = one_phase_region(program, branches[0], labels, leaves)
         regions = {c: one_phase_region(program, c, labels, leaves), branches[0]: first}
         for j in branches[1:]:
-            regions[j] = _on_phase(program, j, labels, leaves, first)
+            regions[j] = on_phase(program, j, labels, leaves, first)
         if any(r is None for r in regions.values()):
             continue
         if not _two_valued(program, regions[c]):

@@ -193,7 +193,7 @@ def _side(f: int, terms: dict) -> int:
     return 0 if any(a == f for a, _ in terms) else 1
 
 
-def _correction(terms: dict, coefs: dict) -> list:
+def correction(terms: dict, coefs: dict) -> list:
     """[(k, l, C_kl)] for k = 1..KMAX, l = +-1..KMAX: C_kl = sum coef a_k b_l (both factors)."""
     out = []
     for k in range(1, KMAX + 1):
@@ -228,10 +228,10 @@ def build(program: Program, regions: dict, terms: dict) -> ProductFit | None:
     sq = _reduce_square(terms, regions, program)
     if sq is None:
         return None
-    pf = ProductFit(tuple(phases), terms, sq, _correction(terms, coefs), _correction(sq, coefs))
+    pf = ProductFit(tuple(phases), terms, sq, correction(terms, coefs), correction(sq, coefs))
     steps = {f: _jumps(program, r) for f, r in regions.items()}
     if all(j is not None for j in steps.values()):
-        pf.jumps, pf.jumps_sq = _jump_pairs(terms, steps), _jump_pairs(sq, steps)
+        pf.jumps, pf.jumps_sq = jump_pairs(terms, steps), jump_pairs(sq, steps)
     return pf
 
 
@@ -242,6 +242,12 @@ def _jumps(program: Program, region: Region) -> dict | None:
         edges = [0.0, *fit.breakpoints(program, region), 1.0]
     except fit.FitError:
         return None
+    return jumps_of(h, edges)
+
+
+def jumps_of(h, edges: list[float]) -> dict | None:
+    """{p: D} jumps of h (period 1, numpy in and out) at its break points ``edges`` (0 and 1
+    included); None unless h is constant between them."""
     for a, b in zip(edges[:-1], edges[1:]):
         if b - a > 1e-9:
             v = h(np.linspace(a, b, 66)[1:-1])
@@ -255,7 +261,7 @@ def _jumps(program: Program, region: Region) -> dict | None:
     return out
 
 
-def _jump_pairs(terms: dict, steps: dict) -> list:
+def jump_pairs(terms: dict, steps: dict) -> list:
     """[(p, q, W)]: W = sum_j coef_j D^f_j(p) D^g_j(q) over the products of two factors."""
     acc: dict = {}
     for (f, g), w in terms.items():
@@ -357,7 +363,7 @@ def _jump_cov(jumps: list, mx, my, sx, sy, rho):
                   lambda: _local_cov(jumps, mx, my, sx, sy, rho), like=(mx, my, sx, sy, rho))
 
 
-def _expect(terms: dict, corr: list, jumps, means: dict, mx, my, vx, vy, cxy):
+def expect(terms: dict, corr: list, jumps, means: dict, mx, my, vx, vy, cxy):
     """E sum coef f(X) g(Y): products of the factors' means plus the correlation terms."""
     out = 0.0
     for (f, g), w in terms.items():
@@ -406,6 +412,27 @@ def _fourier_cov(corr: list, mx, my, vx, vy, cxy):
     return out
 
 
+def phase_moments(ctx, pf: ProductFit, args: dict):
+    """(mx, my, vx, vy, cxy) of the two phases of ``pf`` (means reduced to [-1/2, 1/2]) from
+    their argument nodes' RVs ``args``; the covariance from the affine gradients, scaled to
+    the operands' own variances."""
+    (px, py) = pf.phases
+    ax, ay = args[px.arg], args[py.arg]
+    mx = ax.mean * px.scale
+    my = ay.mean * py.scale
+    mx, my = mx - dr.round(mx), my - dr.round(my)
+    vx, vy = ax.var * px.scale ** 2, ay.var * py.scale ** 2
+    gx, gy = ctx.grad(px.arg), ctx.grad(py.arg)
+    cxy = 0.0
+    if gx is not None and gy is not None:
+        dot, nx, ny = 0.0, 0.0, 0.0
+        for a, b in zip(gx, gy):
+            dot, nx, ny = dot + a * b, nx + a * a, ny + b * b
+        rho = dr.clip(dot * dr.rsqrt(dr.maximum(nx * ny, 1e-30)), -1.0, 1.0)
+        cxy = rho * dr.sqrt(dr.maximum(vx * vy, 0.0))
+    return mx, my, vx, vy, cxy
+
+
 _BUILDS: dict = {}
 
 
@@ -449,22 +476,7 @@ class TwoPhaseFamily(RegionFamily):
     def region(self, ctx, region: FamilyRegion, operands, choice):
         pf, factors = region.data
         means = {f: rv.mean for f, rv in zip(factors, operands)}
-        args = dict(zip(region.boundary, operands))
-        (px, py) = pf.phases
-        ax, ay = args[px.arg], args[py.arg]
-        mx = ax.mean * px.scale
-        my = ay.mean * py.scale
-        mx, my = mx - dr.round(mx), my - dr.round(my)
-        vx, vy = ax.var * px.scale ** 2, ay.var * py.scale ** 2
-        gx, gy = ctx.grad(px.arg), ctx.grad(py.arg)
-        cxy = 0.0
-        if gx is not None and gy is not None:
-            # the correlation from the gradients, scaled to the operands' own variances
-            dot, nx, ny = 0.0, 0.0, 0.0
-            for a, b in zip(gx, gy):
-                dot, nx, ny = dot + a * b, nx + a * a, ny + b * b
-            rho = dr.clip(dot * dr.rsqrt(dr.maximum(nx * ny, 1e-30)), -1.0, 1.0)
-            cxy = rho * dr.sqrt(dr.maximum(vx * vy, 0.0))
-        m1 = _expect(pf.terms, pf.corr, pf.jumps, means, mx, my, vx, vy, cxy)
-        m2 = _expect(pf.terms_sq, pf.corr_sq, pf.jumps_sq, means, mx, my, vx, vy, cxy)
+        mx, my, vx, vy, cxy = phase_moments(ctx, pf, dict(zip(region.boundary, operands)))
+        m1 = expect(pf.terms, pf.corr, pf.jumps, means, mx, my, vx, vy, cxy)
+        m2 = expect(pf.terms_sq, pf.corr_sq, pf.jumps_sq, means, mx, my, vx, vy, cxy)
         return m1, dr.maximum(m2 - m1 * m1, 0.0)
