@@ -44,10 +44,12 @@ from . import series
 from .branch import choose
 from .family import _fit
 from .jacobi import _cached, bessel_j, covariance
+from .polynomial import expand, is_trig
 from .regions import Region, find_regions
 
 SWITCH = 0.06        # spread of the phase (periods) above which the series runs
 TERM_TOL = 1e-3      # (k, n) terms below this bound (at the switch) are dropped
+HARMONIC_TOL = 1e-5  # a packet skips a harmonic whose terms are below this on every lane
 MAX_BASES = 2         # varying inputs of the phase
 TWO_PI = 2.0 * math.pi
 STEP_CAP = 80.0       # largest exponent of one recurrence step (float32 range)
@@ -73,92 +75,6 @@ class QuadraticPhase:
     atoms: tuple[int, ...] = ()
 
 
-def _mul_coef(a: dict, b: dict) -> dict:
-    out: dict = {}       # {atoms: const} products
-    for ua, ca in a.items():
-        for ub, cb in b.items():
-            key = tuple(sorted(ua + ub))
-            out[key] = out.get(key, 0.0) + ca * cb
-    return out
-
-
-def _add_poly(p: dict, q: dict, sign: float) -> dict:
-    out = {k: dict(v) for k, v in p.items()}
-    for key, coef in q.items():
-        acc = out.setdefault(key, {})
-        for u, c in coef.items():
-            acc[u] = acc.get(u, 0.0) + sign * c
-    return out
-
-
-def _is_trig(key: tuple) -> bool:
-    return bool(key) and key[0] == "sin"
-
-
-def _mul_poly(p: dict, q: dict) -> dict | None:
-    out: dict = {}
-    for kp, cp in p.items():
-        for kq, cq in q.items():
-            if _is_trig(kp) or _is_trig(kq):
-                (kt, _), (ko, co) = ((kp, cp), (kq, cq)) if _is_trig(kp) else ((kq, cq), (kp, cp))
-                if ko != () or set(co) != {()}:
-                    return None      # a sinusoid times anything but a constant
-                key = kt
-            else:
-                key = tuple(sorted(kp + kq))
-                if len(key) > 2:
-                    return None
-            out = _add_poly(out, {key: _mul_coef(cp, cq)}, 1.0)
-    return out
-
-
-def _expand(program: Program, i: int, names: frozenset, memo: dict, nodes: set) -> dict | None:
-    """Node i as {monomial: coef}: monomials are tuples of the input nodes whose names are
-    ``names`` (degree <= 2) or ("sin", node) for a sinusoid of an affine function of them;
-    coefs {atoms: const}, atoms the nodes that read none of ``names`` (uniforms, the time)."""
-    if i in memo:
-        return memo[i]
-    n = program.nodes[i]
-    out: dict | None = None
-    if n.op == "const":
-        out = {(): {(): float(n.value)}}
-    elif not (n.deps & names):
-        out = {(): {(i,): 1.0}}
-    elif n.is_leaf:
-        out = {(i,): {(): 1.0}}
-    elif n.op in ("add", "sub", "neg", "mul", "div", "pow", "sin", "cos"):
-        args = [_expand(program, a, names, memo, nodes) for a in n.args]
-        if all(a is not None for a in args):
-            if n.op in ("add", "sub"):
-                out = _add_poly(args[0], args[1], 1.0 if n.op == "add" else -1.0)
-            elif n.op == "neg":
-                out = _add_poly({}, args[0], -1.0)
-            elif n.op == "mul":
-                out = _mul_poly(args[0], args[1])
-            elif n.op == "div":
-                den = args[1]
-                if set(den) == {()} and set(den[()]) == {()} and den[()][()] != 0.0:
-                    out = _mul_poly(args[0], {(): {(): 1.0 / den[()][()]}})
-            elif n.op == "pow" and n.params and n.params[0] in (1.0, 2.0):
-                out = args[0] if n.params[0] == 1.0 else _mul_poly(args[0], args[0])
-            else:
-                out = _trig(n.op, args[0], i)
-        if out is not None:
-            nodes.add(i)
-    memo[i] = out
-    return out
-
-
-def _trig(op: str, arg: dict, i: int) -> dict | None:
-    """sin / cos of an affine function of inputs with constant coefficients, as a monomial."""
-    if any(len(k) > 1 or _is_trig(k) for k in arg) or any(
-            set(c) != {()} for c in arg.values()):
-        return None
-    if not any(arg.keys() - {()}):
-        return None
-    return {("sin", i): {(): 1.0}}
-
-
 def quadratic_phase(program: Program, arg: int, scale: float) -> QuadraticPhase | None:
     """p = scale * (node ``arg``) as a :class:`QuadraticPhase` with a genuine x^2 / xy term
     (None otherwise: affine phases are the other families'). The bases are the first one or
@@ -178,13 +94,13 @@ def _phase_of(program: Program, arg: int, scale: float, chosen: tuple) -> Quadra
     names = frozenset(d for j in chosen for d in program.nodes[j].deps)
     memo: dict = {}
     nodes: set = set()
-    poly = _expand(program, arg, names, memo, nodes)
+    poly = expand(program, arg, names, memo, nodes)
     if poly is None:
         return None
     poly = {k: {u: scale * c for u, c in v.items() if c != 0.0} for k, v in poly.items()}
     poly = {k: v for k, v in poly.items() if v}
-    trig = [k for k in poly if _is_trig(k)]
-    if len(trig) > 1 or not any(len(k) == 2 and not _is_trig(k) for k in poly):
+    trig = [k for k in poly if is_trig(k)]
+    if len(trig) > 1 or not any(len(k) == 2 and not is_trig(k) for k in poly):
         return None
     if trig and set(poly[trig[0]]) != {()}:
         return None          # the sinusoid's amplitude reads an atom (host Bessel terms)
@@ -198,7 +114,7 @@ def _phase_of(program: Program, arg: int, scale: float, chosen: tuple) -> Quadra
         g = tuple(affine.get((b,), {}).get((), 0.0) for b in bases)
         trig_data = (poly[trig[0]][()], g, d)
     terms = tuple((tuple(pos[b] for b in k), tuple(sorted(v.items())))
-                  for k, v in sorted(poly.items(), key=str) if not _is_trig(k))
+                  for k, v in sorted(poly.items(), key=str) if not is_trig(k))
     atoms = sorted({u for _, cf in terms for us, _ in cf for u in us if program.nodes[u].deps})
     if any(d.split(".")[0] not in EXACT_FEATURES for u in atoms for d in program.nodes[u].deps):
         return None          # a coefficient that reads a footprint input: not a constant
@@ -350,8 +266,11 @@ def _cexp(re, im) -> tuple:
     return dr.exp(re) * c, dr.exp(re) * s
 
 
-def series_moments(qf: QuadraticFit, fp: Footprint):
-    """(E h, Var h) by the double series of the module docstring."""
+def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
+    """(E h, Var h) by the double series of the module docstring. With ``spread`` = Var(l.y | g.y),
+    a packet skips harmonic k where on every lane its terms sum below :data:`HARMONIC_TOL`:
+    (|c_k| + |c2_k|) sum |J_n| |det|^(-1/2) e^{-w^2 spread / (2 (1 + 4 w^2 tr((SA)^2)))}, w = 2 pi k
+    (Re 1 / (1 - 2i w lambda) = 1 / (1 + 4 w^2 lambda^2), lambda the eigenvalues of S A)."""
     (s00, s01, s11), (a00, a01, a11) = fp.S, fp.A
     P = _sa(fp)
     trP = P[0] + P[3]
@@ -364,7 +283,9 @@ def series_moments(qf: QuadraticFit, fp: Footprint):
     r = fp.p0 - dr.round(fp.p0)
     m1 = float(qf.fit.coef[0].real)
     m2 = float(qf.fit.coef_sq[0].real)
-    for k, nmax, Js, ck, c2k in qf.harmonics:
+    tr2 = P[0] * P[0] + 2.0 * P[1] * P[2] + P[3] * P[3]
+
+    def harmonic(k, nmax, Js, ck, c2k):
         w = TWO_PI * k
         t = 2.0 * w
         X, Y = 1.0 - t * t * detP, -t * trP
@@ -399,9 +320,25 @@ def series_moments(qf: QuadraticFit, fp: Footprint):
                     if n < nmax:
                         step = _cmul(step, q)
         z = _cmul(pk, acc)
-        m1 = m1 + 2.0 * (ck.real * z[0] - ck.imag * z[1])
-        m2 = m2 + 2.0 * (c2k.real * z[0] - c2k.imag * z[1])
+        return 2.0 * (ck.real * z[0] - ck.imag * z[1]), 2.0 * (c2k.real * z[0] - c2k.imag * z[1])
+
+    for k, nmax, Js, ck, c2k in qf.harmonics:
+        if spread is None:
+            d1, d2 = harmonic(k, nmax, Js, ck, c2k)
+        else:
+            d1, d2 = choose(_harmonic_bound(k, Js, ck, c2k, detP, trP, tr2, spread) >= HARMONIC_TOL,
+                            lambda: harmonic(k, nmax, Js, ck, c2k), lambda: (0.0 * r, 0.0 * r),
+                            like=(spread, r, trP, detP, dS, tr2, fp.theta, *sig, *alp))
+        m1, m2 = m1 + d1, m2 + d2
     return m1, dr.maximum(m2 - m1 * m1, 0.0)
+
+
+def _harmonic_bound(k, Js, ck, c2k, detP, trP, tr2, spread):
+    """The bound of :func:`series_moments` (|det|^2 = (1 - 4 w^2 det SA)^2 + (2 w tr SA)^2)."""
+    w = TWO_PI * k
+    X, Y = 1.0 - 4.0 * w * w * detP, 2.0 * w * trP
+    return ((abs(ck) + abs(c2k)) * sum(abs(j) for j in Js)) * dr.rsqrt(dr.sqrt(
+        dr.maximum(X * X + Y * Y, 1e-30))) * dr.exp(-w * w * dr.maximum(spread, 0.0) / (2.0 + 8.0 * w * w * tr2))
 
 
 def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):
@@ -421,7 +358,7 @@ def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):
     like = (*like, *phase)
     return choose(small, lambda: tuple(local_moments(qf, fp, phase)),
                   lambda: choose(flat, lambda: (c0, max(c2 - c0 * c0, 0.0)),
-                                 lambda: series_moments(qf, fp), like=like), like=like)
+                                 lambda: series_moments(qf, fp, spread), like=like), like=like)
 
 
 # ---- the family ---------------------------------------------------------------------------------
