@@ -62,7 +62,8 @@ def test_skipping_changes_the_rule_by_less_than_its_bound():
     xs = np.linspace(-60.0, 60.0, 4096)
     full = dataclasses.replace(LAYOUT, rule_skip=0.0)
     for s in (0.05, 1.0, 5.0, 20.0):
-        args = [RV(Float(xs), Float(np.full_like(xs, s * s))), RV(Float(0.3 * xs + 7.0), Float(np.full_like(xs, 4 * s * s)))]
+        args = [RV(Float(xs), Float(np.full_like(xs, s * s))),
+                RV(Float(0.3 * xs + 7.0), Float(np.full_like(xs, 4 * s * s)))]
         cov = Float(np.full_like(xs, 0.5 * s * 2 * s))
         m_skip, v_skip = (np.array(x, np.float64) for x in _rule(LAYOUT)(GAUSSIAN, args, cov, PARAMS))
         m_full, v_full = (np.array(x, np.float64) for x in _rule(full)(GAUSSIAN, args, cov, PARAMS))

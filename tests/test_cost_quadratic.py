@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import drjit as dr
 import numpy as np
 import pytest
 from drjit.llvm.ad import Float
@@ -36,7 +37,7 @@ def _fit_and_lanes(n=4000, seed=0, t=0.5, smax=3.0):
 
 def _spread(fp):
     sg = Q._quad(fp.S, fp.l, fp.g)
-    return Q._quad(fp.S, fp.l, fp.l) - sg * sg / Q.dr.maximum(Q._quad(fp.S, fp.g, fp.g), 1e-30)
+    return Q._quad(fp.S, fp.l, fp.l) - sg * sg / dr.maximum(Q._quad(fp.S, fp.g, fp.g), 1e-30)
 
 
 @pytest.mark.parametrize("smax,share", [(3.0, 0.05), (30.0, 0.0)])

@@ -337,8 +337,9 @@ def _harmonic_bound(k, Js, ck, c2k, detP, trP, tr2, spread):
     """The bound of :func:`series_moments` (|det|^2 = (1 - 4 w^2 det SA)^2 + (2 w tr SA)^2)."""
     w = TWO_PI * k
     X, Y = 1.0 - 4.0 * w * w * detP, 2.0 * w * trP
-    return ((abs(ck) + abs(c2k)) * sum(abs(j) for j in Js)) * dr.rsqrt(dr.sqrt(
-        dr.maximum(X * X + Y * Y, 1e-30))) * dr.exp(-w * w * dr.maximum(spread, 0.0) / (2.0 + 8.0 * w * w * tr2))
+    top = (abs(ck) + abs(c2k)) * sum(abs(j) for j in Js)
+    decay = dr.exp(-w * w * dr.maximum(spread, 0.0) / (2.0 + 8.0 * w * w * tr2))
+    return top * dr.rsqrt(dr.sqrt(dr.maximum(X * X + Y * Y, 1e-30))) * decay
 
 
 def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):

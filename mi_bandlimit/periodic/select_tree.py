@@ -59,8 +59,8 @@ _FITS: dict = {}
 
 
 def find_trees(program: Program) -> list[tuple]:
-    """(root, inner select, mh, mv, K (a constant or uniform), X, TreeFit) of every such tree; once per program
-    structure (a plan made inside a recorded call must not run the host fit)."""
+    """(root, inner select, mh, mv, K (a constant or uniform), X, TreeFit) of every such tree;
+    once per program structure (a plan made inside a recorded call must not run the host fit)."""
     key = program.fingerprint()
     if key not in _FITS:
         _FITS[key] = _find_trees(program)
