@@ -43,8 +43,8 @@ from ..kernels import KERNELS
 from . import jacobi_mixture, series
 from .branch import choose
 from .family import _fit
-from .regions import affine_of, find_regions
 from .jacobi_product import build_product, find_products, one_phase
+from .regions import affine_of, find_regions, phase_labels
 from .select_mix import SelectMix, combine, find_selects, mixture
 
 SWITCHES = (0.08, 0.1, 0.12, 0.15)   # spread of X (periods) below which the local form runs:

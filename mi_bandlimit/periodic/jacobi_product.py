@@ -15,8 +15,7 @@ import numpy as np
 
 from ..ir import Program
 from . import fit, series
-from .regions import MAX_MULTIPLE, _labels, affine_of
-from .two_phase import _one_phase
+from .regions import MAX_MULTIPLE, affine_of, one_phase_region, phase_labels
 
 MERGED_TERM_BUDGET = 160    # series terms per region of a merged phase (twice one region's budget:
                             # the merged regions' (k, n) terms share their attenuations)
@@ -42,7 +41,7 @@ def _split(program: Program, i: int, labels: dict):
 def find_products(program: Program) -> list:
     """(root, scalar node or None, factor nodes) of every mul node w f g: f, g functions of
     one phase z (their product is one more function of z), w independent of z's inputs."""
-    labels, leaves = _labels(program)
+    labels, leaves = phase_labels(program)
     out = []
     for i in program.live:
         n = program.nodes[i]
@@ -55,7 +54,7 @@ def find_products(program: Program) -> list:
         if (w1 is not None and w2 is not None) or labels[f1][0] != labels[f2][0]:
             continue
         out.append((i, w1 if w1 is not None else w2,
-                    (_one_phase(program, f1, labels, leaves), _one_phase(program, f2, labels, leaves))))
+                    (one_phase_region(program, f1, labels, leaves), one_phase_region(program, f2, labels, leaves))))
     return out
 
 
