@@ -38,6 +38,12 @@ def _both(small, local, wide, pick):
     return pick(small, a, b)
 
 
+def branches(*arrays) -> bool:
+    """Whether :func:`choose` over these inputs takes a per-packet branch: all Dr.Jit arrays and
+    none carrying derivatives (elsewhere both forms run, so a cheap form is only more code)."""
+    return all(dr.is_jit_v(x) for x in arrays) and not any(dr.grad_enabled(x) for x in arrays)
+
+
 def choose(small, local: Callable[[], T], wide: Callable[[], T], like: Sequence = ()) -> T:
     """``local()`` where ``small`` holds, ``wide()`` elsewhere, lane by lane.
 

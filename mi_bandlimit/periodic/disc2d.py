@@ -48,8 +48,8 @@ import numpy as np
 from .. import primitives as P
 from ..families.base import Region, RegionFamily, region_of
 from ..ir import Program
-from .branch import choose
-from .disc_chord import CONDITIONAL_FLOOR, _disc_probability
+from .branch import branches, choose
+from .disc_chord import CONDITIONAL_FLOOR, _disc_probability, clear_of_edge
 from .disc_series import S_WIDE, series_probability, series_terms
 from .regions import affine_of
 
@@ -238,9 +238,16 @@ def cell_radii(fit: DiscFit, i, j, Float):
 
 
 def _cell_probability(fit: DiscFit, i, j, dx, dy, vx, vy, cxy, Float):
-    """P(Z in the disc of cell (i, j)), (dx, dy) the mean less the disc's centre."""
+    """P(Z in the disc of cell (i, j)), (dx, dy) the mean less the disc's centre. Per packet
+    (off the AD path) a disc whose edge is clear of the footprint
+    (:func:`.disc_chord.clear_of_edge`) gives 1 or 0 without its chord quadrature."""
     rx, ry = cell_radii(fit, i, j, Float)
-    return _disc_probability(dx / rx, dy / ry, vx / (rx * rx), vy / (ry * ry), cxy / (rx * ry))
+    unit = (dx / rx, dy / ry, vx / (rx * rx), vy / (ry * ry), cxy / (rx * ry))
+    if not branches(*unit):
+        return _disc_probability(*unit)
+    inside, outside = clear_of_edge(*unit)
+    return choose(~(inside | outside), lambda: _disc_probability(*unit),      # (a NaN lane: the first)
+                  lambda: dr.select(inside, 1.0, 0.0), like=unit)
 
 
 def _strip(fit: DiscFit, mx, my, vx, vy, cxy, near: bool = False):
@@ -296,7 +303,7 @@ def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float, cell=None, width: int = 1):
     inputs = (mx, my, vx, vy, cxy)
     cell = cell or _cell_probability
     zero = 0.0 if width == 1 else (0.0,) * width
-    unrolled = not all(dr.is_jit_v(x) for x in inputs) or any(dr.grad_enabled(x) for x in inputs)
+    unrolled = not branches(*inputs)
     j_first, j_last, columns, cell_of = _strip(fit, mx, my, vx, vy, cxy, near=unrolled)
 
     def step(j, i, i_last, *total):

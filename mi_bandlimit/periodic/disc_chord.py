@@ -17,6 +17,7 @@ from .branch import choose
 QUAD_NODES = 16
 W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
 CONDITIONAL_FLOOR = 1e-6    # Var(Y | X) >= this times Var(Y): axis ratios up to ~700 stay exact
+CLEAR_SIGMAS = 6.0          # a disc's edge this many sigmas from the mean: P = 1 or 0 (1.5e-8)
 
 _GL_S, _GL_W = np.polynomial.legendre.leggauss(QUAD_NODES)
 # Gauss-Legendre in s on [-1, 1], t = sin(pi s / 2): the chord's square-root ends become
@@ -49,6 +50,15 @@ def _boundary_normal(ax, ay, vx, vy, cxy):
     along = 1.0 - dr.abs(e1 * ax + e2 * ay)
     use_major = (spread > 1e-3 * major) & (along * along * radial_var < (1.0 - r) ** 2 * major)
     return dr.select(use_major, e1, r1), dr.select(use_major, e2, r2)
+
+
+def clear_of_edge(ax, ay, vx, vy, cxy):
+    """(inside, outside): the unit disc's edge lies more than :data:`CLEAR_SIGMAS` sigmas of
+    Sigma's major axis from the mean a (then P(Z crosses it) <= e^{-CLEAR_SIGMAS^2 / 2})."""
+    spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
+    reach = CLEAR_SIGMAS * dr.sqrt(0.5 * (vx + vy) + spread)
+    r = dr.sqrt(ax * ax + ay * ay)
+    return 1.0 - r > reach, r - 1.0 > reach
 
 
 def _disc_line(ax, ay, vx, vy, cxy):

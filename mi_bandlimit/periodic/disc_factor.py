@@ -25,7 +25,7 @@ E g, E g^2 from the Gaussian's characteristic function (E e^{i theta} = e^{i the
   O(kappa^3) and the chord spans at most 2 n alpha r in xi: float64 error of I_1 below 1.2e-4 over
   chords up to 2 rad).
   Per SIMD packet (off the AD path) two cheaper forms of a cell: a disc whose edge lies more
-  than :data:`CLEAR_SIGMAS` major-axis sigmas from the mean gives P = 1 and
+  than :data:`.disc_chord.CLEAR_SIGMAS` major-axis sigmas from the mean gives P = 1 and
   I_n = e^{i n alpha d - n^2 alpha^2 v / 2} (inside) or 0; where kappa <= :data:`SMALL_KAPPA`
   (bounded by n |alpha| sigma_a), R is its leading term -i kappa^3 mu3 / 6, mu3 the chord's
   third central moment from the same phi's (no nodes). docs/cost.md has the measurements.
@@ -43,15 +43,14 @@ import numpy as np
 
 from ..ir import Program
 from ..kernels import normal_pdf_cdf
-from .branch import choose
+from .branch import branches, choose
 from .disc2d import DiscFit, _is_local, _local, _varying_nodes, cell_radii, floored
-from .disc_chord import W_RANGE, _disc_probability, chord
+from .disc_chord import W_RANGE, _disc_probability, chord, clear_of_edge
 from .disc_series import series_probability, series_sinusoid
 from .regions import affine_of
 
 CHORD_NODES = 3
 MAX_CHORD_PHASE = 1.25      # alpha r (radians): the sinusoid turns at most this from a disc's centre
-CLEAR_SIGMAS = 6.0          # a disc's edge this many sigmas from the mean: P = 1 or 0 (1.5e-8)
 SMALL_KAPPA = 0.21          # the chord's moment form (no nodes) where kappa is at most this
 _CHORD_X, _CHORD_W = (x.tolist() for x in np.polynomial.legendre.leggauss(CHORD_NODES))
 SINUSOIDS = {"sin": 0.0, "cos": 0.5 * math.pi}      # cos t = sin(t + pi / 2)
@@ -209,19 +208,10 @@ def small_kappa(group: tuple, orders: tuple, vx, vy):
     return max(orders) * top <= SMALL_KAPPA
 
 
-def _clear_of_edge(ax, ay, vx, vy, cxy):
-    """(inside, outside): the unit disc's edge lies more than :data:`CLEAR_SIGMAS` sigmas of
-    Sigma's major axis from the mean a (then P(Z crosses it) <= e^{-CLEAR_SIGMAS^2 / 2})."""
-    spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
-    reach = CLEAR_SIGMAS * dr.sqrt(0.5 * (vx + vy) + spread)
-    r = dr.sqrt(ax * ax + ay * ay)
-    return 1.0 - r > reach, r - 1.0 > reach
-
-
 def _group_cell(fit: DiscFit, group: tuple, orders: tuple, branch: bool = False):
     """The per-cell (P, then per factor of ``group`` and n of ``orders``: Re J_n, Im J_n) of
     cell (i, j), for :func:`.disc2d._local`. ``branch`` (one branch per packet, off the AD
-    path): a disc whose edge is clear of the footprint (:func:`_clear_of_edge`) gives P = 1 and
+    path): a disc whose edge is clear of the footprint (:func:`.disc_chord.clear_of_edge`) gives P = 1 and
     I_n = e^{i n alpha d - n^2 alpha^2 v / 2} (d, v the mean's offset from the disc's centre and
     the variance along the factor's axis), or 0; elsewhere the moment form of
     :func:`_chord_integrand` where :func:`small_kappa` holds."""
@@ -244,7 +234,7 @@ def _group_cell(fit: DiscFit, group: tuple, orders: tuple, branch: bool = False)
                     out += [e * c, e * s]
             return tuple(out)
         if branch:
-            inside, outside = _clear_of_edge(ax, ay, sx, sy, sxy)
+            inside, outside = clear_of_edge(ax, ay, sx, sy, sxy)
             small = small_kappa(group, orders, vx, vy)
             p, *js = choose(~(inside | outside),     # (a NaN lane takes the first thunk)
                             lambda: choose(small, chords(False), chords(True), like=like), clear, like=like)
@@ -268,7 +258,7 @@ def disc_sinusoids(fit: DiscFit, group: tuple, orders: tuple, mx, my, vx, vy, cx
     vx, vy, cxy = floored(vx, vy, cxy)
     width = 1 + 2 * len(orders) * len(group)
     inputs = (mx, my, vx, vy, cxy)          # a branch per packet only off the unrolled (AD) path
-    branch = all(dr.is_jit_v(x) for x in inputs) and not any(dr.grad_enabled(x) for x in inputs)
+    branch = branches(*inputs)
 
     def wide():
         out = [series_probability(fit.centre, fit.terms, mx, my, vx, vy, cxy)]
