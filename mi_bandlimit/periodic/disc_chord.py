@@ -12,7 +12,7 @@ import drjit as dr
 import numpy as np
 
 from ..kernels import normal_pdf_cdf
-from .branch import choose
+from .branch import branches, choose
 
 QUAD_NODES = 16
 W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
@@ -26,9 +26,19 @@ _NODES = [(math.sin(0.5 * math.pi * s), 0.5 * math.pi * w * math.cos(0.5 * math.
           for s, w in zip(_GL_S.tolist(), _GL_W.tolist())]
 HERMITE_NODES = 8
 HERMITE_CHORD = 6.0         # Gauss-Hermite where the chord's ends are beyond +-6 in w1
-_HE_X, _HE_W = np.polynomial.hermite_e.hermegauss(HERMITE_NODES)
-# probabilists' Gauss-Hermite: sum wt f(x) = E f(W), W standard normal
-_HERMITE = [(float(x), float(w) / math.sqrt(2.0 * math.pi)) for x, w in zip(_HE_X, _HE_W)]
+FEW_HERMITE_NODES = 5       # the chord mass alone, where the whitened disc is nearly flat ...
+FLAT_CURVATURE = 0.04       # ... its sharpest curvature major / sqrt(minor) (Sigma's eigenvalues, unit disc)
+FAR_SIDE = 8.0              # a chord end this many sigmas out: its Phi is 0 or 1 (6e-16)
+
+
+def _hermite_nodes(n: int) -> list:
+    """Probabilists' Gauss-Hermite: sum wt f(x) = E f(W), W standard normal; (x, wt)."""
+    x, w = np.polynomial.hermite_e.hermegauss(n)
+    return [(float(a), float(b) / math.sqrt(2.0 * math.pi)) for a, b in zip(x, w)]
+
+
+_HERMITE = _hermite_nodes(HERMITE_NODES)
+_FEW_HERMITE = _hermite_nodes(FEW_HERMITE_NODES)
 
 
 def _boundary_normal(ax, ay, vx, vy, cxy):
@@ -91,11 +101,27 @@ def _disc_line(ax, ay, vx, vy, cxy):
 def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
     """P(Z in the unit disc), Z ~ N((ax, ay), [[vx, cxy], [cxy, vy]]): exact along the whitened
     normal L^T nu (:func:`_boundary_normal`), Gauss-Legendre along the tangent (module docstring).
-    ``integrand(line, w1)``: what is integrated over w1 instead of the chord mass (a tuple)."""
+    ``integrand(line, w1)``: what is integrated over w1 instead of the chord mass (a tuple).
+    For the chord mass alone, per packet (off the AD path), a long chord takes
+    :data:`FEW_HERMITE_NODES` nodes where the whitened disc's sharpest curvature (the unit
+    disc's through L^-1: major / sqrt(minor), Sigma's eigenvalues) is at most
+    :data:`FLAT_CURVATURE` (float64, against 600-node Gauss-Legendre: at most 7e-7, 8 nodes
+    5e-9), and :func:`_hermite_mass`'s one-sided form where it holds."""
     line, lo, hi, d = _disc_line(ax, ay, vx, vy, cxy)
-    integrand = integrand or _chord_mass
     long_chord = (d > 0.0) & (lo < -HERMITE_CHORD) & (hi > HERMITE_CHORD)
-    return choose(long_chord, lambda: _hermite(line, integrand),
+    if integrand is None and branches(*line):     # the chord mass alone, per packet: fewer nodes
+        half_trace = 0.5 * (vx + vy)              # where the whitened disc is nearly flat
+        spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
+        flat = (half_trace + spread) ** 2 <= FLAT_CURVATURE ** 2 * (half_trace - spread)
+
+        def hermite():
+            return choose(flat, lambda: _hermite_mass(line, _FEW_HERMITE), lambda: _hermite_mass(line, _HERMITE),
+                          like=line)
+    else:
+        def hermite():
+            return _hermite(line, integrand or _chord_mass)
+    integrand = integrand or _chord_mass
+    return choose(long_chord, hermite,
                   lambda: _clipped(line, dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE), d, integrand),
                   like=line + (lo, hi, d))
 
@@ -133,6 +159,23 @@ def _hermite(line, integrand=_chord_mass):
     for x, wt in _HERMITE:
         out = _axpy(out, wt, integrand(line, x))
     return out
+
+
+def _hermite_mass(line, nodes: list):
+    """The chord mass's w1 integral by Gauss-Hermite over ``nodes``; per packet, where every
+    node's chord has one end :data:`FAR_SIDE` sigmas out (the far side of a disc large against
+    the footprint, or a footprint deep inside), one normal CDF per node: Phi(w2+) or Phi(-w2-)."""
+    ends = [chord(line, x)[2:] for x, _ in nodes]
+    lo_far, hi_far = True, True
+    for lo, hi in ends:
+        lo_far, hi_far = lo_far & (lo < -FAR_SIDE), hi_far & (hi > FAR_SIDE)
+
+    def one_side():
+        return sum(wt * normal_pdf_cdf(dr.select(lo_far, hi, -lo))[1] for (lo, hi), (_, wt) in zip(ends, nodes))
+
+    def both_sides():
+        return sum(wt * (normal_pdf_cdf(hi)[1] - normal_pdf_cdf(lo)[1]) for (lo, hi), (_, wt) in zip(ends, nodes))
+    return choose(lo_far | hi_far, one_side, both_sides, like=tuple(e for end in ends for e in end))
 
 
 def _clipped(line, lo, hi, d, integrand=_chord_mass):
