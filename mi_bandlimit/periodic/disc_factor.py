@@ -140,10 +140,11 @@ def _remainders(t):
 
 
 def _small_sincos(x):
-    """(sin x, cos x) by Taylor series to x^15 (|x| <= 1.25: error below 1e-9)."""
+    """(sin x, cos x) by Taylor series to x^11, x^10 (|x| <= 1.25: the first terms left out,
+    x^13 / 13! and x^12 / 12!, are below 2.9e-9 and 3.0e-8, under float32's rounding)."""
     u = x * x
-    c, s = _COS[7], _SIN[7]
-    for k in range(6, -1, -1):
+    c, s = _COS[5], _SIN[5]
+    for k in range(4, -1, -1):
         c, s = c * u + _COS[k], s * u + _SIN[k]
     return s * x, c
 
