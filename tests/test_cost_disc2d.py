@@ -85,12 +85,14 @@ def _fit():
     return next(r.data for r in sp.plan.regions.values() if isinstance(r.data, disc2d.DiscFit))
 
 
-def _cell_lanes(n: int = 4096, seed: int = 2):
-    """Phase units: means anywhere in a few cells, footprints 0.001-0.3 cell, elongated, correlated."""
+def _cell_lanes(n: int = 4096, seed: int = 2, grazing: bool = False):
+    """Phase units: means anywhere in a few cells, footprints 0.001-0.3 cell, elongated, correlated
+    (``grazing``: 0.5-3 cells long, 0.005-0.03 of that wide, the local form's long strips)."""
     rng = np.random.default_rng(seed)
     mx, my = rng.uniform(-2.0, 2.0, n), rng.uniform(-2.0, 2.0, n)
-    s = 10.0 ** rng.uniform(-3.0, math.log10(0.3), n)
-    ratio, rho = rng.uniform(0.05, 1.0, n), rng.uniform(-0.95, 0.95, n)
+    s = 10.0 ** rng.uniform(*((math.log10(0.5), math.log10(3.0)) if grazing else (-3.0, math.log10(0.3))), n)
+    ratio = rng.uniform(0.005, 0.03, n) if grazing else rng.uniform(0.05, 1.0, n)
+    rho = rng.uniform(-0.95, 0.95, n)
     vx, vy = s * s, (ratio * s) ** 2
     return [Float(x.astype(np.float32)) for x in (mx, my, vx, vy, rho * np.sqrt(vx * vy))]
 
@@ -99,15 +101,21 @@ def test_the_cheap_forms_match_the_full_chord_form_in_the_kernel():
     """float32, traced as the render traces them (one kernel, per-packet branches), against the
     same lanes with every cheap form switched off (no disc clear, every chord two-sided with the
     8-node rule)."""
-    fit, lanes = _fit(), _cell_lanes()
+    fit = _fit()
+    lanes = [Float(np.concatenate([np.asarray(a), np.asarray(b)]))
+             for a, b in zip(_cell_lanes(), _cell_lanes(1024, seed=4, grazing=True))]
     fast = np.asarray(disc2d.probability(fit, *lanes, Float), dtype=np.float64)
-    saved = disc2d.clear_of_edge, DC.branches
+    saved = disc2d.clear_of_edge, DC.branches, DC._narrow_mass
+    narrow = []
+    DC._narrow_mass = lambda line, w: narrow.append(1) or saved[2](line, w)
     disc2d.clear_of_edge = lambda *a: (a[0] != a[0], a[0] != a[0])       # never clear
-    DC.branches = lambda *a: False
     try:
+        dr.eval(disc2d.probability(fit, *lanes, Float))
+        assert narrow                                                    # the series is traced
+        DC.branches = lambda *a: False
         full = np.asarray(disc2d.probability(fit, *lanes, Float), dtype=np.float64)
     finally:
-        disc2d.clear_of_edge, DC.branches = saved
+        disc2d.clear_of_edge, DC.branches, DC._narrow_mass = saved
     assert 0.05 < np.mean(full > 1.0 - 1e-6) and 0.05 < np.mean(full < 1e-6)   # clear lanes exist
     # float32: the chord ends' rounding (w2 ~ 1 / sigma) differs between node sets: 7.1e-6 at
     # most measured; against a float64 reference both have RMS 1.1e-5, largest 2.9e-4 (not these forms)
@@ -134,3 +142,21 @@ def test_the_cheap_forms_are_traced_only_off_the_ad_path():
         assert calls == []
     finally:
         DC._hermite_mass = saved
+
+
+def test_the_narrow_chord_series_is_the_chord_mass():
+    """Where |L n|^2 >= NARROW_BB every chord is at most 1 sigma long in w2, and the series (to
+    He_6) is the difference of the two normal CDFs within 1e-6 (float64)."""
+    ax, ay, vx, vy, cxy = _unit_lanes(20000, seed=11, top=5.0)
+    line, lo, hi, _ = DC._disc_line(*(Float64(x) for x in (ax, ay, vx, vy, cxy)))
+    narrow = np.asarray(line[6]) >= DC.NARROW_BB
+    assert 0.1 < narrow.mean() < 0.9
+    worst, widest = 0.0, 0.0
+    for w in np.linspace(-4.5, 4.5, 37).tolist():
+        _, _, w_lo, w_hi = DC.chord(line, w)
+        w_lo, w_hi = np.asarray(w_lo), np.asarray(w_hi)
+        exact = ndtr(w_hi) - ndtr(w_lo)
+        got = np.asarray(DC._narrow_mass(line, w), dtype=np.float64)
+        worst = max(worst, float(np.max(np.abs(got - exact)[narrow])))
+        widest = max(widest, float(np.max((w_hi - w_lo)[narrow])))
+    assert widest <= 1.0 + 1e-9 and worst < 1e-6

@@ -29,6 +29,7 @@ HERMITE_CHORD = 6.0         # Gauss-Hermite where the chord's ends are beyond +-
 FEW_HERMITE_NODES = 5       # the chord mass alone, where the whitened disc is nearly flat ...
 FLAT_CURVATURE = 0.04       # ... its sharpest curvature major / sqrt(minor) (Sigma's eigenvalues, unit disc)
 FAR_SIDE = 8.0              # a chord end this many sigmas out: its Phi is 0 or 1 (6e-16)
+NARROW_BB = 4.0             # |L n|^2 >= this: every chord is at most 2 / |L n| = 1 sigma long in w2
 
 
 def _hermite_nodes(n: int) -> list:
@@ -120,10 +121,16 @@ def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
     else:
         def hermite():
             return _hermite(line, integrand or _chord_mass)
-    integrand = integrand or _chord_mass
-    return choose(long_chord, hermite,
-                  lambda: _clipped(line, dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE), d, integrand),
-                  like=line + (lo, hi, d))
+    a, b = dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE)
+    if integrand is None and branches(*line):    # a chord short in w2: its mass by a series
+
+        def legendre():
+            return choose(line[6] >= NARROW_BB, lambda: _clipped(line, a, b, d, _narrow_mass),
+                          lambda: _clipped(line, a, b, d, _chord_mass), like=line + (a, b, d))
+    else:
+        def legendre():
+            return _clipped(line, a, b, d, integrand or _chord_mass)
+    return choose(long_chord, hermite, legendre, like=line + (lo, hi, d))
 
 
 def _axpy(total, weight, value):
@@ -150,6 +157,20 @@ def _chord_mass(line, w):
     _, hi_p = normal_pdf_cdf(hi)
     _, lo_p = normal_pdf_cdf(lo)
     return hi_p - lo_p
+
+
+def _narrow_mass(line, w):
+    """The chord mass Phi(m + a) - Phi(m - a) (m, a the chord's midpoint and half-length in w2)
+    by its series 2 a phi(m) sum_k He_2k(m) a^2k / (2k + 1)!, to He_6: for a <= 1/2 the first
+    term left out is below 1e-6 (Cramer's bound |He_n phi| <= 0.44 sqrt(n!)); one exp for two CDFs."""
+    _, _, lo, hi = chord(line, w)
+    m, a = dr.clip(0.5 * (hi + lo), -40.0, 40.0), 0.5 * (hi - lo)
+    m2, a2 = m * m, a * a
+    he2 = m2 - 1.0
+    he4 = m2 * he2 - 3.0 * he2 - 2.0 * m2          # m He3 - 3 He2, He3 = m^3 - 3 m
+    he6 = (m2 - 5.0) * he4 - 4.0 * m2 * (m2 - 3.0)  # m He5 - 5 He4, He5 = m He4 - 4 He3
+    series = 1.0 + a2 * (he2 / 6.0 + a2 * (he4 / 120.0 + a2 * he6 / 5040.0))
+    return (2.0 / math.sqrt(2.0 * math.pi)) * a * dr.exp(-0.5 * m2) * series
 
 
 def _hermite(line, integrand=_chord_mass):
