@@ -30,6 +30,8 @@ h = v_out + (v_in - v_out) sum_ij 1[Z in disc_ij] and, for (X, Y) ~ N(m, Sigma),
   w1 = mid + half sin(pi s / 2) (the chord's square-root ends become smooth), divided by the
   same quadrature of phi alone and multiplied by phi's exact mass there (the density's own
   quadrature error cancels).
+  Per packet (off the AD path) cheaper forms of the same integral where a per-lane bound
+  allows (:func:`_cell_probability`, :func:`.disc_chord._disc_probability`; docs/cost.md).
 * Wide: the 2-D Fourier series of the disc indicator smoothed by the characteristic function
   (:mod:`.disc_series`; where r varies, the coverage averaged over the cells).
 
