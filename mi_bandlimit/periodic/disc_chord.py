@@ -12,11 +12,12 @@ import drjit as dr
 import numpy as np
 
 from ..kernels import normal_pdf_cdf
-from .branch import choose
+from .branch import branches, choose
 
 QUAD_NODES = 16
 W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
 CONDITIONAL_FLOOR = 1e-6    # Var(Y | X) >= this times Var(Y): axis ratios up to ~700 stay exact
+CLEAR_SIGMAS = 6.0          # a disc's edge this many sigmas from the mean: P = 1 or 0 (1.5e-8)
 
 _GL_S, _GL_W = np.polynomial.legendre.leggauss(QUAD_NODES)
 # Gauss-Legendre in s on [-1, 1], t = sin(pi s / 2): the chord's square-root ends become
@@ -25,9 +26,20 @@ _NODES = [(math.sin(0.5 * math.pi * s), 0.5 * math.pi * w * math.cos(0.5 * math.
           for s, w in zip(_GL_S.tolist(), _GL_W.tolist())]
 HERMITE_NODES = 8
 HERMITE_CHORD = 6.0         # Gauss-Hermite where the chord's ends are beyond +-6 in w1
-_HE_X, _HE_W = np.polynomial.hermite_e.hermegauss(HERMITE_NODES)
-# probabilists' Gauss-Hermite: sum wt f(x) = E f(W), W standard normal
-_HERMITE = [(float(x), float(w) / math.sqrt(2.0 * math.pi)) for x, w in zip(_HE_X, _HE_W)]
+FEW_HERMITE_NODES = 5       # the chord mass alone, where the whitened disc is nearly flat ...
+FLAT_CURVATURE = 0.04       # ... its sharpest curvature major / sqrt(minor) (Sigma's eigenvalues, unit disc)
+FAR_SIDE = 8.0              # a chord end this many sigmas out: its Phi is 0 or 1 (6e-16)
+NARROW_BB = 4.0             # |L n|^2 >= this: every chord is at most 2 / |L n| = 1 sigma long in w2
+
+
+def _hermite_nodes(n: int) -> list:
+    """Probabilists' Gauss-Hermite: sum wt f(x) = E f(W), W standard normal; (x, wt)."""
+    x, w = np.polynomial.hermite_e.hermegauss(n)
+    return [(float(a), float(b) / math.sqrt(2.0 * math.pi)) for a, b in zip(x, w)]
+
+
+_HERMITE = _hermite_nodes(HERMITE_NODES)
+_FEW_HERMITE = _hermite_nodes(FEW_HERMITE_NODES)
 
 
 def _boundary_normal(ax, ay, vx, vy, cxy):
@@ -49,6 +61,15 @@ def _boundary_normal(ax, ay, vx, vy, cxy):
     along = 1.0 - dr.abs(e1 * ax + e2 * ay)
     use_major = (spread > 1e-3 * major) & (along * along * radial_var < (1.0 - r) ** 2 * major)
     return dr.select(use_major, e1, r1), dr.select(use_major, e2, r2)
+
+
+def clear_of_edge(ax, ay, vx, vy, cxy):
+    """(inside, outside): the unit disc's edge lies more than :data:`CLEAR_SIGMAS` sigmas of
+    Sigma's major axis from the mean a (then P(Z crosses it) <= e^{-CLEAR_SIGMAS^2 / 2})."""
+    spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
+    reach = CLEAR_SIGMAS * dr.sqrt(0.5 * (vx + vy) + spread)
+    r = dr.sqrt(ax * ax + ay * ay)
+    return 1.0 - r > reach, r - 1.0 > reach
 
 
 def _disc_line(ax, ay, vx, vy, cxy):
@@ -81,13 +102,35 @@ def _disc_line(ax, ay, vx, vy, cxy):
 def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
     """P(Z in the unit disc), Z ~ N((ax, ay), [[vx, cxy], [cxy, vy]]): exact along the whitened
     normal L^T nu (:func:`_boundary_normal`), Gauss-Legendre along the tangent (module docstring).
-    ``integrand(line, w1)``: what is integrated over w1 instead of the chord mass (a tuple)."""
+    ``integrand(line, w1)``: what is integrated over w1 instead of the chord mass (a tuple).
+    For the chord mass alone, per packet (off the AD path), a long chord takes
+    :data:`FEW_HERMITE_NODES` nodes where the whitened disc's sharpest curvature (the unit
+    disc's through L^-1: major / sqrt(minor), Sigma's eigenvalues) is at most
+    :data:`FLAT_CURVATURE` (float64, against 600-node Gauss-Legendre: at most 7e-7, 8 nodes
+    5e-9), and :func:`_hermite_mass`'s one-sided form where it holds."""
     line, lo, hi, d = _disc_line(ax, ay, vx, vy, cxy)
-    integrand = integrand or _chord_mass
     long_chord = (d > 0.0) & (lo < -HERMITE_CHORD) & (hi > HERMITE_CHORD)
-    return choose(long_chord, lambda: _hermite(line, integrand),
-                  lambda: _clipped(line, dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE), d, integrand),
-                  like=line + (lo, hi, d))
+    if integrand is None and branches(*line):     # the chord mass alone, per packet: fewer nodes
+        half_trace = 0.5 * (vx + vy)              # where the whitened disc is nearly flat
+        spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
+        flat = (half_trace + spread) ** 2 <= FLAT_CURVATURE ** 2 * (half_trace - spread)
+
+        def hermite():
+            return choose(flat, lambda: _hermite_mass(line, _FEW_HERMITE), lambda: _hermite_mass(line, _HERMITE),
+                          like=line)
+    else:
+        def hermite():
+            return _hermite(line, integrand or _chord_mass)
+    a, b = dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE)
+    if integrand is None and branches(*line):    # a chord short in w2: its mass by a series
+
+        def legendre():
+            return choose(line[6] >= NARROW_BB, lambda: _clipped(line, a, b, d, _narrow_mass),
+                          lambda: _clipped(line, a, b, d, _chord_mass), like=line + (a, b, d))
+    else:
+        def legendre():
+            return _clipped(line, a, b, d, integrand or _chord_mass)
+    return choose(long_chord, hermite, legendre, like=line + (lo, hi, d))
 
 
 def _axpy(total, weight, value):
@@ -116,6 +159,20 @@ def _chord_mass(line, w):
     return hi_p - lo_p
 
 
+def _narrow_mass(line, w):
+    """The chord mass Phi(m + a) - Phi(m - a) (m, a the chord's midpoint and half-length in w2)
+    by its series 2 a phi(m) sum_k He_2k(m) a^2k / (2k + 1)!, to He_6: for a <= 1/2 the first
+    term left out is below 1e-6 (Cramer's bound |He_n phi| <= 0.44 sqrt(n!)); one exp for two CDFs."""
+    _, _, lo, hi = chord(line, w)
+    m, a = dr.clip(0.5 * (hi + lo), -40.0, 40.0), 0.5 * (hi - lo)
+    m2, a2 = m * m, a * a
+    he2 = m2 - 1.0
+    he4 = m2 * he2 - 3.0 * he2 - 2.0 * m2          # m He3 - 3 He2, He3 = m^3 - 3 m
+    he6 = (m2 - 5.0) * he4 - 4.0 * m2 * (m2 - 3.0)  # m He5 - 5 He4, He5 = m He4 - 4 He3
+    series = 1.0 + a2 * (he2 / 6.0 + a2 * (he4 / 120.0 + a2 * he6 / 5040.0))
+    return (2.0 / math.sqrt(2.0 * math.pi)) * a * dr.exp(-0.5 * m2) * series
+
+
 def _hermite(line, integrand=_chord_mass):
     """The w1 integral by :data:`HERMITE_NODES`-node Gauss-Hermite where the chord holds all
     the nodes (a footprint small against the disc: the chord mass is smooth there)."""
@@ -123,6 +180,23 @@ def _hermite(line, integrand=_chord_mass):
     for x, wt in _HERMITE:
         out = _axpy(out, wt, integrand(line, x))
     return out
+
+
+def _hermite_mass(line, nodes: list):
+    """The chord mass's w1 integral by Gauss-Hermite over ``nodes``; per packet, where every
+    node's chord has one end :data:`FAR_SIDE` sigmas out (the far side of a disc large against
+    the footprint, or a footprint deep inside), one normal CDF per node: Phi(w2+) or Phi(-w2-)."""
+    ends = [chord(line, x)[2:] for x, _ in nodes]
+    lo_far, hi_far = True, True
+    for lo, hi in ends:
+        lo_far, hi_far = lo_far & (lo < -FAR_SIDE), hi_far & (hi > FAR_SIDE)
+
+    def one_side():
+        return sum(wt * normal_pdf_cdf(dr.select(lo_far, hi, -lo))[1] for (lo, hi), (_, wt) in zip(ends, nodes))
+
+    def both_sides():
+        return sum(wt * (normal_pdf_cdf(hi)[1] - normal_pdf_cdf(lo)[1]) for (lo, hi), (_, wt) in zip(ends, nodes))
+    return choose(lo_far | hi_far, one_side, both_sides, like=tuple(e for end in ends for e in end))
 
 
 def _clipped(line, lo, hi, d, integrand=_chord_mass):
