@@ -151,3 +151,23 @@ def test_paper_run_resumes_from_a_copy_without_caches_and_reports_partially(tmp_
     assert res["skipped"] == 4 and res["failed"] == 0
     group = json.loads((copy / "run.json").read_text())["groups"]["checkerboard"]
     assert group["done"] is False and group["missing"] == ["checkerboard-saddle-none"]
+
+
+def test_why_lines_split_the_targets_by_mapping():
+    """The report's "why" table: medians per parallax mapping, the rule error over SS 16's error
+    read from each row (a mapping whose rules miss shows a ratio near 1, one without near 0)."""
+    from mi_bandlimit.tuning.experiments.report_claims import why_lines
+
+    def row(name, parallax, rule, speedup):
+        return {"name": name, "status": "ok", "config": {"parallax": parallax}, "no_aa_error": 0.1,
+                "gaussian": {"error": rule, "time": 2.0}, "best_2x": {"error": rule, "time": 1.5},
+                "split": {"rule_error": rule, "footprint_error": 0.002},
+                "equal_error": {"speedup": speedup, "mark": ""},
+                "equal_time_2015": {"ratio": 0.5},
+                "supersampling": [{"spp": 16, "error": 0.02}]}
+    rows = [row("a-plane-none", "none", 0.002, 40.0), row("b-plane-none", "none", 0.004, 20.0),
+            row("a-plane-spheres", "spheres", 0.02, 1.5)]
+    lines = why_lines(rows)
+    assert len(lines) == 4 and lines[2].startswith("| none | 2 | 30.00 |")
+    assert lines[2].split(" | ")[6] == "0.15" and lines[3].split(" | ")[6] == "1.00"     # rule / SS 16
+    assert lines[3].split(" | ")[7] == "0.10" and why_lines([]) == []                     # footprint / SS 16

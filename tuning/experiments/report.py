@@ -33,7 +33,7 @@ from mi_bandlimit.figures import montage
 from ..paths import COMMAND, DOCS, RESULTS, shown as _shown
 from .steps import side_folder
 from .report_charts import config_charts, errors_chart, ratios_chart, transfer_chart
-from .report_claims import claims_lines, targets_lines
+from .report_claims import claims_lines, targets_lines, why_lines
 from .report_tables import (CACHED_S, PLANAR_CONFIGS, cost_table, g2, medians, medians_table, paper_table,
                             protocol_label, reference_table, split_table, ss_table, summary_table, timing_table,
                             transfer_table)
@@ -222,6 +222,13 @@ def build(results: Path = RESULTS / "experiments", docs: Path = DOCS,
         L.append("## The targets\n")
         L.append("Medians over the planar configurations (parallax mappings included):\n")
         L.append("\n".join(targets_lines(planar)) + "\n")
+        why = why_lines(planar)
+        if why:
+            L.append("Why, per parallax mapping (medians; the all-gaussian program's error split into rule error "
+                     "and footprint error, each over 16-spp supersampling's error in the same configuration: "
+                     "a rule error near 1 means the rules, not the footprint, keep the tuned programs from "
+                     "beating supersampling):\n")
+            L.append("\n".join(why) + "\n")
         L.append("## The paper's claims, checked\n")
         L.append("\n".join(claims_lines(rows, planar)) + "\n")
         L.append("## Side by side with the paper\n")

@@ -130,3 +130,36 @@ def _bricks_line(rows: Sequence[dict]) -> str:
             f"{f2((r.get('dorn2015') or {}).get('time'), 'x')}, tuned {f4(best)} at "
             f"{f2((r.get('best_2x') or {}).get('time'), 'x')}, supersampling at 2x {f4(ss)}; tuned / no AA "
             f"{f2(_ratio(best, na))}, supersampling / no AA {f2(_ratio(ss, na))}.")
+
+
+def _ss_error(r: dict, spp: int):
+    return next((s.get("error") for s in r.get("supersampling") or () if s.get("spp") == spp), None)
+
+
+def why_lines(planar: Sequence[dict]) -> list[str]:
+    """Where the targets are met and missed: the three measures and the all-gaussian program's
+    rule / footprint error (relative to 16-spp supersampling's error), median per parallax mapping."""
+    ok = [r for r in planar if r.get("status") == "ok"]
+    if not ok:
+        return []
+    m = measures(ok)
+    lines = ["| mapping | configurations | speed-up | best at <= 2x / no AA | ours / dorn2015 | all-gaussian error / "
+             "SS 16 | its rule error / SS 16 | its footprint error / SS 16 | all-gaussian time |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    mappings = sorted({r.get("config", {}).get("parallax", "none") for r in ok}, key=lambda p: (p != "none", p))
+    for mapping in mappings:
+        names = {r["name"] for r in ok if r.get("config", {}).get("parallax", "none") == mapping}
+        rows = [r for r in ok if r["name"] in names]
+
+        def med(vals):
+            vals = [v for v in vals if _num(v)]
+            return f2(statistics.median(vals)) if vals else "-"
+        per = {k: med(v[1] for v in m[k] if v[0] in names) for k in m}
+        ss16 = {r["name"]: _ss_error(r, 16) for r in rows}
+        split = [(r.get("split") or {}) for r in rows]
+        lines.append(f"| {mapping} | {len(rows)} | {per['speed-up']} | {per['error at 2x']} | {per['vs dorn2015']} | "
+                     f"{med(_ratio((r.get('gaussian') or {}).get('error'), ss16[r['name']]) for r in rows)} | "
+                     f"{med(_ratio(s.get('rule_error'), ss16[r['name']]) for r, s in zip(rows, split))} | "
+                     f"{med(_ratio(s.get('footprint_error'), ss16[r['name']]) for r, s in zip(rows, split))} | "
+                     f"{med((r.get('gaussian') or {}).get('time') for r in rows)}x |")
+    return lines
