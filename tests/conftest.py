@@ -8,6 +8,7 @@ function's break points.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from typing import Sequence
 
@@ -62,3 +63,18 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     for key in sorted(MEASURED):
         m, v = MEASURED[key]
         tr.write_line(f"{key:34s} {m:10.2e} {v:10.2e}")
+
+
+@contextlib.contextmanager
+def without_family(name: str, off: bool = True):
+    """The rule family ``name`` unregistered inside the block (when ``off``), restored after: the
+    rules a program gets without it, for comparison."""
+    from mi_bandlimit.families import family, register_family, unregister_family
+    fam = family(name) if off else None
+    if fam is not None:
+        unregister_family(name)
+    try:
+        yield
+    finally:
+        if fam is not None:
+            register_family(fam)

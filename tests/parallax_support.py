@@ -5,14 +5,12 @@ smoothed programs' inputs for a footprint."""
 from __future__ import annotations
 
 import math
-from contextlib import contextmanager
 
 import numpy as np
 
 import mi_bandlimit as mb
-from conftest import Float
+from conftest import Float, without_family
 from mi_bandlimit import shaders
-from mi_bandlimit.families import family, register_family, unregister_family
 from mi_bandlimit.periodic.perturbed import PerturbedFamily
 
 LIGHT = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
@@ -84,15 +82,9 @@ def evaluate(sp, mu, mv, F):
     return np.array(mean), np.array(var)
 
 
-@contextmanager
 def without_perturbed():
     """The perturbed-normal family unregistered: the per-node rules, for comparison."""
-    fam = family(PerturbedFamily.name)
-    unregister_family(fam.name)
-    try:
-        yield
-    finally:
-        register_family(fam)
+    return without_family(PerturbedFamily.name)
 
 
 def smooth(fn):

@@ -166,14 +166,9 @@ def test_better_than_the_node_rules_where_the_sinusoid_bends():
     """Mid-distance footprints of sin_quadratic's phase: the per-node Gaussian rules (no
     correlations, a Gaussian phase) against this family, both against quadrature."""
     from mi_bandlimit.periodic.family import node_rules_only
-    from mi_bandlimit.families import family, register_family, unregister_family
-    fam = family("quadratic")
-    unregister_family("quadratic")
-    try:
-        with node_rules_only():
-            nodes = mb.smooth(_wavy)
-    finally:
-        register_family(fam)
+    from conftest import without_family
+    with without_family("quadratic"), node_rules_only():
+        nodes = mb.smooth(_wavy)
     exact = mb.smooth(_wavy)
     mu, mv = np.array([0.3, 8.0, -20.0, 60.0]), np.array([-50.0, -120.0, -200.0, -150.0])
     s = np.array([1.0, 0.5, 0.4, 0.2])

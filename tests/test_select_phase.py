@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 
 import mi_bandlimit as mb
-from conftest import Float
+from conftest import Float, without_family
 from mi_bandlimit import ops as o, shaders
-from mi_bandlimit.families import register_family, unregister_family
 from mi_bandlimit.periodic.select_phase import SelectPhaseFamily
 
 
@@ -26,13 +25,8 @@ def _mortar_np(x, y):
 
 
 def _evaluate(mx, my, sx, sy, rho, family: bool):
-    if not family:
-        unregister_family(SelectPhaseFamily.name)
-    try:
+    with without_family(SelectPhaseFamily.name, off=not family):
         sp = mb.smooth(_mortar)
-    finally:
-        if not family:
-            register_family(SelectPhaseFamily())
     z = 0.0 * mx
     fac = [[Float(sx + z), Float(z)], [Float(rho * sy + z), Float(np.sqrt(1 - rho * rho) * sy + z)]]
     (mean, var), = sp.evaluate([Float(mx), Float(my)], fac)

@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 
 import mi_bandlimit as mb
-from conftest import Float
+from conftest import Float, without_family
 from mi_bandlimit import ops as o, shaders
-from mi_bandlimit.families import register_family, unregister_family
 from mi_bandlimit.periodic.select_tree import SelectTreeFamily
 
 K = 0.7
@@ -30,13 +29,8 @@ def _tree_np(x, y, z):
 
 
 def _evaluate(mx, my, sx, sy, rho, sz, family: bool):
-    if not family:
-        unregister_family(SelectTreeFamily.name)
-    try:
+    with without_family(SelectTreeFamily.name, off=not family):
         sp = mb.smooth(_tree)
-    finally:
-        if not family:
-            register_family(SelectTreeFamily())
     z = 0.0 * mx
     fac = [[Float(sx + z), Float(z), Float(z)],
            [Float(rho * sy + z), Float(np.sqrt(1 - rho * rho) * sy + z), Float(z)],
