@@ -146,8 +146,19 @@ def test_flicker_measures():
         F.FlickerSettings(frames=1).check()
 
 
+def test_report_reads_a_runs_own_studies(tmp_path):
+    """A run folder that keeps stability/stability.json (the paper run commits its studies) is
+    where the report reads them; without one, results/<study> (the studies' default output)."""
+    from mi_bandlimit.tuning.paths import RESULTS
+    assert R.study_folder(tmp_path, "stability") == RESULTS / "stability"
+    (tmp_path / "stability").mkdir()
+    (tmp_path / "stability" / "stability.json").write_text("{}")
+    assert R.study_folder(tmp_path, "stability") == tmp_path / "stability"
+    assert R.study_folder(tmp_path, "flicker") == RESULTS / "flicker"
+
+
 def test_flicker_study_in_miniature(tmp_path):
-    s = F.FlickerSettings(frames=3, width=16, height=12, gt_spp=16, ss_spp=4)
+    s = F.FlickerSettings(frames=3, width=16, height=12, gt_spp=16, ss_spp=4, timing_width=32, timing_height=24)
     data = F.run([("sin_quadratic", "none")], s, results=tmp_path / "none", out=tmp_path / "fl",
                  docs=tmp_path / "docs", progress=False)
     st = data["configs"][0]

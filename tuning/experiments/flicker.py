@@ -24,8 +24,10 @@ Measures (images clamped to [0, 1], as the error protocol does)::
 The truth's own flicker is the true motion (its fixed sample pattern keeps its noise from
 flickering). ``excess`` is the temporal aliasing a viewer sees as crawling or popping. Each
 method's ``time`` is one frame's render time relative to no AA, timed as the tuner times
-(:class:`mi_bandlimit.timing.InterleavedTimer`); ``frame_s`` is the wall time of one
-unfrozen frame.
+(:class:`mi_bandlimit.timing.InterleavedTimer`) at the paper's 480 x 320 (``timing_width`` x
+``timing_height``): a 64 x 48 frame renders in about half a millisecond, which times the
+machine's scheduler, not the texture (measured: no AA against itself 0.11x to 3.2x).
+``frame_s`` is the wall time of one unfrozen frame at the study's own size.
 
     python -m mi_bandlimit.tuning flicker                       # docs/flicker.png + results/flicker/flicker.json
     python -m mi_bandlimit.tuning flicker --frames 8 --width 32 --height 24 --out /tmp/fl --docs /tmp/fl
@@ -39,7 +41,7 @@ import json
 import math
 import sys
 import time as _time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -66,11 +68,13 @@ class FlickerSettings:
     height: int = 48
     gt_spp: int = 256
     ss_spp: int = 16
+    timing_width: int = 480
+    timing_height: int = 320
 
     def check(self) -> "FlickerSettings":
         if self.frames < 2:
             raise ValueError(f"frames must be >= 2 (differences need two frames), got {self.frames}")
-        for k in ("width", "height"):
+        for k in ("width", "height", "timing_width", "timing_height"):
             v = getattr(self, k)
             if not isinstance(v, int) or not 4 <= v <= 4096:
                 raise ValueError(f"{k} must be an integer in 4..4096, got {v!r}")
@@ -202,13 +206,20 @@ def render_frames(shader: str, parallax: str, settings: FlickerSettings, method:
 def relative_time(shader: str, parallax: str, settings: FlickerSettings, method: str, timer: InterleavedTimer,
                   choices_file: Path | None = None) -> float:
     """One frame's render time / the no-AA render's, by the project's protocol (frozen warm
-    renders, interleaved; supersampling: the faster of one N-spp and N 1-spp renders)."""
+    renders, interleaved; supersampling: the faster of one N-spp and N 1-spp renders), at the
+    timing size (``timer``'s reference must be the no-AA render at that size: :func:`timing_size`)."""
+    settings = timing_size(settings)
     params, spp, _ = _method_params(method, settings, choices_file)
     r = _Renderer(shader, parallax, settings, params)
     if spp == 1:
         return timer.relative(r.scene, frozen_render(1))["time"]
     one = _Renderer(shader, parallax, settings, {**params, "spp": 1})
     return timer.supersampling(r.scene, frozen_render(spp), spp, one.scene, frozen_render(1))["time"]
+
+
+def timing_size(settings: FlickerSettings) -> FlickerSettings:
+    """``settings`` with its image size replaced by the timing size."""
+    return replace(settings, width=settings.timing_width, height=settings.timing_height)
 
 
 def study_config(shader: str, parallax: str, settings: FlickerSettings, results: Path,
@@ -225,7 +236,7 @@ def study_config(shader: str, parallax: str, settings: FlickerSettings, results:
            "truth": {"flicker": flicker(truth), "per_pair": per_pair(truth), "frame_s": t_truth},
            "tuned_source": source, "methods": {}}
     diffs = {"ground truth": _diff(truth)}
-    timer = InterleavedTimer(_Renderer(shader, parallax, settings, dict(measure.NO_AA)).scene)
+    timer = InterleavedTimer(_Renderer(shader, parallax, timing_size(settings), dict(measure.NO_AA)).scene)
     for m in METHODS:
         t0 = _time.perf_counter()
         frames, ft = render_frames(shader, parallax, settings, m, cfile)
@@ -349,6 +360,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--height", type=int, default=d.height)
     ap.add_argument("--gt-spp", type=int, default=d.gt_spp)
     ap.add_argument("--ss-spp", type=int, default=d.ss_spp)
+    ap.add_argument("--timing-width", type=int, default=d.timing_width,
+                    help="image size of the interleaved timing (default 480 x 320, the paper's)")
+    ap.add_argument("--timing-height", type=int, default=d.timing_height)
     ap.add_argument("--results", default=str(RESULTS / "experiments"),
                     help="experiments folder whose tuning results give the 'tuned' program")
     ap.add_argument("--out", default=str(RESULTS / "flicker"))
@@ -368,7 +382,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                      f"{', '.join(sh.NAMES)} and a parallax of {', '.join(sh.PARALLAX)}")
                 configs.append((s, p))
         settings = FlickerSettings(frames=args.frames, dt=args.dt, width=args.width, height=args.height,
-                                   gt_spp=args.gt_spp, ss_spp=args.ss_spp).check()
+                                   gt_spp=args.gt_spp, ss_spp=args.ss_spp, timing_width=args.timing_width,
+                                   timing_height=args.timing_height).check()
         data = run(configs, settings, Path(args.results), Path(args.out), Path(args.docs), not args.quiet,
                    command=(f"{COMMAND} flicker " + " ".join(shlex.quote(a) for a in argv)).strip())
     except ValueError as e:

@@ -9,8 +9,9 @@ Reads (each part optional; a missing part is reported with the command that make
 
 * ``results/experiments/`` -- :mod:`.grid` (``run.json``, ``runs/*/summary.json``,
   ``transfer/*/summary.json``, the tuner's ``chart.png`` / ``images.png``);
-* ``results/stability/stability.json`` -- :mod:`.stability` (charts already in docs/);
-* ``results/flicker/flicker.json`` -- :mod:`.flicker` (``docs/flicker.png``).
+* ``stability/stability.json`` -- :mod:`.stability` (charts already in docs/), and
+  ``flicker/flicker.json`` -- :mod:`.flicker` (``docs/flicker.png``): the run folder's own
+  (``tuning/paper_run/stability``, committed with the run) where it has them, else ``results/``'s.
 
 Writes ``docs/RESULTS.md`` and its charts (``docs/results_*.png``; tables :mod:`.report_tables`,
 charts :mod:`.report_charts`). Every number in it is read from those files: nothing is typed
@@ -355,7 +356,8 @@ def _flicker_section(folder: Path | None, docs: Path, out: Path) -> list[str]:
              "consecutive frame pairs of the frame-to-frame difference; the ground truth's own flicker is the "
              "true motion. Excess: RMS of (method's frame difference - ground truth's frame difference), the "
              "flicker that is not motion. Error: mean over frames of the RMS error vs that frame's truth. Time / no AA: "
-             "one frame's render time relative to the no-AA render (frozen warm renders, interleaved; "
+             f"one frame's render time at {data.get('timing_width', data.get('width'))} x "
+             f"{data.get('timing_height', data.get('height'))} px relative to the no-AA render (frozen warm renders, interleaved; "
              "supersampling the faster of one N-spp and N 1-spp renders); ms / frame: wall time of one "
              "frame's render (mi.render, not frozen: it includes tracing the texture).\n")
     L.append(ftable(data) + "\n")
@@ -365,13 +367,22 @@ def _flicker_section(folder: Path | None, docs: Path, out: Path) -> list[str]:
     return L
 
 
+def study_folder(results: Path, study: str) -> Path:
+    """Where the report reads ``study`` (``stability`` or ``flicker``) from: the run folder's own
+    ``<results>/<study>/<study>.json`` when the run keeps one (the paper run commits its studies
+    beside its configurations), else ``results/<study>`` (the default output of ``tuning <study>``)."""
+    own = Path(results) / study
+    return own if (own / f"{study}.json").exists() else RESULTS / study
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=f"{COMMAND} report", description=(
         f"Rebuild docs/RESULTS.md from results/. (With a folder, `{COMMAND} report "
         "results/<run>` instead redraws one tuning run's frontier.json, charts and images.)"))
     ap.add_argument("--results", default=str(RESULTS / "experiments"), help="experiments folder")
-    ap.add_argument("--stability", default=str(RESULTS / "stability"), help="folder of stability.json")
-    ap.add_argument("--flicker", default=str(RESULTS / "flicker"), help="folder of flicker.json")
+    ap.add_argument("--stability", default=None, help="folder of stability.json (default: the results "
+                                                      "folder's stability/ where it has one, else results/stability)")
+    ap.add_argument("--flicker", default=None, help="folder of flicker.json (default: as --stability, flicker/)")
     ap.add_argument("--docs", default=str(DOCS), help="folder for the charts")
     ap.add_argument("--out", default=None, help="the markdown file (default <docs>/RESULTS.md)")
     ap.add_argument("--no-gallery", action="store_true", help="do not render the chosen programs' gallery")
@@ -385,7 +396,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     res = Path(args.results)
     if not res.exists():
         print(f"note: {res} does not exist; the report will say so", file=sys.stderr)
-    path = build(res, Path(args.docs), Path(args.out) if args.out else None, Path(args.stability), Path(args.flicker),
+    stability = Path(args.stability) if args.stability else study_folder(res, "stability")
+    flicker = Path(args.flicker) if args.flicker else study_folder(res, "flicker")
+    path = build(res, Path(args.docs), Path(args.out) if args.out else None, stability, flicker,
                  gallery=not args.no_gallery, cache=Path(args.cache) if args.cache else None)
     print(f"wrote {path}")
     return 0
