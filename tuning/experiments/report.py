@@ -287,8 +287,7 @@ def build(results: Path = RESULTS / "experiments", docs: Path = DOCS,
     else:
         L.append(f"No experiment results in `{_shown(results)}` yet: the paper's run is `{COMMAND} experiments "
                  f"--paper` (hours; resumable), a quick one `{COMMAND} experiments --short`, a miniature `--only "
-                 "bricks --geometries plane --width 48 --height 32 --population 4 --generations 1`."
-                 + _earlier(docs, out) + "\n")
+                 "bricks --geometries plane --width 48 --height 32 --population 4 --generations 1`.\n")
     L += _stability_section(stability, docs, out)
     L += _flicker_section(flicker, docs, out)
     out.write_text("\n".join(L).rstrip() + "\n")
@@ -300,7 +299,7 @@ def _stability_section(folder: Path | None, docs: Path, out: Path) -> list[str]:
     data = _load(Path(folder) / "stability.json") if folder else None
     if not data:
         L.append(f"Not run: `{COMMAND} stability` writes `docs/stability_*.png` and "
-                 "`results/stability/stability.json`." + _earlier(docs, out) + "\n")
+                 "`results/stability/stability.json`.\n")
         return L
     from .stability import summary_markdown, table_markdown
     L.append(f"Measured {data.get('date')} on {data.get('machine')}; regenerate with `{data.get('command')}`. "
@@ -331,23 +330,11 @@ def _stability_section(folder: Path | None, docs: Path, out: Path) -> list[str]:
     return L
 
 
-#: an earlier run's document kept in docs/ for the studies this run does not make
-EARLIER = "RESULTS_reduced.md"
-
-
-def _earlier(docs: Path, out: Path) -> str:
-    path = Path(docs) / EARLIER
-    if not path.exists() or path.resolve() == Path(out).resolve():
-        return ""
-    return f" An earlier run's measurement is in [{EARLIER}]({_rel_path(path, out.parent)})."
-
-
 def _flicker_section(folder: Path | None, docs: Path, out: Path) -> list[str]:
     L = ["## Temporal flicker\n"]
     data = _load(Path(folder) / "flicker.json") if folder else None
     if not data:
-        L.append(f"Not run: `{COMMAND} flicker` writes `docs/flicker.png` and `results/flicker/flicker.json`."
-                 + _earlier(docs, out) + "\n")
+        L.append(f"Not run: `{COMMAND} flicker` writes `docs/flicker.png` and `results/flicker/flicker.json`.\n")
         return L
     from .flicker import table_markdown as ftable
     L.append(f"Measured {data.get('date')} on {data.get('machine')}; regenerate with `{data.get('command')}`. "
