@@ -23,6 +23,8 @@ every sigma >= 0, from the host-side fit of :mod:`.fit`. The maths is chosen by 
     sum (I_n = m I_{n-1} + (n-1) s^2 I_{n-2} - s [t^{n-1} phi]); not the composed per-op
     rules. Where that recursion loses float32 accuracy (narrow pieces of high degree; checked
     when the fit is built), Gauss-Legendre on the piece within r +- 6.5 sigma, split at r.
+    A SIMD packet whose lanes all lie 6.5 sigma from a piece boundary takes (phi, Phi) =
+    (0, step) there instead of its normal CDF (:func:`boundary`; docs/cost.md).
   - ``antiderivative``: Gauss-Legendre on each fit piece clipped to each polynomial piece of
     the kernel's density, exact for the piecewise polynomial (and its square).
 
@@ -188,6 +190,14 @@ def _piece_quadrature(p, m, s, lo_u, hi_u, slope: bool = False):
     return (*out[:2], out[2] * inv_floor * inv_floor)
 
 
+def boundary(w):
+    """(phi(w), Phi(w)) of a piece boundary w sigmas from the mean; a SIMD packet whose lanes
+    all lie beyond :data:`WINDOW` takes (0, [w > 0]) (|error| < phi(6.5) = 2.7e-10,
+    :func:`.branch.choose`)."""
+    return choose(dr.abs(w) < WINDOW, lambda: normal_pdf_cdf(w),
+                  lambda: (0.0 * w, dr.select(w > 0.0, 1.0, 0.0)), like=(w,))
+
+
 def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: bool = False, cache: dict | None = None):
     """(E h, E h^2) over the pieces and the wraps k = -1, 0 (sigma < S0, r in [-1/2, 1/2]);
     with ``slope`` also d E h / d r (sigma held). ``cache``: the boundaries' (phi, Phi), kept
@@ -199,7 +209,7 @@ def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: bool = False, cac
     def at(x: float):                       # (phi, Phi) at the boundary x, shared by two pieces
         key = round(x, 12)
         if key not in cache:
-            cache[key] = normal_pdf_cdf((x - r) * inv)
+            cache[key] = boundary((x - r) * inv)
         return cache[key]
 
     m1 = m2 = d = 0.0
