@@ -190,7 +190,7 @@ def _piece_quadrature(p, m, s, lo_u, hi_u, slope: bool = False):
     return (*out[:2], out[2] * inv_floor * inv_floor)
 
 
-def boundary(w):
+def boundary(w) -> tuple:
     """(phi(w), Phi(w)) of a piece boundary w sigmas from the mean; a SIMD packet whose lanes
     all lie beyond :data:`WINDOW` takes (0, [w > 0]) (|error| < phi(6.5) = 2.7e-10,
     :func:`.branch.choose`)."""
