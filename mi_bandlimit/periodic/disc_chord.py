@@ -117,11 +117,11 @@ def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
     if integrand is None and branches(*line):     # the chord mass alone, per packet: fewer nodes
         half_trace = 0.5 * (vx + vy)              # where the whitened disc is nearly flat
         spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
-        flat = ((half_trace + spread) ** 2 <= FLAT_CURVATURE ** 2 * (half_trace - spread)) | \
-            smooth_chord(line, lo, hi)            # ... or its chord's ends nearly straight
+        flat = (half_trace + spread) ** 2 <= FLAT_CURVATURE ** 2 * (half_trace - spread)
 
-        def hermite():
-            return choose(flat, lambda: _hermite_mass(line, _FEW_HERMITE), lambda: _hermite_mass(line, _HERMITE),
+        def hermite():                            # (the local bound only in packets that run this side)
+            few = flat | smooth_chord(line, lo, hi)
+            return choose(few, lambda: _hermite_mass(line, _FEW_HERMITE), lambda: _hermite_mass(line, _HERMITE),
                           like=line)
     else:
         def hermite():
