@@ -51,10 +51,8 @@ def _float64_reference(line, lo, hi):
     return total
 
 
-def _long_chords(n: int, seed: int, top: float):
-    """(line, lo, hi, float64 reference P, long: Gauss-Hermite's chords, flat: the whitened
-    disc's sharpest curvature at most FLAT_CURVATURE) of :func:`_unit_lanes`."""
-    ax, ay, vx, vy, cxy = _unit_lanes(n, seed=seed, top=top)
+def test_few_hermite_nodes_where_the_whitened_disc_is_flat():
+    ax, ay, vx, vy, cxy = _unit_lanes(20000, seed=5)
     vx_, vy_, cxy_ = disc2d.floored(Float64(vx), Float64(vy), Float64(cxy))
     line, lo, hi, d = DC._disc_line(Float64(ax), Float64(ay), vx_, vy_, cxy_)
     ref = _float64_reference(line, lo, hi)
@@ -62,11 +60,6 @@ def _long_chords(n: int, seed: int, top: float):
     vx_, vy_, cxy_ = (np.asarray(x, dtype=np.float64) for x in (vx_, vy_, cxy_))
     half, spread = 0.5 * (vx_ + vy_), np.sqrt(0.25 * (vx_ - vy_) ** 2 + cxy_ ** 2)
     flat = (half + spread) ** 2 <= DC.FLAT_CURVATURE ** 2 * (half - spread)
-    return line, lo, hi, ref, long, flat
-
-
-def test_few_hermite_nodes_where_the_whitened_disc_is_flat():
-    line, lo, hi, ref, long, flat = _long_chords(20000, seed=5, top=0.05)
     few = np.asarray(DC._hermite_mass(line, DC._FEW_HERMITE), dtype=np.float64)
     full = np.asarray(DC._hermite_mass(line, DC._HERMITE), dtype=np.float64)
     assert (flat & long).mean() > 0.2 and (~flat & long).mean() > 0.2
@@ -167,16 +160,3 @@ def test_the_narrow_chord_series_is_the_chord_mass():
         worst = max(worst, float(np.max(np.abs(got - exact)[narrow])))
         widest = max(widest, float(np.max((w_hi - w_lo)[narrow])))
     assert widest <= 1.0 + 1e-9 and worst < 1e-6
-
-
-def test_few_hermite_nodes_where_the_chord_ends_are_nearly_straight():
-    """The local bound (:func:`disc_chord.smooth_chord`: the chord's ends bend and slope little
-    over |w1| <= W_RANGE) admits many long chords that the whole-disc curvature bound
-    (FLAT_CURVATURE) does not, and the 5-node rule is within 1e-6 of float64 there (measured
-    1.5e-7, the normal CDF's own error); where neither bound holds it is off by more."""
-    line, lo, hi, ref, long, flat = _long_chords(20000, seed=21, top=0.3)
-    smooth = np.asarray(DC.smooth_chord(line, lo, hi))
-    few = np.abs(np.asarray(DC._hermite_mass(line, DC._FEW_HERMITE), dtype=np.float64) - ref)
-    assert (smooth & ~flat & long).sum() > 0.5 * (~flat & long).sum()      # measured 0.87
-    assert np.max(few[smooth & long]) < 1e-6
-    assert np.max(few[~smooth & ~flat & long]) > 5e-6                       # the bound is what holds it

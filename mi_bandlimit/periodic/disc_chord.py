@@ -28,8 +28,6 @@ HERMITE_NODES = 8
 HERMITE_CHORD = 6.0         # Gauss-Hermite where the chord's ends are beyond +-6 in w1
 FEW_HERMITE_NODES = 5       # the chord mass alone, where the whitened disc is nearly flat ...
 FLAT_CURVATURE = 0.04       # ... its sharpest curvature major / sqrt(minor) (Sigma's eigenvalues, unit disc)
-SMOOTH_CURVATURE = 0.08     # ... or where the chord's ends w2+-(w1) bend at most this much ...
-SMOOTH_SLOPE = 0.4          # ... and slope at most this much over |w1| <= W_RANGE (:func:`smooth_chord`)
 FAR_SIDE = 8.0              # a chord end this many sigmas out: its Phi is 0 or 1 (6e-16)
 NARROW_BB = 4.0             # |L n|^2 >= this: every chord is at most 2 / |L n| = 1 sigma long in w2
 
@@ -109,9 +107,7 @@ def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
     :data:`FEW_HERMITE_NODES` nodes where the whitened disc's sharpest curvature (the unit
     disc's through L^-1: major / sqrt(minor), Sigma's eigenvalues) is at most
     :data:`FLAT_CURVATURE` (float64, against 600-node Gauss-Legendre: at most 7e-7, 8 nodes
-    5e-9) or where the chord's ends are nearly straight over the density's bulk
-    (:func:`smooth_chord`, a local bound: 1.5e-7), and :func:`_hermite_mass`'s one-sided form
-    where it holds."""
+    5e-9), and :func:`_hermite_mass`'s one-sided form where it holds."""
     line, lo, hi, d = _disc_line(ax, ay, vx, vy, cxy)
     long_chord = (d > 0.0) & (lo < -HERMITE_CHORD) & (hi > HERMITE_CHORD)
     if integrand is None and branches(*line):     # the chord mass alone, per packet: fewer nodes
@@ -119,9 +115,8 @@ def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
         spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
         flat = (half_trace + spread) ** 2 <= FLAT_CURVATURE ** 2 * (half_trace - spread)
 
-        def hermite():                            # (the local bound only in packets that run this side)
-            few = flat | smooth_chord(line, lo, hi)
-            return choose(few, lambda: _hermite_mass(line, _FEW_HERMITE), lambda: _hermite_mass(line, _HERMITE),
+        def hermite():
+            return choose(flat, lambda: _hermite_mass(line, _FEW_HERMITE), lambda: _hermite_mass(line, _HERMITE),
                           like=line)
     else:
         def hermite():
@@ -136,28 +131,6 @@ def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
         def legendre():
             return _clipped(line, a, b, d, integrand or _chord_mass)
     return choose(long_chord, hermite, legendre, like=line + (lo, hi, d))
-
-
-def smooth_chord(line, lo, hi):
-    """Where the chord's ends are nearly straight over the density's bulk: over |w1| <= W_RANGE
-    both ends w2+-(w1) = (-(B . q0(w1)) +- sqrt(D(w1))) / |B|^2, D = det^2 (w1 - lo)(hi - w1)
-    (:func:`_disc_line`: q0 = a + w1 A, B = L n, A = L t, det^2 = |B|^2 |A|^2 - (B . A)^2),
-    have |w2''| = det half^2 / (|B|^2 D0^(3/2)) <= :data:`SMOOTH_CURVATURE` and
-    |w2'| <= (|B . A| + det |mid - w1| / sqrt(D0)) / |B|^2 <= :data:`SMOOTH_SLOPE`
-    (D0 = (w1 - lo)(hi - w1); both largest at w1 = +-W_RANGE). For a chord with both ends past
-    +-W_RANGE; a local bound where the whitened disc's sharpest curvature (FLAT_CURVATURE) is
-    the worst over the whole boundary."""
-    _, _, A1, A2, B1, B2, bb, inv_bb = line
-    bA = B1 * A1 + B2 * A2
-    det = dr.sqrt(dr.maximum(bb * (A1 * A1 + A2 * A2) - bA * bA, 0.0))
-    mid, half = 0.5 * (hi + lo), 0.5 * (hi - lo)
-    ok = (lo < -W_RANGE) & (hi > W_RANGE)
-    for w in (-W_RANGE, W_RANGE):
-        d0 = dr.maximum((w - lo) * (hi - w), 1e-30)
-        root = dr.sqrt(d0)
-        ok &= (det * half * half <= SMOOTH_CURVATURE * bb * d0 * root)
-        ok &= (dr.abs(bA) * root + det * dr.abs(mid - w) <= SMOOTH_SLOPE * bb * root)
-    return ok
 
 
 def _axpy(total, weight, value):
