@@ -157,6 +157,21 @@ def test_report_reads_a_runs_own_studies(tmp_path):
     assert R.study_folder(tmp_path, "flicker") == RESULTS / "flicker"
 
 
+def test_flicker_tuned_program_keeps_its_calibrated_rho(tmp_path):
+    """The tuned program of the flicker study is the frontier point at <= 2x with the calibrated
+    rho of its 'sampled' nodes (without it the texture refuses to render the program)."""
+    run = tmp_path / "runs" / "fire-plane-none"
+    run.mkdir(parents=True)
+    sampled = {"default": {"rule": "gaussian"}, "nodes": {"n59": {"rule": "gaussian", "rho": "sampled"}}}
+    frontier = [{"time": 1.5, "error": 0.03, "choices": sampled, "rho_values": {"n59": 0.25}},
+                {"time": 3.0, "error": 0.01, "choices": {"default": {"rule": "gaussian"}}}]
+    (run / "frontier.json").write_text(json.dumps({"frontier": frontier, "config": {"width": 8, "height": 8}}))
+    choices, source = F.tuned_choices(tmp_path, "fire", "none")
+    assert choices["nodes"]["n59"] == {"rule": "gaussian", "rho": "sampled", "rho_value": 0.25}
+    assert "0.0300 @ 1.50x" in source
+    assert F.tuned_choices(tmp_path, "fire", "ripples")[0] is None
+
+
 def test_flicker_study_in_miniature(tmp_path):
     s = F.FlickerSettings(frames=3, width=16, height=12, gt_spp=16, ss_spp=4, timing_width=32, timing_height=24)
     data = F.run([("sin_quadratic", "none")], s, results=tmp_path / "none", out=tmp_path / "fl",

@@ -134,9 +134,10 @@ def per_pair(frames: np.ndarray) -> list[float]:
 # rendering
 # ---------------------------------------------------------------------------------------
 def tuned_choices(results: Path, shader: str, parallax: str, geometry: str = "plane") -> tuple[dict | None, str]:
-    """The choice dict of the tuned frontier program at <= 2x time, and where it came from."""
+    """The choice dict of the tuned frontier program at <= 2x time (with the calibrated constants
+    of its 'sampled' nodes, as the tuner's own choice files), and where it came from."""
     from .. import checkpoint
-    from ..run import pick_at
+    from ..run import pick_at, with_rho_values
     path = Path(results) / "runs" / f"{shader}-{geometry}-{parallax}" / "frontier.json"
     if checkpoint.json_path(path) is None:       # frontier.json, or frontier.json.gz (compact results)
         return None, "all-gaussian (no tuning result)"
@@ -145,7 +146,7 @@ def tuned_choices(results: Path, shader: str, parallax: str, geometry: str = "pl
     if pick is None:
         return None, "all-gaussian (empty frontier)"
     c = data.get("config", {})
-    return pick["choices"], (f"the frontier's program at <= 2x of a {c.get('width')}x{c.get('height')} tuning "
+    return with_rho_values(pick["choices"], pick.get("rho_values")), (f"the frontier's program at <= 2x of a {c.get('width')}x{c.get('height')} tuning "
                              f"(population {c.get('population')}, {data.get('generations')} generations; there "
                              f"error {pick['error']:.4f} @ {pick['time']:.2f}x)")
 
