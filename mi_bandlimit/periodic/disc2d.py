@@ -51,7 +51,7 @@ from .. import primitives as P
 from ..families.base import Region, RegionFamily, region_of
 from ..ir import Program
 from .branch import branches, choose
-from .disc_chord import CONDITIONAL_FLOOR, _disc_probability, clear_of_edge
+from .disc_chord import CONDITIONAL_FLOOR, _disc_probability, clear_of_edge, eigen_spread
 from .disc_series import S_WIDE, series_probability, series_terms
 from .regions import affine_of
 
@@ -334,8 +334,7 @@ def _local(fit: DiscFit, mx, my, vx, vy, cxy, Float, cell=None, width: int = 1):
 
 def _is_local(fit: DiscFit, vx, vy, cxy):
     """Where the local form is used (Sigma's eigenvalues; :func:`probability`)."""
-    half_trace = 0.5 * (vx + vy)
-    spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
+    half_trace, spread = eigen_spread(vx, vy, cxy)
     # Sigma's eigenvalues: local where the minor axis is too short for the truncated series
     # while the strip of cells is short (major axis below S_STRIP: past it the series, off by
     # up to ~1e-2 for a minor axis ~0.02 cell) or, for a per-cell radius (whose series averages

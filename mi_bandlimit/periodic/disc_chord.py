@@ -42,6 +42,12 @@ _HERMITE = _hermite_nodes(HERMITE_NODES)
 _FEW_HERMITE = _hermite_nodes(FEW_HERMITE_NODES)
 
 
+def eigen_spread(vx, vy, cxy) -> tuple:
+    """(half_trace, spread): Sigma = [[vx, cxy], [cxy, vy]] has eigenvalues half_trace +- spread,
+    half_trace = (vx + vy) / 2, spread = sqrt((vx - vy)^2 / 4 + cxy^2)."""
+    return 0.5 * (vx + vy), dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
+
+
 def _boundary_normal(ax, ay, vx, vy, cxy):
     """nu, the normal of the unit circle's boundary nearest the mean a in sigmas, of two: the
     radial a / |a| or Sigma's major axis e, whichever supporting line nu . z = +-1 is fewer
@@ -51,8 +57,8 @@ def _boundary_normal(ax, ay, vx, vy, cxy):
     flat = r < 1e-12
     inv_r = 1.0 / dr.maximum(r, 1e-30)
     r1, r2 = dr.select(flat, 1.0, ax * inv_r), dr.select(flat, 0.0, ay * inv_r)
-    spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
-    major = 0.5 * (vx + vy) + spread
+    half_trace, spread = eigen_spread(vx, vy, cxy)
+    major = half_trace + spread
     e1 = dr.select(vx >= vy, major - vy, cxy)       # (Sigma - major I) e = 0
     e2 = dr.select(vx >= vy, cxy, major - vx)
     inv_e = dr.rsqrt(dr.maximum(e1 * e1 + e2 * e2, 1e-30))
@@ -66,8 +72,8 @@ def _boundary_normal(ax, ay, vx, vy, cxy):
 def clear_of_edge(ax, ay, vx, vy, cxy):
     """(inside, outside): the unit disc's edge lies more than :data:`CLEAR_SIGMAS` sigmas of
     Sigma's major axis from the mean a (then P(Z crosses it) <= e^{-CLEAR_SIGMAS^2 / 2})."""
-    spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
-    reach = CLEAR_SIGMAS * dr.sqrt(0.5 * (vx + vy) + spread)
+    half_trace, spread = eigen_spread(vx, vy, cxy)
+    reach = CLEAR_SIGMAS * dr.sqrt(half_trace + spread)
     r = dr.sqrt(ax * ax + ay * ay)
     return 1.0 - r > reach, r - 1.0 > reach
 
@@ -110,24 +116,22 @@ def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
     5e-9), and :func:`_hermite_mass`'s one-sided form where it holds."""
     line, lo, hi, d = _disc_line(ax, ay, vx, vy, cxy)
     long_chord = (d > 0.0) & (lo < -HERMITE_CHORD) & (hi > HERMITE_CHORD)
-    if integrand is None and branches(*line):     # the chord mass alone, per packet: fewer nodes
-        half_trace = 0.5 * (vx + vy)              # where the whitened disc is nearly flat
-        spread = dr.sqrt(dr.maximum(0.25 * (vx - vy) ** 2 + cxy * cxy, 0.0))
+    a, b = dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE)
+    if integrand is None and branches(*line):     # the chord mass alone, per packet:
+        half_trace, spread = eigen_spread(vx, vy, cxy)    # fewer nodes where the whitened disc is nearly flat
         flat = (half_trace + spread) ** 2 <= FLAT_CURVATURE ** 2 * (half_trace - spread)
 
         def hermite():
             return choose(flat, lambda: _hermite_mass(line, _FEW_HERMITE), lambda: _hermite_mass(line, _HERMITE),
                           like=line)
-    else:
-        def hermite():
-            return _hermite(line, integrand or _chord_mass)
-    a, b = dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE)
-    if integrand is None and branches(*line):    # a chord short in w2: its mass by a series
 
-        def legendre():
+        def legendre():                           # a chord short in w2: its mass by a series
             return choose(line[6] >= NARROW_BB, lambda: _clipped(line, a, b, d, _narrow_mass),
                           lambda: _clipped(line, a, b, d, _chord_mass), like=line + (a, b, d))
     else:
+        def hermite():
+            return _hermite(line, integrand or _chord_mass)
+
         def legendre():
             return _clipped(line, a, b, d, integrand or _chord_mass)
     return choose(long_chord, hermite, legendre, like=line + (lo, hi, d))
