@@ -146,9 +146,10 @@ def tuned_choices(results: Path, shader: str, parallax: str, geometry: str = "pl
     if pick is None:
         return None, "all-gaussian (empty frontier)"
     c = data.get("config", {})
-    return with_rho_values(pick["choices"], pick.get("rho_values")), (f"the frontier's program at <= 2x of a {c.get('width')}x{c.get('height')} tuning "
-                             f"(population {c.get('population')}, {data.get('generations')} generations; there "
-                             f"error {pick['error']:.4f} @ {pick['time']:.2f}x)")
+    choices = with_rho_values(pick["choices"], pick.get("rho_values"))
+    return choices, (f"the frontier's program at <= 2x of a {c.get('width')}x{c.get('height')} tuning "
+                     f"(population {c.get('population')}, {data.get('generations')} generations; there "
+                     f"error {pick['error']:.4f} @ {pick['time']:.2f}x)")
 
 
 class _Renderer:

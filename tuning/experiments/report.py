@@ -109,12 +109,13 @@ def _missing(meta: dict, rows: Sequence[dict]) -> list[str]:
 
 
 def build(results: Path = RESULTS / "experiments", docs: Path = DOCS,
-          out: Path | None = None, stability: Path | None = RESULTS / "stability",
-          flicker: Path | None = RESULTS / "flicker", max_montage: int = 12, gallery: bool = True,
+          out: Path | None = None, stability: Path | None = None,
+          flicker: Path | None = None, max_montage: int = 12, gallery: bool = True,
           cache: Path | None = None) -> Path:
     """Write ``out`` (default ``docs/RESULTS.md``) and its charts; returns its path.
     ``gallery``: render each configuration's chosen program for the gallery (Mitsuba needed);
-    ``cache``: the run's cache, where compact results keep their images (default results/.cache)."""
+    ``cache``: the run's cache, where compact results keep their images (default results/.cache);
+    ``stability``, ``flicker``: the studies' folders (default :func:`study_folder`)."""
     docs = Path(docs)
     docs.mkdir(parents=True, exist_ok=True)
     out = Path(out) if out else docs / "RESULTS.md"
@@ -288,8 +289,8 @@ def build(results: Path = RESULTS / "experiments", docs: Path = DOCS,
         L.append(f"No experiment results in `{_shown(results)}` yet: the paper's run is `{COMMAND} experiments "
                  f"--paper` (hours; resumable), a quick one `{COMMAND} experiments --short`, a miniature `--only "
                  "bricks --geometries plane --width 48 --height 32 --population 4 --generations 1`.\n")
-    L += _stability_section(stability, docs, out)
-    L += _flicker_section(flicker, docs, out)
+    L += _stability_section(stability or study_folder(results, "stability"), docs, out)
+    L += _flicker_section(flicker or study_folder(results, "flicker"), docs, out)
     out.write_text("\n".join(L).rstrip() + "\n")
     return out
 
@@ -383,9 +384,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     res = Path(args.results)
     if not res.exists():
         print(f"note: {res} does not exist; the report will say so", file=sys.stderr)
-    stability = Path(args.stability) if args.stability else study_folder(res, "stability")
-    flicker = Path(args.flicker) if args.flicker else study_folder(res, "flicker")
-    path = build(res, Path(args.docs), Path(args.out) if args.out else None, stability, flicker,
+    path = build(res, Path(args.docs), Path(args.out) if args.out else None,
+                 Path(args.stability) if args.stability else None, Path(args.flicker) if args.flicker else None,
                  gallery=not args.no_gallery, cache=Path(args.cache) if args.cache else None)
     print(f"wrote {path}")
     return 0
