@@ -67,11 +67,17 @@ class Interpreter:
         self._plain: dict[int, Any] = {}
         self._seed = None
         self._input_index = {name: k for k, name in enumerate(self.prog.inputs)}
+        self._shared: dict[str, dict] = {}
 
     # ---- the Context of the rules -------------------------------------------------------------
     def row(self, name: str):
         """The factor row (F^T e_input) of program input ``name``; None for an exact input."""
         return self.factor[self._input_index[name]]
+
+    def shared(self, name: str) -> dict:
+        """A dict kept for this evaluation under ``name``: what a region family computes once and
+        several of its regions read (a phase's rotation tables, one indicator for three channels)."""
+        return self._shared.setdefault(name, {})
 
     def rho_value(self, i: int) -> float:
         """The calibrated rho of a ``sampled`` node."""

@@ -77,6 +77,9 @@ class Context(Protocol):
     def plain(self, i: int) -> Any:
         """The plain (aliased) value of node i at the inputs' means."""
 
+    def shared(self, name: str) -> dict:
+        """A dict kept for this evaluation under ``name``, for what several regions of a family read."""
+
 
 @dataclass
 class Site:

@@ -402,7 +402,7 @@ class DiscFamily(RegionFamily):
             ax, ay = (rv[p] for p in fit.disc.phases)
             var_live = getattr(getattr(ctx, "plan", None), "var_live", None)
             need_var = var_live is None or any(g[0] in var_live for g in fit.group)
-            cache = getattr(ctx, "__dict__", {}).setdefault("_disc_sinusoids", {})  # a loop per disc
+            cache = ctx.shared("disc_sinusoids")  # a loop per disc
             return factor_moments(fit, ax, ay, rv.get(fit.factor),
                                   _covariance(ctx, fit.disc.phases, ax.var, ay.var), ctx.Float,
                                   need_var, cache)

@@ -348,7 +348,7 @@ class JacobiFamily(RegionFamily):
         return FamilyRegion(self.name, root, frozenset(members), boundary, (jf, scalar, group))
 
     def region(self, ctx, region: FamilyRegion, operands, choice):
-        slopes = ctx.__dict__.setdefault("_jacobi_slopes", {})     # node -> G (select_mix)
+        slopes = ctx.shared("jacobi_slopes")     # node -> G (select_mix)
         if isinstance(region.data, SelectMix):
             return mixture(ctx, region.data, operands, slopes)
         jf, scalar, (group, want_slopes) = region.data
@@ -361,8 +361,8 @@ class JacobiFamily(RegionFamily):
         mx = sum(w * rv[j].mean for j, w in ph.xs)
         vx = sum(wi * wj * cov(i, j) for i, wi in ph.xs for j, wj in ph.xs)
         cxy = sum(w * cov(j, ph.y) for j, w in ph.xs)
-        shared = ctx.__dict__.setdefault("_jacobi_tables", {})    # lives as long as ctx
-        done = ctx.__dict__.setdefault("_jacobi_groups", {})     # the group's regions at once
+        shared = ctx.shared("jacobi_tables")    # lives as long as ctx
+        done = ctx.shared("jacobi_groups")     # the group's regions at once
         key = tuple(root for root, _ in group)
         if key not in done:
             parts: dict = {}             # one array per distinct set of uniform terms

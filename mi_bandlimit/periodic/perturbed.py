@@ -184,7 +184,7 @@ class PerturbedFamily(RegionFamily):
         from .shifted import Shifted, shifted_moments
         q = region.data
         args = dict(zip(region.boundary, operands))
-        cache = ctx.__dict__.setdefault("_perturbed", {})
+        cache = ctx.shared("perturbed")
         if isinstance(q, Shifted):          # the shifted texture coordinates (.shifted)
             return shifted_moments(ctx, q, args, cache)
         key = q.phases

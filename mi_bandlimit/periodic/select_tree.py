@@ -171,7 +171,7 @@ class SelectTreeFamily(RegionFamily):
     def region(self, ctx, region: FamilyRegion, operands, choice):
         tf, K, key = region.data
         args = dict(zip(region.boundary, operands))
-        done = ctx.__dict__.setdefault("_select_trees", {})     # W is shared by the channels
+        done = ctx.shared("select_trees")     # W is shared by the channels
         if key not in done:
             pf = tf.pf
             mx, my, vx, vy, cxy = phase_moments(ctx, pf, args)
