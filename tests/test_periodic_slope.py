@@ -79,3 +79,29 @@ def test_slope_is_for_the_gaussian_only():
     pf = series.build_function(*CASES["square wave"])
     with pytest.raises(ValueError, match="Gaussian kernel only"):
         series.moments(pf, KERNELS["box"], Float([0.2]), Float([0.01]), slope=True)
+
+
+def _second_reference(h, mu, s, n=50001):
+    """d^2/dm^2 E h(m + s W) = E[h(m + s W) (W^2 - 1)] / s^2 (Stein's identity, twice)."""
+    w = np.linspace(-8.0, 8.0, n)
+    p = np.exp(-0.5 * w * w)
+    p /= p.sum()
+    return np.array([np.sum(h(m + s * w) * (w * w - 1.0) * p) / (s * s) for m in mu])
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_second_derivative_matches_quadrature(name):
+    """``second=True``: d^2 E h / d mean^2 in both forms (the pieces' p'' and ends' terms, the
+    Fourier series' -(2 pi k)^2 c_k), the slope and the mean unchanged."""
+    h, edges = CASES[name]
+    pf = series.build_function(h, edges)
+    mu = np.linspace(-0.5, 1.5, 41) + 0.0137    # off the jumps: there the reference's grid decides
+    for s in (0.01, 0.03, 0.07, 0.09, 0.2, 0.5):
+        var = Float(np.full_like(mu, s * s))
+        mean, _, slope, second = series.moments(pf, GAUSS, Float(mu), var, second=True)
+        ref = _second_reference(h, mu, s)
+        scale = max(1.0, float(np.max(np.abs(ref))))
+        assert np.max(np.abs(np.asarray(second, float) - ref)) < 5e-4 * scale, (name, s)
+        plain = series.moments(pf, GAUSS, Float(mu), var, slope=True)
+        assert np.array_equal(np.asarray(mean), np.asarray(plain[0]))
+        assert np.array_equal(np.asarray(slope), np.asarray(plain[2]))

@@ -95,23 +95,28 @@ def build_function(h, edges: list[float], find_breaks=None) -> PeriodicFit:
 
 
 # ---- Gaussian ---------------------------------------------------------------------------------
-def _piece_moments(p, q, m, s, ends, inv_s=None):
+def _piece_moments(p, q, m, s, ends, inv_s=None, second: bool = False):
     """(int p(t) N(t; m, s^2), int q(t) N) over the piece's t-range [lo, hi] (t = x - centre).
 
     ``ends`` = (phi, Phi) at both ends in standard units. Truncated-Gaussian moments by the
     recursion I_n = m I_{n-1} + (n-1) s^2 I_{n-2} - s (hi^{n-1} phi(b) - lo^{n-1} phi(a));
     plain arithmetic only (runs on Dr.Jit arrays and on numpy arrays for the build-time check).
     With ``inv_s`` (1 / s) also d/dm int p N = int p' N - (p(hi) phi(b) - p(lo) phi(a)) / s
-    (d/dm N = -d/dt N, by parts): sum_n n p_n I_{n-1} and the ends' host values of p.
+    (d/dm N = -d/dt N, by parts): sum_n n p_n I_{n-1} and the ends' host values of p. With
+    ``second`` also d^2/dm^2 int p N = int p'' N - (p'(hi) phi(b) - p'(lo) phi(a)) / s
+    - (p(hi) b phi(b) - p(lo) a phi(a)) / s^2 (the same by parts once more; d phi(b) / dm =
+    b phi(b) / s, b = (hi - m) / s).
     """
     (pa, Pa), (pb, Pb) = ends
     lo, hi = p.a - p.centre, p.b - p.centre
     I_prev, I = 0.0, Pb - Pa
     acc1, acc2 = p.coef[0] * I, q.coef[0] * I
-    slope = 0.0
+    slope = curvature = 0.0
     for n in range(1, len(q.coef)):
         if inv_s is not None and n < len(p.coef) and p.coef[n] != 0.0:
             slope = slope + (n * p.coef[n]) * I          # I = I_{n-1} here
+            if second and n >= 2:
+                curvature = curvature + (n * (n - 1) * p.coef[n]) * I_prev    # I_{n-2}
         I_next = m * I - s * (hi ** (n - 1) * pb - lo ** (n - 1) * pa)
         if n >= 2:
             I_next = I_next + (n - 1) * s * s * I_prev
@@ -122,9 +127,21 @@ def _piece_moments(p, q, m, s, ends, inv_s=None):
             acc2 = acc2 + q.coef[n] * I
     if inv_s is None:
         return acc1, acc2
-    p_lo = float(sum(c * lo ** n for n, c in enumerate(p.coef)))
-    p_hi = float(sum(c * hi ** n for n, c in enumerate(p.coef)))
-    return acc1, acc2, slope - (p_hi * pb - p_lo * pa) * inv_s
+    p_lo, p_hi = _poly_at(p.coef, lo), _poly_at(p.coef, hi)
+    slope = slope - (p_hi * pb - p_lo * pa) * inv_s
+    if not second:
+        return acc1, acc2, slope
+    dp = [n * c for n, c in enumerate(p.coef)][1:]
+    dp_lo, dp_hi = _poly_at(dp, lo), _poly_at(dp, hi)
+    w_lo, w_hi = (lo - m) * inv_s, (hi - m) * inv_s
+    curvature = (curvature - (dp_hi * pb - dp_lo * pa) * inv_s
+                 - (p_hi * w_hi * pb - p_lo * w_lo * pa) * (inv_s * inv_s))
+    return acc1, acc2, slope, curvature
+
+
+def _poly_at(coef, t: float) -> float:
+    """sum_n coef[n] t^n on the host."""
+    return float(sum(c * t ** n for n, c in enumerate(coef)))
 
 
 def _recursion_error(pf: PeriodicFit, j: int) -> float:
@@ -151,14 +168,14 @@ def _recursion_error(pf: PeriodicFit, j: int) -> float:
     return err
 
 
-def _quadrature(p, m, lo_u, hi_u, windows, n_gl: int, slope: bool = False):
+def _quadrature(p, m, lo_u, hi_u, windows, n_gl: int, slope: int = 0):
     """(int h p, int h^2 p) over the piece within each window (wa, wb, density): offsets u from
     the mean r, ``density(u)`` the kernel's density there; Gauss-Legendre with ``n_gl`` nodes
-    (with ``slope`` also int h u p, the Gaussian's E[h (X - r)]).
+    (with ``slope`` >= 1 also int h u p, the Gaussian's E[h (X - r)]; with 2 also int h u^2 p).
 
     ``lo_u``, ``hi_u``: the piece relative to r; ``m`` = r - (k + centre)."""
     xi, wi = np.polynomial.legendre.leggauss(n_gl)
-    m1 = m2 = m3 = 0.0
+    m1 = m2 = m3 = m4 = 0.0
     for wa, wb, density in windows:
         L = dr.maximum(lo_u, wa)
         U = dr.minimum(hi_u, wb)
@@ -171,12 +188,15 @@ def _quadrature(p, m, lo_u, hi_u, windows, n_gl: int, slope: bool = False):
             m1, m2 = m1 + wt * hv, m2 + wt * hv * hv
             if slope:
                 m3 = m3 + wt * hv * u
-    return (m1, m2, m3) if slope else (m1, m2)
+            if slope >= 2:
+                m4 = m4 + wt * hv * u * u
+    return (m1, m2, m3, m4)[:2 + min(int(slope), 2)]
 
 
-def _piece_quadrature(p, m, s, lo_u, hi_u, slope: bool = False):
+def _piece_quadrature(p, m, s, lo_u, hi_u, slope: int = 0):
     """Gaussian moments of one piece by quadrature within r +- WINDOW s, split at r (with
-    ``slope`` also the piece's share of d E h / d r = E[h (X - r)] / s^2, Stein's lemma)."""
+    ``slope`` also the piece's share of d E h / d r = E[h (X - r)] / s^2, Stein's lemma; with 2
+    also of d^2 E h / d r^2 = E[h ((X - r)^2 - s^2)] / s^4)."""
     inv_s = 1.0 / s
 
     def density(u):
@@ -187,7 +207,9 @@ def _piece_quadrature(p, m, s, lo_u, hi_u, slope: bool = False):
     if not slope:
         return out
     inv_floor = 1.0 / dr.maximum(s, SLOPE_SIGMA_MIN)
-    return (*out[:2], out[2] * inv_floor * inv_floor)
+    inv2 = inv_floor * inv_floor
+    first = (*out[:2], out[2] * inv2)
+    return first if slope < 2 else (*first, (out[3] - s * s * out[0]) * (inv2 * inv2))
 
 
 def boundary(w) -> tuple:
@@ -198,10 +220,11 @@ def boundary(w) -> tuple:
                   lambda: (0.0 * w, dr.select(w > 0.0, 1.0, 0.0)), like=(w,))
 
 
-def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: bool = False, cache: dict | None = None):
+def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: int = 0, cache: dict | None = None):
     """(E h, E h^2) over the pieces and the wraps k = -1, 0 (sigma < S0, r in [-1/2, 1/2]);
-    with ``slope`` also d E h / d r (sigma held). ``cache``: the boundaries' (phi, Phi), kept
-    for other fits at the same r and s (:func:`group_moments`)."""
+    with ``slope`` also d E h / d r (sigma held), with ``slope`` = 2 also d^2 E h / d r^2.
+    ``cache``: the boundaries' (phi, Phi), kept for other fits at the same r and s
+    (:func:`group_moments`)."""
     inv = 1.0 / dr.maximum(s, 1e-30)
     inv_slope = 1.0 / dr.maximum(s, SLOPE_SIGMA_MIN) if slope else None
     cache = {} if cache is None else cache
@@ -212,7 +235,7 @@ def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: bool = False, cac
             cache[key] = boundary((x - r) * inv)
         return cache[key]
 
-    m1 = m2 = d = 0.0
+    acc = [0.0] * (2 + min(int(slope), 2))       # E h, E h^2[, slope[, second derivative]]
     sq = dr.maximum(s, 1e-30)
     for k in (-1.0, 0.0):
         for j, (p, q) in enumerate(zip(pf.pieces, pf.pieces_sq)):
@@ -220,28 +243,29 @@ def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: bool = False, cac
             if j in pf.quadrature:
                 a = _piece_quadrature(p, m, sq, (k + p.a) - r, (k + p.b) - r, slope)
             else:
-                a = _piece_moments(p, q, m, s, (at(k + p.a), at(k + p.b)), inv_slope)
-            m1, m2 = m1 + a[0], m2 + a[1]
-            if slope:
-                d = d + a[2]
-    return (m1, m2, d) if slope else (m1, m2)
+                a = _piece_moments(p, q, m, s, (at(k + p.a), at(k + p.b)), inv_slope, slope >= 2)
+            acc = [x + y for x, y in zip(acc, a)]
+    return tuple(acc)
 
 
-def _fourier_slope(r, s, h: Periodic):
+def _fourier_slope(r, s, h: Periodic, second: bool = False):
     """d/dr of :meth:`GaussianKernel.expect_periodic` (the same recurrences, so Dr.Jit merges
-    them with the mean's): sum_k q^(k^2) 2 pi k (b_k cos 2 pi k r - a_k sin 2 pi k r)."""
+    them with the mean's): sum_k q^(k^2) 2 pi k (b_k cos 2 pi k r - a_k sin 2 pi k r); with
+    ``second`` (slope, d^2/dr^2), the latter -sum_k q^(k^2) (2 pi k)^2 (a_k cos + b_k sin)."""
     s1, c1 = dr.sincos(TWO_PI * r)
     q = dr.exp(-2.0 * math.pi ** 2 * dr.minimum(s * s, 10.0))
     q2 = q * q
     att, step = q, q2 * q
     sn, cs = s1, c1
-    out = 0.0
+    out = curvature = 0.0
     for kk, (a, b) in enumerate(h.fourier, start=1):
         out = out + att * ((TWO_PI * kk) * (b * cs - a * sn))
+        if second:
+            curvature = curvature - att * ((TWO_PI * kk) ** 2 * (a * cs + b * sn))
         if kk < len(h.fourier):
             sn, cs = sn * c1 + cs * s1, cs * c1 - sn * s1
             att, step = att * step, step * q2
-    return out
+    return (out, curvature) if second else out
 
 
 def _clenshaw(cheb, tau):
@@ -339,31 +363,36 @@ def supports(kernel: Kernel) -> bool:
     return form in LOCAL
 
 
-def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None, slope: bool = False):
+def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None, slope: bool = False,
+            second: bool = False):
     """(E h(X), Var h(X)) for X = mean + sqrt(var) W, W ~ ``kernel``.
 
     ``plain``: h(mean), returned where var == 0 (without it, a jump at the mean gives the
     average of its two sides there). ``slope`` (Gaussian only): also d E h / d mean at fixed
     var, analytic in both forms (the pieces' truncated moments of h'; the Fourier series'
-    2 pi i k c_k), in place of a difference of two evaluations."""
-    out = group_moments([pf], kernel, mean, var, slope)[0]
+    2 pi i k c_k), in place of a difference of two evaluations. ``second`` (implies ``slope``):
+    also d^2 E h / d mean^2 at fixed var (h'' and the ends' terms; -(2 pi k)^2 c_k)."""
+    out = group_moments([pf], kernel, mean, var, slope, second)[0]
     if plain is None:
         return out
     exact = var <= 0.0
     return (dr.select(exact, plain, out[0]), dr.select(exact, 0.0, out[1]), *out[2:])
 
 
-def group_moments(pfs: list, kernel: Kernel, mean, var, slope: bool = False) -> list[tuple]:
+def group_moments(pfs: list, kernel: Kernel, mean, var, slope: bool = False,
+                  second: bool = False) -> list[tuple]:
     """[:func:`moments` of each fit] at one (mean, var) (a colour's channels of one phase) in one
     branch: the local pieces' boundary (phi, Phi) are computed once for the fits that share
-    them, and Dr.Jit merges the Fourier forms' rotations (a branch is a barrier to that)."""
+    them, and Dr.Jit merges the Fourier forms' rotations (a branch is a barrier to that);
+    per fit (mean, var[, slope[, second derivative]])."""
     if not supports(kernel):
         raise ValueError(
             f"periodic regions need a kernel of exact form 'gaussian' or a box spline of order "
             f"<= {MAX_ANTIDERIVATIVE_ORDER} (exact form 'antiderivative'); got "
             f"{getattr(kernel, 'name', kernel)!r} (exact form "
             f"{getattr(kernel, 'exact_form', None)!r}, order {getattr(kernel, 'order', None)!r})")
-    if slope and kernel.exact_form != "gaussian":
+    order = 2 if second else int(bool(slope))
+    if order and kernel.exact_form != "gaussian":
         raise ValueError(f"periodic regions: slopes of the smoothed mean for the Gaussian kernel only, "
                          f"got {getattr(kernel, 'name', kernel)!r} (exact form {kernel.exact_form!r})")
     local, switch = LOCAL[kernel.exact_form]
@@ -375,18 +404,20 @@ def group_moments(pfs: list, kernel: Kernel, mean, var, slope: bool = False) -> 
     def near():
         s_local, cache = dr.minimum(s, s_switch), {}
         if kernel.exact_form == "gaussian":
-            return tuple(v for pf in pfs for v in _gauss_local(pf, kernel, r, s_local, slope, cache))
+            return tuple(v for pf in pfs for v in _gauss_local(pf, kernel, r, s_local, order, cache))
         return tuple(v for pf in pfs for v in local(pf, kernel, r, s_local))
 
     def wide():
         out = []
         for pf in pfs:
             out += [kernel.expect_periodic(r, s_wide, pf.h), kernel.expect_periodic(r, s_wide, pf.h_sq)]
-            if slope:
+            if order == 1:
                 out.append(_fourier_slope(r, s_wide, pf.h))
+            elif order == 2:
+                out += [*_fourier_slope(r, s_wide, pf.h, second=True)]
         return tuple(out)
     flat = choose(s < s_switch, near, wide, like=(r, s))
-    w = 3 if slope else 2
+    w = 2 + order
     out = []
     for j in range(len(pfs)):
         m1, m2, *d = flat[w * j:w * j + w]
