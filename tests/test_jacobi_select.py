@@ -4,6 +4,7 @@ phase evaluated together (periodic/jacobi.py group_moments): against float64 Mon
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import mi_bandlimit as mb
 from conftest import Float
@@ -59,6 +60,18 @@ def test_fire_select_takes_the_correlation():
     assert _rms_against_mc(sp, 1.0) < 0.082
 
 
+def test_second_order_covariance_lowers_the_error(monkeypatch):
+    """1/2 <H_c, H_a - H_b> on top of G_c . G_D (select_mix.ORDER 2 against 1; the same footprints
+    and samples): 0.0127 -> 0.0073 RMS at sd(u) 0.3, 0.0336 -> 0.0253 at 0.6 when measured."""
+    from mi_bandlimit.periodic import jacobi
+    rms = {}
+    for order in (1, 2):
+        monkeypatch.setattr(jacobi, "ORDER", order)
+        sp = mb.smooth(_fire_colour)
+        rms[order] = [_rms_against_mc(sp, su) for su in (0.3, 0.6)]
+    assert rms[2][0] < 0.7 * rms[1][0] and rms[2][1] < 0.85 * rms[1][1], rms
+
+
 def test_channels_of_one_phase_share_the_series():
     """A colour's three channels in one branch: well under three times one channel's ops."""
     one = mb.smooth(lambda u, v: _palette(_phase(u, v))[1])
@@ -88,3 +101,40 @@ def test_grouped_channels_equal_each_channel_alone():
             m1, v1 = jacobi.moments(jf, mx, my, vx, vy, cxy, 0.1)
             assert np.allclose(np.asarray(m), np.asarray(m1), atol=1e-6)
             assert np.allclose(np.asarray(v), np.asarray(v1), atol=1e-6)
+
+
+@pytest.mark.parametrize("su,sv,e", [(0.01, 0.2, 0.1), (0.3, 0.2, 0.05), (1.0, 0.2, 0.05), (1.0, 0.9, 0.05)])
+def test_group_derivatives_match_differences_of_the_mean(su, sv, e):
+    """``slopes=2``: the derivatives of a phase group's smoothed mean in (mX, mY), first and
+    second, against central differences of the same mean (float32, steps of e sd), in
+    standard units: the local form alone (su 0.01), its Gaussian mixture over Y (su 0.3, 1;
+    V's dependence on mY by the heat equation) and the series (sv 0.9)."""
+    from mi_bandlimit.periodic import jacobi
+    sp = mb.smooth(lambda u, v: _palette(_phase(u, v)))
+    jfs = [r.data[0] for r in sp.plan.regions.values()]
+    ph = jfs[0].phase
+    rng = np.random.default_rng(4)
+    n = 32
+    uu = rng.uniform(50, 150, n)
+    # X = v / 6, Y = u^2 (g = 0.005), Y's mean within one period of g Y: float32 steps stay exact
+    mx, my = rng.uniform(0, 1, n), np.mod(uu * uu, 2.0 * np.pi / ph.g)
+    sx, sy = np.full(n, sv / 6.0), 2.0 * uu * su
+    vx, vy, cxy = Float(sx * sx), Float(sy * sy), Float(0.3 * sx * sy)
+    small = (sv / 6.0) < jfs[0].switch
+
+    def mean(dx, dy):
+        out = jacobi.group_moments(jfs, [0.0] * 3, Float(mx + dx * sx), Float(my + dy * sy), vx, vy, cxy, {})
+        return np.stack([np.asarray(m, np.float64) for m, _ in out])
+    got = jacobi.group_moments(jfs, [0.0] * 3, Float(mx), Float(my), vx, vy, cxy, {}, slopes=2)
+    got = [np.stack([np.asarray(o[q], np.float64) for o in got]) for q in range(7)]
+    m0 = mean(0, 0)
+    fd = {2: (mean(e, 0) - mean(-e, 0)) / (2 * e), 3: (mean(0, e) - mean(0, -e)) / (2 * e),
+          4: (mean(e, 0) - 2 * m0 + mean(-e, 0)) / e ** 2,
+          5: (mean(e, e) - mean(e, -e) - mean(-e, e) + mean(-e, -e)) / (4 * e * e),
+          6: (mean(0, e) - 2 * m0 + mean(0, -e)) / e ** 2}
+    units = {2: sx, 3: sy, 4: sx * sx, 5: sx * sy, 6: sy * sy}
+    assert small == (su != 1.0 or sv != 0.9)
+    for q, ref in fd.items():
+        scaled = got[q] * units[q]
+        scale = max(0.05, float(np.max(np.abs(ref))))
+        assert np.max(np.abs(scaled - ref)) < 0.03 * scale, (q, float(np.max(np.abs(scaled - ref))), scale)

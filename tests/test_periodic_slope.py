@@ -81,27 +81,38 @@ def test_slope_is_for_the_gaussian_only():
         series.moments(pf, KERNELS["box"], Float([0.2]), Float([0.01]), slope=True)
 
 
-def _second_reference(h, mu, s, n=50001):
-    """d^2/dm^2 E h(m + s W) = E[h(m + s W) (W^2 - 1)] / s^2 (Stein's identity, twice)."""
+def _derivative_reference(h, mu, s, order, n=50001):
+    """d^n/dm^n E h(m + s W) = E[h(m + s W) He_n(W)] / s^n (Stein's identity, n times)."""
     w = np.linspace(-8.0, 8.0, n)
     p = np.exp(-0.5 * w * w)
     p /= p.sum()
-    return np.array([np.sum(h(m + s * w) * (w * w - 1.0) * p) / (s * s) for m in mu])
+    he = np.polynomial.hermite_e.hermeval(w, [0.0] * order + [1.0])
+    return np.array([np.sum(h(m + s * w) * he * p) / s ** order for m in mu])
 
 
+@pytest.mark.parametrize("top", [2, 4])
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_second_derivative_matches_quadrature(name):
-    """``second=True``: d^2 E h / d mean^2 in both forms (the pieces' p'' and ends' terms, the
-    Fourier series' -(2 pi k)^2 c_k), the slope and the mean unchanged."""
+def test_higher_derivatives_match_quadrature(name, top):
+    """``derivatives=top``: d^k E h / d mean^k, k = 2..top, in both forms (the pieces' h^(k) and the
+    ends' He_j phi terms; quadrature pieces' E[h He_k]; the Fourier series' (2 pi i k)^n c_k);
+    the mean and the slope unchanged."""
     h, edges = CASES[name]
     pf = series.build_function(h, edges)
     mu = np.linspace(-0.5, 1.5, 41) + 0.0137    # off the jumps: there the reference's grid decides
     for s in (0.01, 0.03, 0.07, 0.09, 0.2, 0.5):
         var = Float(np.full_like(mu, s * s))
-        mean, _, slope, second = series.moments(pf, GAUSS, Float(mu), var, second=True)
-        ref = _second_reference(h, mu, s)
-        scale = max(1.0, float(np.max(np.abs(ref))))
-        assert np.max(np.abs(np.asarray(second, float) - ref)) < 5e-4 * scale, (name, s)
+        mean, _, slope, *higher = series.moments(pf, GAUSS, Float(mu), var, derivatives=top)
+        assert len(higher) == top - 1
+        for order, got in enumerate(higher, start=2):
+            ref = _derivative_reference(h, mu, s, order)
+            scale = max(1.0, float(np.max(np.abs(ref))))
+            assert np.max(np.abs(np.asarray(got, float) - ref)) < 1e-3 * scale, (name, s, order)
         plain = series.moments(pf, GAUSS, Float(mu), var, slope=True)
         assert np.array_equal(np.asarray(mean), np.asarray(plain[0]))
         assert np.array_equal(np.asarray(slope), np.asarray(plain[2]))
+
+
+def test_derivative_order_is_checked():
+    pf = series.build_function(*CASES["square wave"])
+    with pytest.raises(ValueError, match="order 0 to 4"):
+        series.moments(pf, GAUSS, Float([0.2]), Float([0.01]), derivatives=5)

@@ -45,7 +45,7 @@ from .branch import choose
 from .family import _fit
 from .jacobi_product import build_product, find_products, one_phase
 from .regions import affine_of, find_regions, phase_labels
-from .select_mix import SelectMix, combine, find_selects, mixture
+from .select_mix import ORDER, SelectMix, combine, find_selects, hessian, mixture
 
 SWITCHES = (0.08, 0.1, 0.12, 0.15)   # spread of X (periods) below which the local form runs:
 TERM_BUDGET = 80         # the smallest whose series needs at most this many terms
@@ -178,9 +178,11 @@ def _rotations(theta, top: int) -> list:
 
 
 def series_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, shared: dict | None = None,
-                   slopes: bool = False):
+                   slopes: int = 0):
     """(E h, E h^2) by the Jacobi-Anger double series (module docstring); with ``slopes``
-    also (d E h / d mX, d E h / d mY): each term's angle 2 pi k mX + n (g mY + d) differentiated.
+    also (d E h / d mX, d E h / d mY): each term's angle 2 pi k mX + n (g mY + d) differentiated;
+    with ``slopes`` = 2 also the second derivatives (d^2 / d mX^2, d mX d mY, d mY^2): each term
+    times -(2 pi k)^2, -(2 pi k) (n g), -(n g)^2.
 
     ``shared``: a dict kept across the regions of one evaluation; regions of one phase (a
     colour's channels; phases that differ by a constant) then share the rotation tables and
@@ -199,7 +201,7 @@ def series_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, shared: dict | None = 
     R = ph.g ** 2 * vy
     m1 = float(jf.fit.coef[0].real)
     m2 = float(jf.fit.coef_sq[0].real)
-    dx = dy = 0.0
+    dx = dy = dxx = dxy = dyy = 0.0
     for k, n, A, B, A2, B2 in jf.terms:
         def angle(k=k, n=n):
             ck, sk = tx[k]
@@ -209,12 +211,16 @@ def series_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, shared: dict | None = 
         cos_t, sin_t = once((base, "t", ph.c, ph.uniform_terms, ph.d, k, n), angle)
         att = once((base, "att", k, n),
                    lambda k=k, n=n: dr.exp(-0.5 * (k * k * P + (k * n) * Q + (n * n) * R)))
-        m1 = m1 + att * (A * cos_t - B * sin_t)
+        term = att * (A * cos_t - B * sin_t)
+        m1 = m1 + term
         m2 = m2 + att * (A2 * cos_t - B2 * sin_t)
         if slopes:
             d_angle = att * (A * sin_t + B * cos_t)     # - d term / d angle
             dx, dy = dx - (TWO_PI * k) * d_angle, dy - (n * ph.g) * d_angle
-    return (m1, m2, dx, dy) if slopes else (m1, m2)
+        if slopes >= 2:                                 # d^2 term / d angle^2 = -term
+            kx, ny = TWO_PI * k, n * ph.g
+            dxx, dxy, dyy = dxx - (kx * kx) * term, dxy - (kx * ny) * term, dyy - (ny * ny) * term
+    return (m1, m2, dx, dy, dxx, dxy, dyy)[:outputs(slopes)]
 
 
 def rotation_tables(jf: JacobiFit, mx, my, c, shared: dict) -> tuple[list, list]:
@@ -230,11 +236,16 @@ def rotation_tables(jf: JacobiFit, mx, my, c, shared: dict) -> tuple[list, list]
     return shared[kx], shared[ky]
 
 
-def local_moments(jfs: list, mx, my, vx, vy, cxy, c, slopes: bool = False) -> tuple:
-    """Flat (mean, var[, d / d mX, d / d mY]) per region of ``jfs`` (one phase: the same b, g,
-    d and c), each h of the Gaussian with x's exact mean M and variance V (one
-    :func:`.series.group_moments` for all). The slopes: dF/dM analytic (V held), dM/dmX = 1,
-    dM/dmY = b g e^{-g^2 vY / 2} cos(g mY + d) (V's own slope left out)."""
+def local_moments(jfs: list, mx, my, vx, vy, cxy, c, slopes: int = 0) -> tuple:
+    """Flat (mean, var[, d / d mX, d / d mY[, d^2 / d mX^2, d mX d mY, d mY^2]]) per region of
+    ``jfs`` (one phase: the same b, g, d and c), each h of the Gaussian with x's exact mean M and
+    variance V (one :func:`.series.group_moments` for all). The slopes: dF/dM analytic (V held),
+    dM/dmX = 1, dM/dmY = b g e^{-g^2 vY / 2} cos(g mY + d) (V's own slope left out). With
+    ``slopes`` = 2 the derivatives of the smoothed mean itself, V's dependence on mY kept
+    (F_V = F2 / 2 by the heat equation; F1..F4 the derivatives in M of
+    :func:`.series.group_moments`): f_Y = F1 M_y + F2 V_y / 2, f_XX = F2,
+    f_XY = F2 M_y + F3 V_y / 2, f_YY = F2 M_y^2 + F1 M_yy + F3 M_y V_y + F2 V_yy / 2
+    + F4 V_y^2 / 4, M_yy = -b g^2 e^{-g^2 vY / 2} sin(g mY + d)."""
     ph = jfs[0].phase
     t = ph.g * my + ph.d
     e1 = dr.exp(-0.5 * ph.g ** 2 * vy)
@@ -244,11 +255,29 @@ def local_moments(jfs: list, mx, my, vx, vy, cxy, c, slopes: bool = False) -> tu
     cov = ph.g * cxy * e1 * ct
     mean = mx + ph.b * es + c
     var = dr.maximum(vx + ph.b ** 2 * dr.maximum(var_s, 0.0) + 2.0 * ph.b * cov, 0.0)
-    outs = series.group_moments([jf.fit for jf in jfs], KERNELS["gaussian"], mean, var, slopes)
+    outs = series.group_moments([jf.fit for jf in jfs], KERNELS["gaussian"], mean, var,
+                                slopes >= 1, 4 if slopes >= 2 else 0)
     if not slopes:
         return tuple(v for o in outs for v in o)
     dm_dy = (ph.b * ph.g) * e1 * ct
-    return tuple(v for m1, v, d in outs for v in (m1, v, d, d * dm_dy))
+    if slopes < 2:
+        return tuple(v for m1, v, d in outs for v in (m1, v, d, d * dm_dy))
+    dm_dyy = -(ph.b * ph.g ** 2) * es
+    spread = e1 ** 4 - e1 * e1                  # d var_s / d mY = g sin 2t (e1^4 - e1^2)
+    dv_dy = (ph.b ** 2 * ph.g) * (2.0 * st * ct) * spread - (2.0 * ph.b * ph.g ** 2) * cxy * es
+    dv_dyy = ((2.0 * ph.b ** 2 * ph.g ** 2) * (ct * ct - st * st) * spread
+              - (2.0 * ph.b * ph.g ** 3) * cxy * e1 * ct)
+    out = []
+    for m1, v, f1, f2, f3, f4 in outs:
+        f_yy = (f2 * dm_dy * dm_dy + f1 * dm_dyy + f3 * dm_dy * dv_dy + 0.5 * f2 * dv_dyy
+                + 0.25 * f4 * dv_dy * dv_dy)
+        out += [m1, v, f1, f1 * dm_dy + 0.5 * f2 * dv_dy, f2, f2 * dm_dy + 0.5 * f3 * dv_dy, f_yy]
+    return tuple(out)
+
+
+def outputs(slopes: int) -> int:
+    """Values per region: mean, var; 2 slopes (``slopes`` >= 1); 3 second derivatives (2)."""
+    return (2, 4, 7)[min(int(slopes), 2)]
 
 
 def moments(jf: JacobiFit, mx, my, vx, vy, cxy, c=0.0, shared: dict | None = None):
@@ -258,11 +287,12 @@ def moments(jf: JacobiFit, mx, my, vx, vy, cxy, c=0.0, shared: dict | None = Non
 
 
 def group_moments(jfs: list, cs: list, mx, my, vx, vy, cxy, shared: dict | None = None,
-                  slopes: bool = False) -> list:
+                  slopes: int = 0) -> list:
     """[(E h_j, Var h_j)] of regions of one phase (the same X, Y, g and switch; constants c_j
     apart: a colour's channels, s1 and s2 = s1 + 1.5) in one :func:`.branch.choose`, so that
     the series branch emits the per-term attenuations and rotations once for all of them
-    (with ``slopes``: (E h_j, Var h_j, d E h_j / d mX, d E h_j / d mY))."""
+    (with ``slopes``: (E h_j, Var h_j, d E h_j / d mX, d E h_j / d mY); with ``slopes`` = 2 also
+    d^2 E h_j / d mX^2, d mX d mY, d mY^2)."""
     small = vx < jfs[0].switch ** 2
     keys = [(jf.phase.b, jf.phase.d, jf.phase.c, c if isinstance(c, (int, float)) else id(c))
             for jf, c in zip(jfs, cs)]          # equal keys: one phase, one local form
@@ -283,7 +313,7 @@ def group_moments(jfs: list, cs: list, mx, my, vx, vy, cxy, shared: dict | None 
             out += [m1, dr.maximum(m2 - m1 * m1, 0.0), *d]
         return tuple(out)
     flat = choose(small, local, wide, like=(mx, my, vx, vy, cxy, *cs))
-    w = 4 if slopes else 2
+    w = outputs(slopes)
     return [flat[w * j:w * j + w] for j in range(len(jfs))]
 
 
@@ -335,13 +365,13 @@ class JacobiFamily(RegionFamily):
         out = []
         for root, members, jf, scalar in entries:
             group = tuple(groups[_group_key(jf)])
-            slopes = any(r in read for r, _ in group)
+            slopes = ORDER if any(r in read for r, _ in group) else 0
             out.append(self._region(root, members, jf, scalar, (group, slopes)))
         return out + [FamilyRegion(self.name, sm.root, frozenset({sm.root}), (sm.cond, sm.a, sm.b), sm)
                       for sm in selects]
 
     def _region(self, root: int, members, jf: JacobiFit, scalar: int | None,
-                group: tuple = ((), False)) -> FamilyRegion:
+                group: tuple = ((), 0)) -> FamilyRegion:
         ph = jf.phase
         extra = [scalar] if scalar is not None else []
         boundary = tuple(dict.fromkeys([j for j, _ in ph.xs] + [ph.y] + extra))
@@ -349,8 +379,9 @@ class JacobiFamily(RegionFamily):
 
     def region(self, ctx, region: FamilyRegion, operands, choice):
         slopes = ctx.shared("jacobi_slopes")     # node -> G (select_mix)
+        hessians = ctx.shared("jacobi_hessians")     # node -> F^T E[Hess] F (select_mix)
         if isinstance(region.data, SelectMix):
-            return mixture(ctx, region.data, operands, slopes)
+            return mixture(ctx, region.data, operands, slopes, hessians)
         jf, scalar, (group, want_slopes) = region.data
         ph = jf.phase
         rv = dict(zip(region.boundary, operands))
@@ -373,6 +404,8 @@ class JacobiFamily(RegionFamily):
         if d and scalar is None:        # G = dEh/dmX F^T grad X + dEh/dmY F^T grad Y
             grad_x = combine([(w, ctx.grad(j)) for j, w in ph.xs])
             slopes[region.root] = combine([(d[0], grad_x), (d[1], ctx.grad(ph.y))])
+            if len(d) == 5:
+                hessians[region.root] = hessian(grad_x, ctx.grad(ph.y), *d[2:])
         if scalar is None:
             return mean, var
         w = rv[scalar]          # independent of the phase: E[w q] = E w E q

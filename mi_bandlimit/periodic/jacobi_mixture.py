@@ -52,11 +52,12 @@ def _mixture(local: Callable, jfs: list, mx, my, vx, vy, cxy, c, slopes: bool) -
     vy_t = vy * (TAU * TAU)
     cxy_t = beta * vy_t
     vx_t = v_perp + beta * cxy_t
-    w = 4 if slopes else 2
-    acc = [0.0] * (w * len(jfs))        # per region: E h, E h^2[, slopes]
+    acc = None                          # per region: E h, E h^2[, derivatives]
     for t, wt in zip(_T, _W):
         shift = sy * (s * float(t))
         node = local(jfs, mx + beta * shift, my + shift, vx_t, vy_t, cxy_t, c, slopes)
+        w = len(node) // len(jfs)
+        acc = [0.0] * len(node) if acc is None else acc
         for j in range(len(jfs)):
             mean, var, *d = node[w * j:w * j + w]
             parts = (mean, var + mean * mean, *d)
@@ -79,15 +80,15 @@ def group_local(local: Callable, jfs: list, cs: list, keys: list, mx, my, vx, vy
     groups: dict = {}
     for j, key in enumerate(keys):
         groups.setdefault(key, []).append(j)
-    w = 4 if slopes else 2
 
     def run(form):
-        out = [None] * (w * len(jfs))
+        out = [None] * len(jfs)
         for idx in groups.values():
             flat = form([jfs[j] for j in idx], cs[idx[0]])
+            w = len(flat) // len(idx)
             for q, j in enumerate(idx):
-                out[w * j:w * j + w] = flat[w * q:w * q + w]
-        return tuple(out)
+                out[j] = flat[w * q:w * q + w]
+        return tuple(v for part in out for v in part)
 
     def one():
         return run(lambda sub, c: local(sub, mx, my, vx, vy, cxy, c, slopes))

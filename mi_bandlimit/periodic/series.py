@@ -95,32 +95,31 @@ def build_function(h, edges: list[float], find_breaks=None) -> PeriodicFit:
 
 
 # ---- Gaussian ---------------------------------------------------------------------------------
-def _piece_moments(p, q, m, s, ends, inv_s=None, second: bool = False):
+def _piece_moments(p, q, m, s, ends, inv_s=None, order: int = 1):
     """(int p(t) N(t; m, s^2), int q(t) N) over the piece's t-range [lo, hi] (t = x - centre).
 
     ``ends`` = (phi, Phi) at both ends in standard units. Truncated-Gaussian moments by the
     recursion I_n = m I_{n-1} + (n-1) s^2 I_{n-2} - s (hi^{n-1} phi(b) - lo^{n-1} phi(a));
     plain arithmetic only (runs on Dr.Jit arrays and on numpy arrays for the build-time check).
     With ``inv_s`` (1 / s) also d/dm int p N = int p' N - (p(hi) phi(b) - p(lo) phi(a)) / s
-    (d/dm N = -d/dt N, by parts): sum_n n p_n I_{n-1} and the ends' host values of p. With
-    ``second`` also d^2/dm^2 int p N = int p'' N - (p'(hi) phi(b) - p'(lo) phi(a)) / s
-    - (p(hi) b phi(b) - p(lo) a phi(a)) / s^2 (the same by parts once more; d phi(b) / dm =
-    b phi(b) / s, b = (hi - m) / s).
+    (d/dm N = -d/dt N, by parts): sum_n n p_n I_{n-1} and the ends' host values of p; with
+    ``order`` n > 1 also int p^(k) N for k = 2..n (the inner parts of the higher derivatives;
+    their ends' terms are summed per boundary by :func:`_boundary_terms`).
     """
     (pa, Pa), (pb, Pb) = ends
     lo, hi = p.a - p.centre, p.b - p.centre
     I_prev, I = 0.0, Pb - Pa
     acc1, acc2 = p.coef[0] * I, q.coef[0] * I
-    slope = curvature = 0.0
+    slope = 0.0
+    Is = [I]                                              # I_0, I_1, ... (for order > 1)
     for n in range(1, len(q.coef)):
         if inv_s is not None and n < len(p.coef) and p.coef[n] != 0.0:
             slope = slope + (n * p.coef[n]) * I          # I = I_{n-1} here
-            if second and n >= 2:
-                curvature = curvature + (n * (n - 1) * p.coef[n]) * I_prev    # I_{n-2}
         I_next = m * I - s * (hi ** (n - 1) * pb - lo ** (n - 1) * pa)
         if n >= 2:
             I_next = I_next + (n - 1) * s * s * I_prev
         I_prev, I = I, I_next
+        Is.append(I)
         if n < len(p.coef) and p.coef[n] != 0.0:
             acc1 = acc1 + p.coef[n] * I
         if q.coef[n] != 0.0:
@@ -128,20 +127,41 @@ def _piece_moments(p, q, m, s, ends, inv_s=None, second: bool = False):
     if inv_s is None:
         return acc1, acc2
     p_lo, p_hi = _poly_at(p.coef, lo), _poly_at(p.coef, hi)
-    slope = slope - (p_hi * pb - p_lo * pa) * inv_s
-    if not second:
-        return acc1, acc2, slope
-    dp = [n * c for n, c in enumerate(p.coef)][1:]
-    dp_lo, dp_hi = _poly_at(dp, lo), _poly_at(dp, hi)
-    w_lo, w_hi = (lo - m) * inv_s, (hi - m) * inv_s
-    curvature = (curvature - (dp_hi * pb - dp_lo * pa) * inv_s
-                 - (p_hi * w_hi * pb - p_lo * w_lo * pa) * (inv_s * inv_s))
-    return acc1, acc2, slope, curvature
+    out = [acc1, acc2, slope - (p_hi * pb - p_lo * pa) * inv_s]
+    if order < 2:
+        return tuple(out)
+    derivs = _derivatives(p.coef, order)
+    for n in range(2, order + 1):
+        out.append(sum((c * Is[k] for k, c in enumerate(derivs[n]) if c != 0.0), 0.0))
+    return tuple(out)
 
 
 def _poly_at(coef, t: float) -> float:
     """sum_n coef[n] t^n on the host."""
     return float(sum(c * t ** n for n, c in enumerate(coef)))
+
+
+def _derivatives(coef, order: int) -> list:
+    """The coefficients of p, p', ..., p^(order) (host)."""
+    out = [list(coef)]
+    for _ in range(order):
+        out.append([k * c for k, c in enumerate(out[-1])][1:])
+    return out
+
+
+def _boundary_terms(jumps: dict, order: int, ends) -> list:
+    """The ends' terms of d^n/dm^n int p N, n = 2..``order``, summed over the pieces by parts n
+    times (d^k/dm^k phi(w) / s = He_k(w) phi(w) / s^{k+1}, w = (x - r) / s):
+    -sum_x sum_{j<n} J_j(x) He_{n-1-j}(w) phi(w) / s^{n-j}, J_j(x) = p^(j)(x-) - p^(j)(x+) the jump of
+    h's j-th derivative at the boundary x (host sums: a continuous h has no j = 0 terms, a
+    linear one no j >= 2). ``jumps``: (x, j) -> J_j(x); ``ends(x, k)``: He_k(w) phi(w) / s^{k+1}."""
+    out = [0.0] * (order - 1)
+    for (x, j), jump in sorted(jumps.items()):
+        if abs(jump) < 1e-12:
+            continue
+        for n in range(max(2, j + 1), order + 1):
+            out[n - 2] = out[n - 2] - jump * ends(x, n - 1 - j)
+    return out
 
 
 def _recursion_error(pf: PeriodicFit, j: int) -> float:
@@ -168,14 +188,16 @@ def _recursion_error(pf: PeriodicFit, j: int) -> float:
     return err
 
 
-def _quadrature(p, m, lo_u, hi_u, windows, n_gl: int, slope: int = 0):
+def _quadrature(p, m, lo_u, hi_u, windows, n_gl: int, order: int = 0, inv_s=None):
     """(int h p, int h^2 p) over the piece within each window (wa, wb, density): offsets u from
     the mean r, ``density(u)`` the kernel's density there; Gauss-Legendre with ``n_gl`` nodes
-    (with ``slope`` >= 1 also int h u p, the Gaussian's E[h (X - r)]; with 2 also int h u^2 p).
+    (with ``order`` n >= 1 also int h u p, the Gaussian's E[h (X - r)], and for k = 2..n
+    int h He_k(u / s) p, ``inv_s`` = 1 / s: in standard units, no cancellation in float32).
 
     ``lo_u``, ``hi_u``: the piece relative to r; ``m`` = r - (k + centre)."""
     xi, wi = np.polynomial.legendre.leggauss(n_gl)
-    m1 = m2 = m3 = m4 = 0.0
+    m1, m2 = 0.0, 0.0
+    mk = [0.0] * order
     for wa, wb, density in windows:
         L = dr.maximum(lo_u, wa)
         U = dr.minimum(hi_u, wb)
@@ -186,30 +208,36 @@ def _quadrature(p, m, lo_u, hi_u, windows, n_gl: int, slope: int = 0):
             wt = float(w_i) * half_len * density(u)
             hv = _clenshaw(p.cheb, (u + m) * (1.0 / p.half))
             m1, m2 = m1 + wt * hv, m2 + wt * hv * hv
-            if slope:
-                m3 = m3 + wt * hv * u
-            if slope >= 2:
-                m4 = m4 + wt * hv * u * u
-    return (m1, m2, m3, m4)[:2 + min(int(slope), 2)]
+            if order:
+                mk[0] = mk[0] + wt * hv * u
+            if order > 1:
+                z = u * inv_s
+                he_prev, he = z, z * z - 1.0
+                for k in range(2, order + 1):
+                    mk[k - 1] = mk[k - 1] + wt * hv * he
+                    he, he_prev = z * he - k * he_prev, he     # He_{k+1} = z He_k - k He_{k-1}
+    return (m1, m2, *mk)
 
 
-def _piece_quadrature(p, m, s, lo_u, hi_u, slope: int = 0):
+MAX_DERIVATIVES = 4        # derivatives of the smoothed mean in the mean (the local forms')
+
+
+def _piece_quadrature(p, m, s, lo_u, hi_u, order: int = 0):
     """Gaussian moments of one piece by quadrature within r +- WINDOW s, split at r (with
-    ``slope`` also the piece's share of d E h / d r = E[h (X - r)] / s^2, Stein's lemma; with 2
-    also of d^2 E h / d r^2 = E[h ((X - r)^2 - s^2)] / s^4)."""
+    ``order`` n >= 1 also the piece's shares of d^k E h / d r^k = E[h He_k(W)] / s^k, k = 1..n,
+    Stein's identity; the first as E[h (X - r)] / s^2)."""
     inv_s = 1.0 / s
 
     def density(u):
         z = u * inv_s
         return inv_s * (INV_SQRT2PI * dr.exp(-0.5 * z * z))
     out = _quadrature(p, m, lo_u, hi_u, ((-WINDOW * s, 0.0, density), (0.0, WINDOW * s, density)),
-                      GL_BASE + len(p.coef) - 1, slope)
-    if not slope:
+                      GL_BASE + len(p.coef) - 1, order, inv_s)
+    if not order:
         return out
     inv_floor = 1.0 / dr.maximum(s, SLOPE_SIGMA_MIN)
-    inv2 = inv_floor * inv_floor
-    first = (*out[:2], out[2] * inv2)
-    return first if slope < 2 else (*first, (out[3] - s * s * out[0]) * (inv2 * inv2))
+    return (*out[:2], out[2] * inv_floor * inv_floor,
+            *(x * inv_floor ** k for k, x in enumerate(out[3:], start=2)))
 
 
 def boundary(w) -> tuple:
@@ -222,7 +250,7 @@ def boundary(w) -> tuple:
 
 def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: int = 0, cache: dict | None = None):
     """(E h, E h^2) over the pieces and the wraps k = -1, 0 (sigma < S0, r in [-1/2, 1/2]);
-    with ``slope`` also d E h / d r (sigma held), with ``slope`` = 2 also d^2 E h / d r^2.
+    with ``slope`` n >= 1 also d^k E h / d r^k, k = 1..n (sigma held).
     ``cache``: the boundaries' (phi, Phi), kept for other fits at the same r and s
     (:func:`group_moments`)."""
     inv = 1.0 / dr.maximum(s, 1e-30)
@@ -235,7 +263,16 @@ def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: int = 0, cache: d
             cache[key] = boundary((x - r) * inv)
         return cache[key]
 
-    acc = [0.0] * (2 + min(int(slope), 2))       # E h, E h^2[, slope[, second derivative]]
+    def ends(x: float, k: int):             # He_k(w) phi(w) / s^{k+1} at the boundary x
+        key = (round(x, 12), "he", k)
+        if key not in cache:
+            w = (x - r) * inv_slope
+            he = (1.0, w, w * w - 1.0, w * (w * w - 3.0))[k]
+            cache[key] = he * at(x)[0] * inv_slope ** (k + 1)
+        return cache[key]
+
+    acc = [0.0] * (2 + int(slope))       # E h, E h^2[, derivatives]
+    jumps: dict = {}                      # (boundary, j) -> jump of h^(j) there (host)
     sq = dr.maximum(s, 1e-30)
     for k in (-1.0, 0.0):
         for j, (p, q) in enumerate(zip(pf.pieces, pf.pieces_sq)):
@@ -243,29 +280,42 @@ def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: int = 0, cache: d
             if j in pf.quadrature:
                 a = _piece_quadrature(p, m, sq, (k + p.a) - r, (k + p.b) - r, slope)
             else:
-                a = _piece_moments(p, q, m, s, (at(k + p.a), at(k + p.b)), inv_slope, slope >= 2)
+                a = _piece_moments(p, q, m, s, (at(k + p.a), at(k + p.b)), inv_slope, int(slope))
+                for jd, d in enumerate(_derivatives(p.coef, int(slope) - 1)):   # h, ..., h^(n-1)
+                    for x, t, sign in ((k + p.a, p.a - p.centre, -1.0), (k + p.b, p.b - p.centre, 1.0)):
+                        key = (round(x, 12), jd)
+                        jumps[key] = jumps.get(key, 0.0) + sign * _poly_at(d, t)
             acc = [x + y for x, y in zip(acc, a)]
+    if slope >= 2:
+        bounds = {round(k + x, 12): k + x for k in (-1.0, 0.0) for p in pf.pieces for x in (p.a, p.b)}
+        terms = _boundary_terms({(bounds[x], j): v for (x, j), v in jumps.items()}, int(slope),
+                                ends)
+        acc[3:] = [x + y for x, y in zip(acc[3:], terms)]
     return tuple(acc)
 
 
-def _fourier_slope(r, s, h: Periodic, second: bool = False):
+def _fourier_slope(r, s, h: Periodic, order: int = 1):
     """d/dr of :meth:`GaussianKernel.expect_periodic` (the same recurrences, so Dr.Jit merges
     them with the mean's): sum_k q^(k^2) 2 pi k (b_k cos 2 pi k r - a_k sin 2 pi k r); with
-    ``second`` (slope, d^2/dr^2), the latter -sum_k q^(k^2) (2 pi k)^2 (a_k cos + b_k sin)."""
+    ``order`` n > 1 the tuple of d^j/dr^j, j = 1..n: each harmonic times (2 pi k)^j, turned by
+    j quarter turns (a cos + b sin -> b cos - a sin -> -(a cos + b sin) -> ...)."""
     s1, c1 = dr.sincos(TWO_PI * r)
     q = dr.exp(-2.0 * math.pi ** 2 * dr.minimum(s * s, 10.0))
     q2 = q * q
     att, step = q, q2 * q
     sn, cs = s1, c1
-    out = curvature = 0.0
+    out = [0.0] * order
     for kk, (a, b) in enumerate(h.fourier, start=1):
-        out = out + att * ((TWO_PI * kk) * (b * cs - a * sn))
-        if second:
-            curvature = curvature - att * ((TWO_PI * kk) ** 2 * (a * cs + b * sn))
+        out[0] = out[0] + att * ((TWO_PI * kk) * (b * cs - a * sn))
+        if order > 1:
+            turns = (b * cs - a * sn, a * cs + b * sn)          # odd, even orders (signs below)
+            for j in range(2, order + 1):
+                sign = 1.0 if j % 4 in (0, 1) else -1.0
+                out[j - 1] = out[j - 1] + att * ((sign * (TWO_PI * kk) ** j) * turns[j % 2 == 0])
         if kk < len(h.fourier):
             sn, cs = sn * c1 + cs * s1, cs * c1 - sn * s1
             att, step = att * step, step * q2
-    return (out, curvature) if second else out
+    return tuple(out) if order > 1 else out[0]
 
 
 def _clenshaw(cheb, tau):
@@ -364,15 +414,17 @@ def supports(kernel: Kernel) -> bool:
 
 
 def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None, slope: bool = False,
-            second: bool = False):
+            derivatives: int = 0):
     """(E h(X), Var h(X)) for X = mean + sqrt(var) W, W ~ ``kernel``.
 
     ``plain``: h(mean), returned where var == 0 (without it, a jump at the mean gives the
     average of its two sides there). ``slope`` (Gaussian only): also d E h / d mean at fixed
     var, analytic in both forms (the pieces' truncated moments of h'; the Fourier series'
-    2 pi i k c_k), in place of a difference of two evaluations. ``second`` (implies ``slope``):
-    also d^2 E h / d mean^2 at fixed var (h'' and the ends' terms; -(2 pi k)^2 c_k)."""
-    out = group_moments([pf], kernel, mean, var, slope, second)[0]
+    2 pi i k c_k), in place of a difference of two evaluations. ``derivatives`` n (at most
+    :data:`MAX_DERIVATIVES`; n = 1 is ``slope``): d^k E h / d mean^k, k = 1..n, at fixed var
+    (the pieces' h^(k) and ends' terms; (2 pi i k)^n c_k); with V held, d/dV = 1/2 d^2/d mean^2
+    (the heat equation) gives the variance's derivatives from them."""
+    out = group_moments([pf], kernel, mean, var, slope, derivatives)[0]
     if plain is None:
         return out
     exact = var <= 0.0
@@ -380,18 +432,21 @@ def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None, slope: bool 
 
 
 def group_moments(pfs: list, kernel: Kernel, mean, var, slope: bool = False,
-                  second: bool = False) -> list[tuple]:
+                  derivatives: int = 0) -> list[tuple]:
     """[:func:`moments` of each fit] at one (mean, var) (a colour's channels of one phase) in one
     branch: the local pieces' boundary (phi, Phi) are computed once for the fits that share
     them, and Dr.Jit merges the Fourier forms' rotations (a branch is a barrier to that);
-    per fit (mean, var[, slope[, second derivative]])."""
+    per fit (mean, var[, derivatives 1..n in the mean])."""
     if not supports(kernel):
         raise ValueError(
             f"periodic regions need a kernel of exact form 'gaussian' or a box spline of order "
             f"<= {MAX_ANTIDERIVATIVE_ORDER} (exact form 'antiderivative'); got "
             f"{getattr(kernel, 'name', kernel)!r} (exact form "
             f"{getattr(kernel, 'exact_form', None)!r}, order {getattr(kernel, 'order', None)!r})")
-    order = 2 if second else int(bool(slope))
+    order = max(int(derivatives), int(bool(slope)))
+    if not 0 <= order <= MAX_DERIVATIVES:
+        raise ValueError(f"periodic regions: derivatives of the smoothed mean of order 0 to "
+                         f"{MAX_DERIVATIVES}, got {derivatives!r}")
     if order and kernel.exact_form != "gaussian":
         raise ValueError(f"periodic regions: slopes of the smoothed mean for the Gaussian kernel only, "
                          f"got {getattr(kernel, 'name', kernel)!r} (exact form {kernel.exact_form!r})")
@@ -413,8 +468,8 @@ def group_moments(pfs: list, kernel: Kernel, mean, var, slope: bool = False,
             out += [kernel.expect_periodic(r, s_wide, pf.h), kernel.expect_periodic(r, s_wide, pf.h_sq)]
             if order == 1:
                 out.append(_fourier_slope(r, s_wide, pf.h))
-            elif order == 2:
-                out += [*_fourier_slope(r, s_wide, pf.h, second=True)]
+            elif order > 1:
+                out += [*_fourier_slope(r, s_wide, pf.h, order)]
         return tuple(out)
     flat = choose(s < s_switch, near, wide, like=(r, s))
     w = 2 + order
