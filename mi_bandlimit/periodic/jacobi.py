@@ -32,7 +32,7 @@ reads them (:mod:`.select_mix`) they also give the slopes of their means in mX a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import drjit as dr
 import numpy as np
@@ -45,6 +45,7 @@ from .branch import choose
 from .family import _fit
 from .jacobi_product import build_product, find_products, one_phase
 from .regions import affine_of, find_regions, phase_labels
+from .select_beat import beat_pairs
 from .select_mix import ORDER, SelectMix, combine, find_selects, hessian, mixture
 
 SWITCHES = (0.08, 0.1, 0.12, 0.15)   # spread of X (periods) below which the local form runs:
@@ -358,6 +359,7 @@ class JacobiFamily(RegionFamily):
         entries = _cached(program, ("one phase", taken), lambda: one_phase(
             program, [(r.root, r.members, jf, None, r) for r, jf in ones] + [(*p, None) for p in products]))
         selects = find_selects(program, choices, {r.root for r, _ in ones})
+        selects = _with_beats(program, selects, {root: jf for root, _, jf, scalar in entries if scalar is None})
         read = {j for sm in selects for j in (sm.cond, sm.a, sm.b)}     # their slopes are read
         groups: dict = {}
         for root, _, jf, _ in entries:
@@ -380,8 +382,9 @@ class JacobiFamily(RegionFamily):
     def region(self, ctx, region: FamilyRegion, operands, choice):
         slopes = ctx.shared("jacobi_slopes")     # node -> G (select_mix)
         hessians = ctx.shared("jacobi_hessians")     # node -> F^T E[Hess] F (select_mix)
+        phases = ctx.shared("jacobi_phases")     # node -> its phase moments (select_beat)
         if isinstance(region.data, SelectMix):
-            return mixture(ctx, region.data, operands, slopes, hessians)
+            return mixture(ctx, region.data, operands, slopes, hessians, phases)
         jf, scalar, (group, want_slopes) = region.data
         ph = jf.phase
         rv = dict(zip(region.boundary, operands))
@@ -400,6 +403,11 @@ class JacobiFamily(RegionFamily):
             cs = [parts.setdefault(g.phase.uniform_terms, _uniform_part(ctx, g.phase)) for _, g in group]
             done[key] = dict(zip(key, group_moments([g for _, g in group], cs, mx, Y.mean, vx,
                                                     Y.var, cxy, shared, want_slopes)))
+            if want_slopes and scalar is None:      # the group's phases, for select_beat
+                grad_x = combine([(w, ctx.grad(j)) for j, w in ph.xs])
+                for (r, g), c in zip(group, cs):
+                    tables = rotation_tables(g, mx, Y.mean, c + g.phase.c, shared)
+                    phases[r] = (g, *tables, grad_x, ctx.grad(ph.y))
         mean, var, *d = done[key][region.root]
         if d and scalar is None:        # G = dEh/dmX F^T grad X + dEh/dmY F^T grad Y
             grad_x = combine([(w, ctx.grad(j)) for j, w in ph.xs])
@@ -412,6 +420,20 @@ class JacobiFamily(RegionFamily):
         sq = (var + mean * mean) * (w.var + w.mean * w.mean)
         mean = mean * w.mean
         return mean, dr.maximum(sq - mean * mean, 0.0)
+
+
+def _with_beats(program: Program, selects: list, fits: dict) -> list:
+    """The selects with their condition's beat group (:mod:`.select_beat`): the selects of one
+    condition whose regions are all one-phase regions of this family, each with its pairs."""
+    beats: dict = {}
+    for sm in selects:
+        if {sm.cond, sm.a, sm.b} <= set(fits):
+            pairs = _cached(program, ("beat", sm.root), lambda sm=sm: beat_pairs(
+                program, fits[sm.cond], fits[sm.a], fits[sm.b]))
+            if pairs is not None:
+                beats.setdefault((sm.cond, pairs.inputs), []).append((sm.root, sm.cond, sm.a, sm.b, pairs))
+    group = {m[0]: tuple(ms) for ms in beats.values() for m in ms}
+    return [replace(sm, beat=group[sm.root]) if sm.root in group else sm for sm in selects]
 
 
 def _uniform_part(ctx, ph: Perturbed):

@@ -29,6 +29,7 @@ import drjit as dr
 from ..ir import Program
 from ..kernels import KERNELS
 from ..rules import kernel_rule
+from .select_beat import with_beat
 
 ORDER = 2       # terms of Cov's Hermite expansion: 1 (G_c . G_D) or 2 (+ 1/2 <H_c, H_D>)
 
@@ -41,6 +42,8 @@ class SelectMix:
     cond: int
     a: int
     b: int
+    beat: tuple = ()        # (root, c, a, b, .select_beat.BeatPairs) of the selects with this
+                            # condition: the covariance's cross-series (empty: none)
 
 
 def find_selects(program: Program, choices: dict, phase_roots: set) -> list[SelectMix]:
@@ -93,9 +96,12 @@ def frobenius(h, parts):
     return out
 
 
-def mixture(ctx, sm: SelectMix, operands, slopes: dict, hessians: dict | None = None):
+def mixture(ctx, sm: SelectMix, operands, slopes: dict, hessians: dict | None = None,
+            phases: dict | None = None):
     """(mean, var) of select(c, a, b) with Cov(c, a - b) to :data:`ORDER` (module docstring);
-    ``slopes``, ``hessians``: node -> G, H of the regions evaluated so far."""
+    ``slopes``, ``hessians``: node -> G, H of the regions evaluated so far; with ``sm.beat``
+    and ``phases`` (their phase moments) the cross-series of :mod:`.select_beat` where the
+    footprint is wide along the inputs both phases read."""
     c, a, b = operands
     mean, var = kernel_rule("select", "gaussian")(KERNELS["gaussian"], [c, a, b], 0.0, ())
     g_c = slopes.get(sm.cond)
@@ -106,6 +112,8 @@ def mixture(ctx, sm: SelectMix, operands, slopes: dict, hessians: dict | None = 
     if hessians and sm.cond in hessians:
         h = hessians.get
         cov = cov + 0.5 * frobenius(h(sm.cond), [(1.0, h(sm.a)), (-1.0, h(sm.b))])
+    if sm.beat and phases:
+        cov = with_beat(ctx, sm.beat, sm.root, phases, cov)
     p = dr.clip(c.mean, 0.0, 1.0)
     bound = dr.sqrt(p * (1.0 - p)) * (dr.sqrt(dr.maximum(a.var, 0.0)) + dr.sqrt(dr.maximum(b.var, 0.0)))
     cov = dr.clip(cov, -bound, bound)
