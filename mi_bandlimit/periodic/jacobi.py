@@ -26,7 +26,8 @@ Products w f(z) g(z) of two functions of one phase z times a node w independent 
 integer multiple of another's is refitted onto the slower one (:mod:`.jacobi_product`).
 
 Regions of one phase are evaluated together (:func:`group_moments`, one branch); where a select
-reads them (:mod:`.select_mix`) they also give the slopes of their means in mX and mY.
+reads them (:mod:`.select_mix`) they also give the slopes and second derivatives of their means
+in mX and mY, and their phases for the select's beat series (:mod:`.select_beat`).
 """
 
 from __future__ import annotations

@@ -126,7 +126,7 @@ def _terms(phase, used: set) -> dict:
     attenuation e^{-|grad|^2 / 2}."""
     jf, tx, ty, gx, gy = phase
     g = jf.phase.g
-    n_cols = len(gx if gx is not None else gy)
+    n_cols = len(gx if gx is not None else gy) if (gx, gy) != (None, None) else 0
     gx = gx if gx is not None else [0.0] * n_cols
     gy = gy if gy is not None else [0.0] * n_cols
     out = {}
@@ -181,6 +181,8 @@ def with_beat(ctx, group: tuple, root: int, phases: dict, stein):
         for name in members[0][4].inputs:
             here = _dot(ctx.row(name), ctx.row(name)) >= SWITCH * SWITCH
             wide = here if wide is None else wide & here
+        if not dr.is_array_v(wide):         # an exact shared input: no spread, Stein's form
+            return stein
 
         def series():
             cache: dict = {}
@@ -196,7 +198,7 @@ def with_beat(ctx, group: tuple, root: int, phases: dict, stein):
                 ts = [terms(r, {p[1] for p in beat.pairs if p[2] == w}) for w, r in enumerate((a, b))]
                 out.append(beat_covariance(beat, tc, ts))
             return tuple(out)
-        like = [x for x in (stein, *ctx.row(members[0][4].inputs[0])) if dr.is_array_v(x)]
+        like = [x for x in (stein, wide) if dr.is_array_v(x)]
         # the narrow side first: choose counts a NaN lane (off the surface) as its first side
         covs = choose(~wide, lambda: (0.0 * stein,) * len(members), series, like=like)
         for m, cov in zip(members, covs):

@@ -17,7 +17,9 @@ in (mX, mY) chained through the same gradients, H = f_XX gX gX^T + f_XY (gX gY^T
 region. Cov is kept within the Cauchy-Schwarz bound sqrt(p (1 - p)) (sd a + sd b). Measured
 on fire in float64 Monte Carlo (docs/fire.md): the first-order term removes about three
 quarters of the mixture's error at footprints of 0.1-0.3 of the condition's period over 2 pi,
-40 % at 1, little beyond; the second order another 35-45 % at 0.3-1.
+40 % at 1, little beyond; the second order, through the smoothing core, 0.0127 -> 0.0073 RMS
+at sd(u) 0.3 and 0.0336 -> 0.0253 at 0.6 on fire's colour. Where the footprint is wide along an
+input both phases read, :mod:`.select_beat` replaces both terms.
 """
 
 from __future__ import annotations
