@@ -65,15 +65,18 @@ def _grid(size: int):
     return u, v, su, sv
 
 
-def _once(fn) -> tuple[float, float]:
-    """Wall seconds and kernel execution seconds (Dr.Jit's kernel history) of one fn()."""
+def _once(fn) -> tuple[float, float, int]:
+    """Wall seconds, kernel execution seconds and kernel operation count (Dr.Jit's kernel
+    history) of one fn()."""
     dr.kernel_history()   # clear
     t0 = time.perf_counter()
     out = fn()
     dr.eval(out)
     dr.sync_thread()
     wall = time.perf_counter() - t0
-    return wall, sum(h.get("execution_time", 0.0) for h in dr.kernel_history()) / 1000.0
+    history = dr.kernel_history()
+    return (wall, sum(h.get("execution_time", 0.0) for h in history) / 1000.0,
+            int(sum(h.get("operation_count", 0) for h in history)))
 
 
 def _interleaved(plain, smoothed, repeats: int) -> dict:
@@ -84,7 +87,8 @@ def _interleaved(plain, smoothed, repeats: int) -> dict:
     med = statistics.median
     return {"plain_ms": 1e3 * med(p[0] for p, _ in pairs), "ms": 1e3 * med(q[0] for _, q in pairs),
             "ratio": med(q[0] / p[0] for p, q in pairs),
-            "kernel_ratio": med(q[1] / p[1] if p[1] > 0 else float("nan") for p, q in pairs)}
+            "kernel_ratio": med(q[1] / p[1] if p[1] > 0 else float("nan") for p, q in pairs),
+            "plain_ops": pairs[-1][0][2], "ops": pairs[-1][1][2]}
 
 
 def run(size: int = 1024, repeats: int = 7, shaders=None, rules=RULES) -> list[dict]:
@@ -100,15 +104,30 @@ def run(size: int = 1024, repeats: int = 7, shaders=None, rules=RULES) -> list[d
         for r in rules:
             t = _interleaved(lambda: fn(u, v), lambda: progs[r](u, v, sigma=(su, sv)), repeats)
             rows.append(dict(shader=name, rule=r, nodes=len(progs[r].program), **t))
+            if r == "gaussian":
+                rows[-1]["costly"] = costly_nodes(progs[r])
     return rows
 
 
+def costly_nodes(program, share: float = 0.1) -> str:
+    """Where a smoothed program's ops go: its nodes (or regions) of at least ``share`` of the
+    per-node op total, as ``n18 add/two_phase 66%``, largest first (:meth:`node_costs`)."""
+    costs = program.node_costs()
+    total = sum(c[-1] for c in costs) or 1
+    big = sorted((c for c in costs if c[-1] >= share * total), key=lambda c: -c[-1])
+    return ", ".join(f"n{i} {op}/{rule} {100 * ops / total:.0f}%" for i, op, rule, _, ops in big)
+
+
 def table(rows: list[dict]) -> str:
-    lines = ["| shader | nodes | rule | plain ms | smoothed ms | time / plain | kernel time / plain |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| shader | nodes | rule | plain ms | smoothed ms | time / plain | kernel time / plain "
+             "| kernel ops plain / smoothed |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['shader']} | {r['nodes']} | {r['rule']} | {r['plain_ms']:.2f} | {r['ms']:.2f} "
-                     f"| {r['ratio']:.2f}x | {r['kernel_ratio']:.2f}x |")
+                     f"| {r['ratio']:.2f}x | {r['kernel_ratio']:.2f}x | {r['plain_ops']} / {r['ops']} |")
+    costly = [f"- {r['shader']}: {r['costly']}" for r in rows if r.get("costly")]
+    if costly:
+        lines += ["", "Where all-gaussian's ops go (nodes or regions with >= 10% of the per-node op count, "
+                  "`SmoothedProgram.node_costs`):", *costly]
     return "\n".join(lines)
 
 

@@ -147,16 +147,27 @@ def tuned_choice(folder: str, shader: str, parallax: str = "none") -> dict | Non
     return None
 
 
-def method_rows(shader: str, none_file: str, tuned: str | None = None,
-                rules: Sequence[str] = RULE_METHODS) -> list[tuple[str, dict]]:
-    """(label, scene parameters) of every 1-spp method (no AA, all-``rule`` for ``rules``), no AA first."""
+def one_sample(jittered: bool = False) -> dict:
+    """Scene parameters of the 1-spp methods: :data:`mi_bandlimit.measure.NO_AA` (the pixel
+    centre, box filter), or with ``jittered`` one jittered sample in every dimension. In a scene
+    that samples its lighting (lit.xml) the centre puts every light sample at the centre of its
+    stratum too: the 1-spp lighting is then one deterministic biased estimate (the same image
+    at every seed), which dominates the error and is not a texture's; jittered, it is noise."""
     from .measure import NO_AA
 
-    rows = [("no AA", dict(NO_AA))]
+    return {**NO_AA, "jitter": "true"} if jittered else dict(NO_AA)
+
+
+def method_rows(shader: str, none_file: str, tuned: str | None = None,
+                rules: Sequence[str] = RULE_METHODS, jittered: bool = False) -> list[tuple[str, dict]]:
+    """(label, scene parameters) of every 1-spp method (no AA, all-``rule`` for ``rules``), no AA
+    first; ``jittered``: see :func:`one_sample`."""
+    base = one_sample(jittered)
+    rows = [("no AA", dict(base))]
     for rule in rules:
-        rows.append((f"all-{rule}", {**NO_AA, "rule": none_file if rule == "none" else rule}))
+        rows.append((f"all-{rule}", {**base, "rule": none_file if rule == "none" else rule}))
     if tuned:
-        rows.append(("tuned", {**NO_AA, "rule": os.path.abspath(tuned)}))
+        rows.append(("tuned", {**base, "rule": os.path.abspath(tuned)}))
     return rows
 
 
@@ -168,10 +179,11 @@ def measure_shader(scene_path: str, shader: str, base: dict, args, none_file: st
     gt = measure.ground_truth(scene_path, params, spp=args.gt_spp,
                               cache_dir=False if args.no_cache else args.cache)
     _tick(bar, f"{shader}: ground truth")
-    timer = timing.InterleavedTimer(measure.load_scene(scene_path, {**params, **measure.NO_AA, "spp": "1"}))
+    jittered = getattr(args, "jittered", False)
+    timer = timing.InterleavedTimer(measure.load_scene(scene_path, {**params, **one_sample(jittered), "spp": "1"}))
     tuned = tuned_choice(args.tuned, shader, params.get("parallax", "none")) if args.tuned else None
     rows = []
-    for label, extra in method_rows(shader, none_file, tuned and tuned["path"], args.methods):
+    for label, extra in method_rows(shader, none_file, tuned and tuned["path"], args.methods, jittered):
         scene = measure.load_scene(scene_path, {**params, **extra, "spp": "1"})
         fn = timing.frozen_render(1)
         img, info = timing.first_render(scene, fn)
@@ -203,7 +215,7 @@ def measure_shader(scene_path: str, shader: str, base: dict, args, none_file: st
             r["speedup"], r["speedup_mark"] = equal_error_speedup(r["error"], r["time"], curve)
     split = None
     if args.reference_samples:
-        ref = footprint_reference(scene_path, {**params, **measure.NO_AA, "spp": "1"},
+        ref = footprint_reference(scene_path, {**params, **one_sample(jittered), "spp": "1"},
                                   args.reference_samples)
         gauss = next(r for r in rows if r["method"] == "all-gaussian")
         split = {**error_split(gauss["image"], ref["image"], gt), "noise": ref["noise"],
@@ -370,6 +382,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--methods", default=",".join(RULE_METHODS),
                     help="the all-<rule> rows besides no AA (none,gaussian,box,dorn,dorn2015)")
     ap.add_argument("--repeats", type=int, default=5, help="interleaved timing pairs per method (5)")
+    ap.add_argument("--jittered", action="store_true",
+                    help="1-spp methods take a jittered sample instead of the pixel centre (a scene that "
+                         "samples its lighting, such as lit.xml: at the centre its light samples are all alike)")
     ap.add_argument("--tuned", metavar="DIR", help="tuning output(s) with frontier.json: adds a 'tuned' row")
     ap.add_argument("--write", metavar="FILE.md", help="append the tables to this markdown file")
     ap.add_argument("--json", help="also write the results as JSON")
@@ -483,6 +498,7 @@ def record(path: str, text: str, args, argv: list[str]) -> None:
     now = _dt.datetime.now(_dt.timezone.utc)
     head = (f"Measured {now:%Y-%m-%d %H:%M} UTC on {machine()}; {os.path.basename(args.scene)}, parallax "
             f"{getattr(args, 'parallax', 'none')}, {args.width}x{args.height}; ground truth {args.gt_spp} jittered spp, gaussian filter; "
+            f"{'1-spp methods jittered (--jittered); ' if getattr(args, 'jittered', False) else ''}"
             f"frozen warm renders, median of {args.repeats} interleaved (no AA, method) pairs; "
             "supersampling: the faster of one N-spp render and N 1-spp renders; equal-error speed-up: "
             "log-log interpolation of the supersampling curve, '>=' a lower bound (better than its "

@@ -142,14 +142,11 @@ class SmoothedProgram:
             self._mean_plan = make_plan(self.program, self.choices, output_var=False)
         return self._mean_plan
 
-    def explain(self, sigma: float = 0.1) -> str:
-        """Per node: op, rule, whether its variance is read, the guards emitted and its cost
-        (for a caller that reads the output means, as a texture does).
-
-        The cost is the Dr.Jit kernel operation count of the node alone (its mean, and its
-        variance where read), measured by evaluating the program node by node on two lanes
-        with every input's sigma = ``sigma``; the total is one fused evaluation's count.
-        """
+    def node_costs(self, sigma: float = 0.1) -> list[tuple[int, str, str, bool, int]]:
+        """Per evaluated op node of the mean plan: ``(node, op, rule or region family, variance
+        read, ops)``, the ops being the Dr.Jit kernel operation count of the node alone (its mean,
+        and its variance where read), measured by evaluating the program node by node on two
+        lanes with every input's sigma = ``sigma``."""
         from drjit.llvm.ad import Float
         n = len(self.program.inputs)
         means = [Float([0.3 + 0.1 * k, 0.7 + 0.1 * k]) for k in range(n)]
@@ -157,17 +154,25 @@ class SmoothedProgram:
         costs: dict[int, int] = {}
         plan = self.mean_plan
         Interpreter(self, means, factor, None, plan).run(costs)
-        prog = self.program
-        lines = [str(plan), f"  {'node':6s} {'op':12s} {'rule':9s} {'var':4s} {'ops':>5s}  guards"]
+        rows = []
         for i in plan.evaluated:
-            node = prog.nodes[i]
+            node = self.program.nodes[i]
             if node.is_leaf or not node.deps:
                 continue
-            c = self.choices.get(i)
-            rule = plan.regions[i].family if i in plan.regions else c.rule
+            rule = plan.regions[i].family if i in plan.regions else self.choices[i].rule
+            rows.append((i, node.op, rule, i in plan.var_live, costs.get(i, 0)))
+        return rows
+
+    def explain(self, sigma: float = 0.1) -> str:
+        """Per node: op, rule, whether its variance is read, the guards emitted and its cost
+        (for a caller that reads the output means, as a texture does): :meth:`node_costs`;
+        the total is one fused evaluation's count."""
+        plan = self.mean_plan
+        lines = [str(plan), f"  {'node':6s} {'op':12s} {'rule':9s} {'var':4s} {'ops':>5s}  guards"]
+        for i, op, rule, live, ops in self.node_costs(sigma):
             g = plan.guards.get(i)
-            lines.append(f"  n{i:<5d} {node.op:12s} {rule:9s} {'yes' if i in plan.var_live else 'no':4s} "
-                         f"{costs.get(i, 0):5d}  {g.names() if g else '-'}")
+            lines.append(f"  n{i:<5d} {op:12s} {rule:9s} {'yes' if live else 'no':4s} "
+                         f"{ops:5d}  {g.names() if g else '-'}")
         lines.append(f"  total (fused): {self.kernel_ops(sigma)} ops")
         return "\n".join(lines)
 

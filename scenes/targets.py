@@ -33,7 +33,8 @@ def load(path: str) -> dict:
     scene = argv[argv.index("--scene") + 1] if "--scene" in argv[:-1] else "plane"
     scene = os.path.basename(scene)
     scene = scene[:-4] if scene.endswith(".xml") else scene
-    return {"scene": scene, "parallax": data.get("parallax", "none"), "results": data["results"]}
+    return {"scene": scene, "parallax": data.get("parallax", "none"), "results": data["results"],
+            "jittered": "--jittered" in argv}
 
 
 def values(res: dict) -> dict:
@@ -73,7 +74,8 @@ def table(run: dict) -> list[str]:
     if grazing:
         checks.append(("footprint <= SS 16", lambda v: v["footprint"] <= v["SS 16"]))
     cols = ["no AA", "all-gaussian", "SS 4", "SS 8", "SS 16", "rule", "footprint", "noise"]
-    title = scene + ("" if mapping == "none" else f", parallax {mapping}")
+    title = (scene + ("" if mapping == "none" else f", parallax {mapping}")
+             + (", 1-spp methods jittered" if run.get("jittered") else ""))
     lines = [f"**{title}**", "",
              "| " + " | ".join(["shader", "no AA", "all-gaussian (x no AA)", "SS 4", "SS 8", "SS 16", "rule error",
                                 "footprint error", "reference noise", "all-gaussian time, ops"]

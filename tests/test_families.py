@@ -245,3 +245,15 @@ def test_variance_only_where_read():
     m1, _ = g.stats(Float([0.3, 1.7]), Float([0.2, 0.9]), sigma=(0.05, 0.1))
     m2 = g(Float([0.3, 1.7]), Float([0.2, 0.9]), sigma=(0.05, 0.1))
     np.testing.assert_array_equal(np.array(m1), np.array(m2))
+
+
+def test_node_costs_name_where_the_ops_go():
+    from mi_bandlimit import bench
+    sp = mb.smooth(bench.checker, rule="gaussian")
+    rows = {f"n{i}": (op, rule, ops) for i, op, rule, _, ops in sp.node_costs()}
+    region = next(n for n, (_, rule, _) in rows.items() if rule == "two_phase")
+    # the two-phase region is the largest part, and the summary names it first with its share
+    assert rows[region][2] == max(ops for _, _, ops in rows.values())
+    text = bench.costly_nodes(sp)
+    assert text.startswith(f"{region} add/two_phase ") and text.count("%") >= 2
+    assert bench.costly_nodes(sp, share=1.01) == ""          # no node is more than all of them

@@ -225,3 +225,25 @@ def test_methods_subset_on_the_lit_scene(tmp_path):
     for bad in ("box", "gaussian,nope"):
         with pytest.raises(SystemExit, match="--methods takes rules among none, gaussian"):
             protocol.main(argv[:4] + ["--methods", bad] + argv[6:])
+
+
+def test_jittered_one_sample_makes_the_lit_scenes_lighting_noise():
+    """At the pixel centre every dimension of lit.xml's 1-spp sample is its stratum's centre: the
+    light samples too, so two seeds render the same image (a fixed lighting bias). ``--jittered``
+    makes it noise, and sets every 1-spp method alike."""
+    mi = pytest.importorskip("mitsuba")
+    import numpy as np
+
+    from mi_bandlimit import measure
+    base = {"width": "12", "height": "8", "shader": "circles", "spp": "1"}
+
+    def two_seeds(jittered):
+        scene = measure.load_scene(protocol._scene_path("lit"), {**base, **protocol.one_sample(jittered)})
+        return [np.array(mi.render(scene, spp=1, seed=s)) for s in (1, 2)]
+
+    a, b = two_seeds(False)
+    assert np.array_equal(a, b)
+    a, b = two_seeds(True)
+    assert np.abs(a - b).max() > 1e-3
+    rows = protocol.method_rows("circles", "none.json", rules=("gaussian",), jittered=True)
+    assert [r[1]["jitter"] for r in rows] == ["true", "true"] and rows[1][1]["rule"] == "gaussian"

@@ -55,3 +55,11 @@ def test_counts_a_run_did_not_measure_show_as_dashes(tmp_path):
     res["ss"] = [s for s in res["ss"] if s["spp"] in (4, 16)]
     text = "\n".join(targets.table(targets.load(_write(tmp_path, "s.json", ["--scene", "sphere"], "none", [res]))))
     assert "| zigzag | 0.0900 | 0.0100 (0.11x) | 0.0200 | - | 0.0100 |" in text and "nan" not in text
+
+
+def test_a_jittered_run_says_so_in_its_title(tmp_path):
+    res = _result("circles", 0.26, 0.25, (0.2, 0.15, 0.1, 0.08, 0.06))
+    lit = targets.table(targets.load(_write(tmp_path, "l.json", ["--scene", "lit", "--jittered"], "none", [res])))
+    assert lit[0] == "**lit, 1-spp methods jittered**" and "- <= no AA: 1 of 1 PASS" in lit
+    plain = targets.table(targets.load(_write(tmp_path, "m.json", ["--scene", "lit"], "none", [res])))
+    assert plain[0] == "**lit**"
