@@ -123,14 +123,16 @@ def _all_none_file(folder: str) -> str:
 def tuned_choice(folder: str, shader: str, parallax: str = "none") -> dict | None:
     """The best program at <= 2x time of a tuning run for ``shader`` (through parallax mapping
     ``parallax``) under ``folder``: ``folder/frontier.json`` if it was tuned for ``shader``, else
-    ``folder/<shader>*/frontier.json``. Returns ``{"path", "time", "error"}`` or None."""
+    ``folder/<shader>*/frontier.json`` (or under ``folder/runs``: an experiment's run folder).
+    Returns ``{"path", "time", "error"}`` or None."""
     from mi_bandlimit.tuning.checkpoint import read_json
     from mi_bandlimit.tuning.run import pick_at
 
     candidates = [os.path.join(folder, "frontier.json")]
-    if os.path.isdir(folder):
-        candidates += [os.path.join(folder, d, "frontier.json") for d in sorted(os.listdir(folder))
-                       if d == shader or d.startswith(shader + "-")]
+    for base in (folder, os.path.join(folder, "runs")):
+        if os.path.isdir(base):
+            candidates += [os.path.join(base, d, "frontier.json") for d in sorted(os.listdir(base))
+                           if d == shader or d.startswith(shader + "-")]
     for path in candidates:
         try:
             data = read_json(path)           # frontier.json or the compact runs' frontier.json.gz

@@ -247,3 +247,14 @@ def test_jittered_one_sample_makes_the_lit_scenes_lighting_noise():
     assert np.abs(a - b).max() > 1e-3
     rows = protocol.method_rows("circles", "none.json", rules=("gaussian",), jittered=True)
     assert [r[1]["jitter"] for r in rows] == ["true", "true"] and rows[1][1]["rule"] == "gaussian"
+
+
+def test_tuned_choice_finds_an_experiments_runs_folder(tmp_path):
+    run = tmp_path / "runs" / "zigzag-plane-none"
+    (run / "choices").mkdir(parents=True)
+    (run / "choices" / "001.json").write_text("{}")
+    (run / "frontier.json").write_text(json.dumps({"config": {"shader": "zigzag"}, "frontier": [
+        {"time": 1.2, "error": 0.03, "choices_file": "choices/001.json"}]}))
+    got = protocol.tuned_choice(str(tmp_path), "zigzag")
+    assert got["error"] == 0.03 and got["path"].endswith("001.json")
+    assert protocol.tuned_choice(str(tmp_path), "zigzag", "ripples") is None
