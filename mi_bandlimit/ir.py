@@ -125,11 +125,68 @@ def _affine_of(b: "Builder", i: int):
             return alpha, beta, i
 
 
+def _exact_affine_of(b: "Builder", i: int):
+    """(A, B, base) with node i = A * base + B, A and B nodes that depend on no varying input
+    (uniforms and constants: node ids, or floats), through add / sub / mul / div / neg by such
+    nodes; None where node i itself is exact. The walk only reads nodes: the caller builds A
+    and B (:func:`_build_exact`) once it wants them."""
+    steps = []
+    while b.nodes[i].deps:
+        n = b.nodes[i]
+        exact = [not b.nodes[x].deps for x in n.args]
+        if n.op == "neg":
+            steps.append(("neg", None))
+            i = n.args[0]
+        elif n.op in ("add", "sub", "mul", "div") and len(exact) == 2 and exact[1] and not exact[0]:
+            steps.append((n.op, n.args[1]))
+            i = n.args[0]
+        elif n.op in ("add", "sub", "mul") and len(exact) == 2 and exact[0] and not exact[1]:
+            steps.append((n.op + "_left", n.args[0]))
+            i = n.args[1]
+        else:
+            return steps, i
+    return None
+
+
+def _build_exact(b: "Builder", steps) -> tuple[int, int]:
+    """Nodes A and B of :func:`_exact_affine_of`'s walk (outermost step first)."""
+    A, B = b.const(1.0), b.const(0.0)
+    for op, w in steps:                                    # x_outer = A x + B, x = op(x_inner, w)
+        if op == "neg":
+            A, B = b.apply("neg", (A,)), B
+        elif op in ("add", "sub"):
+            B = b.apply(op, (B, b.apply("mul", (A, w))))
+        elif op == "add_left":
+            B = b.apply("add", (B, b.apply("mul", (A, w))))
+        elif op == "sub_left":
+            B, A = b.apply("add", (B, b.apply("mul", (A, w)))), b.apply("neg", (A,))
+        elif op in ("mul", "mul_left"):
+            A = b.apply("mul", (A, w))
+        else:                                              # div by w
+            A = b.apply("div", (A, w))
+    return A, B
+
+
+def _square_wave_of_exact(b: "Builder", A: int, B: int, y: int) -> int:
+    """H(A fract(y) + B) for exact A, B (a uniform threshold, e.g. a line width): with
+    c = clamp(-B / A, 0, 1), [fract(y) < c] = floor(y) - floor(y - c) for every y, so the
+    square wave is 1 - that (A > 0) or that (A < 0), and H(B) where A = 0: floor's rules smooth
+    its mean exactly for any c, the threshold stays a Dr.Jit value (no recompile when it
+    changes; gradients reach it). Its variance, where a consumer reads one, comes from the
+    difference of two floors, not from m (1 - m)."""
+    zero = b.apply("sub", (b.const(1.0), b.apply("heaviside", (b.apply("abs", (A,)),))))   # [A == 0]
+    c = b.apply("clamp", (b.apply("div", (b.apply("neg", (B,)), b.apply("add", (A, zero)))),), (0.0, 1.0))
+    below = b.apply("sub", (b.apply("floor", (y,)), b.apply("floor", (b.apply("sub", (y, c)),))))
+    wave = b.apply("select", (b.apply("heaviside", (A,)), b.apply("sub", (b.const(1.0), below)), below))
+    return b.apply("select", (zero, b.apply("heaviside", (B,)), wave))
+
+
 def _heaviside_of_pattern(b: "Builder", op: str, n, a, p):
     """H(alpha fract(y) + beta) = [fract(y) > -beta/alpha] (alpha > 0) or [fract(y) < -beta/alpha]:
     one periodic square wave, smoothed exactly, instead of a step of fract's Gaussian model
-    (which fails at fract's wrap-around); H(alpha select(c, x, y) + beta) distributes over the
-    branches (c is 0/1) so each branch can match."""
+    (which fails at fract's wrap-around); with alpha, beta read from uniforms, the same wave
+    from two floors (:func:`_square_wave_of_exact`); H(alpha select(c, x, y) + beta) distributes
+    over the branches (c is 0/1) so each branch can match."""
     if op != "heaviside":
         return None
     alpha, beta, base = _affine_of(b, a[0])
@@ -138,6 +195,10 @@ def _heaviside_of_pattern(b: "Builder", op: str, n, a, p):
     node = b.nodes[base]
     if node.op == "fract":
         return b.apply("fract_step", (node.args[0],), (-beta / alpha, 1.0 if alpha > 0 else 0.0))
+    walk = _exact_affine_of(b, a[0])
+    if walk is not None and walk[0] and b.nodes[walk[1]].op == "fract":
+        A, B = _build_exact(b, walk[0])
+        return _square_wave_of_exact(b, A, B, b.nodes[walk[1]].args[0])
     if node.op == "select":
         c, x, y = node.args
         hx = b.apply("heaviside", (b.apply("add", (b.apply("mul", (b.const(alpha), x)), b.const(beta))),))
