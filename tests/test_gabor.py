@@ -169,3 +169,25 @@ def test_bad_parameters_are_named():
         noise.gabor_layout((1.0, 0.0, 0.05, 0.0, 64.0, 256.0, 0.0))
     with pytest.raises(ValueError, match="octaves must be >= 1"):
         noise.fbm(Float(0.0), Float(0.0), octaves=0)
+
+
+def test_the_unrolled_impulse_sum_equals_the_loop():
+    """Inputs that carry derivatives take the unrolled impulse sum (a render's reverse pass through
+    the loop lost them): same values, smoothed and plain, and the sum is unrolled only then."""
+    import drjit as dr
+    from mi_bandlimit.interpreter import kernel_ops
+    prim, params, unit = OPS["vnoise"]
+    mu, s1, s2, rho = footprints(3, 3.0, unit)
+    looped = rule_stats("vnoise", params, mu, s1, s2, rho)
+    u, v = Float(mu[0]), Float(mu[1])
+    dr.enable_grad(u, v)
+    rule = mb.rules.kernel_rule("vnoise", "gaussian")
+    m, var = rule(GAUSSIAN, [RV(u, Float(s1 * s1)), RV(v, Float(s2 * s2))], Float(rho * s1 * s2), params)
+    assert np.allclose(np.array(m), looped[0], atol=1e-6) and np.allclose(np.array(var), looped[1], atol=1e-6)
+    plain = np.array(prim.plain(Float(mu[0]), Float(mu[1]), *params))
+    assert np.allclose(np.array(prim.plain(u, v, *params)), plain, atol=1e-6)
+    dr.backward(dr.sum(m))
+    assert np.abs(np.array(dr.grad(u))).max() > 0
+    _, ops_loop = kernel_ops(lambda: [prim.plain(Float(mu[0]), Float(mu[1]), *params)])
+    _, ops_unrolled = kernel_ops(lambda: [dr.detach(prim.plain(u, v, *params))])
+    assert ops_unrolled > 3 * ops_loop

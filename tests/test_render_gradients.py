@@ -21,11 +21,9 @@ from mi_bandlimit import inverse as I  # noqa: E402
 from mi_bandlimit import shaders as S  # noqa: E402
 
 W, H = 48, 32
-# Known bug (strict: remove once fixed): a uniform that scales the *inputs* of the value noise
-# (fbm's dr.while_loop) gets a near-zero gradient in a render, while the smoothed program
-# called directly differentiates it correctly (once the loop has max_iterations=-1).
-NOISE = "the render's backward pass drops the gradient through the noise loop's inputs"
-THROUGH_NOISE_INPUTS = {("rings", "grain"), ("marble", "scale")}
+# rings.grain and marble.scale scale the *inputs* of the value noise: its impulse sum was a
+# dr.while_loop whose reverse pass in a render dropped the gradient (a strict xfail until the sum
+# was unrolled where its inputs carry derivatives, noise.UNROLL_WITH_GRADIENTS).
 
 
 def _scalar_uniforms():
@@ -33,9 +31,7 @@ def _scalar_uniforms():
     for name in S.NAMES:
         for key, value in mb.trace(S.resolve(name), shapes=_shapes(name)).uniforms.items():
             if "." not in key:
-                marks = ([pytest.mark.xfail(strict=True, reason=NOISE)]
-                         if (name, key) in THROUGH_NOISE_INPUTS else [])
-                out.append(pytest.param(name, key, float(value), id=f"{name}.{key}", marks=marks))
+                out.append(pytest.param(name, key, float(value), id=f"{name}.{key}"))
     return out
 
 

@@ -186,6 +186,7 @@ def _types(*xs):
 
 
 GOLDEN = 0x9E3779B9
+UNROLL_WITH_GRADIENTS = 64   # impulses: a sum this short is unrolled where its inputs carry derivatives
 
 
 def _impulse_sum(L: Layout, u, v, contrib: Callable, n_out: int, far: Callable | None = None,
@@ -248,6 +249,11 @@ def _impulse_sum(L: Layout, u, v, contrib: Callable, n_out: int, far: Callable |
         return (k + 1, *[a + b for a, b in zip(acc, c)])
 
     zero = dr.zeros(Float, dr.width(fu))
+    if total <= UNROLL_WITH_GRADIENTS and (dr.grad_enabled(u) or dr.grad_enabled(v)):
+        state = (UInt32(0), *([zero] * n_out))
+        for _ in range(total):
+            state = body(*state)
+        return state[1:]
     state = dr.while_loop(state=(dr.zeros(UInt32, dr.width(fu)), *([zero] * n_out)),
                           cond=cond, body=body, label=f"noise_{L.salt:x}",
                           max_iterations=-1)   # a sum: reverse-mode AD may replay it
