@@ -44,6 +44,7 @@ from ..periodic.perturbed import PerturbedFamily  # noqa: E402  (the Gaussian ru
 from ..periodic.quadratic import QuadraticFamily  # noqa: E402  (the Gaussian rule's, a quadratic phase)
 from ..periodic.select_phase import SelectPhaseFamily  # noqa: E402  (the Gaussian rule's, a select of two phases)
 from ..periodic.select_tree import SelectTreeFamily  # noqa: E402  (the Gaussian rule's, bricks' mortar tree)
+from .rectified import RectifiedPowerFamily  # noqa: E402  (the Gaussian rule's, pow(max(x, 0), p))
 
 register_family(PeriodicFamily())
 register_family(TwoPhaseFamily())
@@ -53,6 +54,7 @@ register_family(PerturbedFamily())
 register_family(QuadraticFamily())
 register_family(SelectPhaseFamily())
 register_family(SelectTreeFamily())
+register_family(RectifiedPowerFamily())
 
 
 def has_rule(op: str, rule: str) -> bool:
