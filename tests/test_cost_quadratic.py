@@ -12,7 +12,8 @@ from drjit.llvm.ad import Float
 
 import mi_bandlimit as mb
 from mi_bandlimit import shaders
-from mi_bandlimit.periodic import quadratic as Q
+from mi_bandlimit.periodic import quadratic as Q, quadratic_weak as QW
+from mi_bandlimit.periodic.quadratic_weak import TWO_PI
 from mi_bandlimit.shaders import paper
 
 
@@ -68,3 +69,51 @@ def test_skipping_moves_the_moments_by_at_most_the_tolerance():
     tol = len(qf.harmonics) * Q.HARMONIC_TOL
     assert np.max(np.abs(m_skip - m_all)) <= tol + 1e-6
     assert np.max(np.abs(v_skip - v_all)) <= 3 * tol + 1e-6
+
+
+def _float64(fp):
+    from drjit.llvm.ad import Float64
+    out = Q.Footprint(Float64(fp.p0), tuple(Float64(x) for x in fp.l), fp.A, tuple(Float64(x) for x in fp.S))
+    out.theta, out.g, out.beta = Float64(fp.theta), fp.g, fp.beta
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_weak_curvature_form_matches_the_exact_series_where_gated(seed):
+    """The first-order form (float64) against the exact series on the lanes of its gate: within
+    5e-4 in the mean and the variance; a gate four times wider lets errors above 1e-3 through."""
+    qf, fp = _fit_and_lanes(n=20000, seed=seed)
+    fp64 = _float64(fp)
+    kmax = max(h[0] for h in qf.harmonics)
+    exact = [np.array(x, np.float64) for x in Q.series_moments(qf, fp64)]
+    weak = [np.array(x, np.float64) for x in QW.weak_moments(qf, fp64)]
+    gate = np.array(QW.weak(fp64, kmax, Q.STEP_CAP), bool)
+    assert gate.mean() > 0.05                    # not vacuous (10% of these lanes, 58% on the plane)
+    for got, want in zip(weak, exact):
+        assert np.max(np.abs(got - want)[gate]) <= 5e-4
+    wider = QW.WEAK * 4.0
+    ok = np.array((TWO_PI * kmax) ** 2 * _tr2(fp64) <= wider ** 2, bool)
+    assert np.max(np.abs(weak[0] - exact[0])[ok]) > 1e-3
+
+
+def _tr2(fp):
+    P = Q._sa(fp)
+    return P[0] * P[0] + 2.0 * P[1] * P[2] + P[3] * P[3]
+
+
+def test_moments_take_the_weak_form_on_its_lanes_in_float32():
+    """Q.moments (one branch per packet) gives the weak form's values on its gate's lanes and
+    the exact series' elsewhere (series lanes only: the local and flat forms excluded)."""
+    qf, fp = _fit_and_lanes(n=4000, seed=2)
+    kmax = max(h[0] for h in qf.harmonics)
+    got = np.array(Q.moments(qf, fp)[0], np.float64)
+    gate = np.array(QW.weak(fp, kmax, Q.STEP_CAP), bool)
+    small = np.array(Q.phase_moments(fp)[1] < Q.SWITCH ** 2, bool)
+    flat = np.array((_spread(fp) >= Q.FLAT ** 2) & (Q.curvature_variance(fp) <= (0.05 * Q.FLAT) ** 2), bool)
+    weak = np.array(QW.weak_moments(qf, fp)[0], np.float64)
+    series = np.array(Q.series_moments(qf, fp, _spread(fp))[0], np.float64)
+    on = gate & ~small & ~flat
+    off = ~gate & ~small & ~flat
+    assert on.sum() > 50 and off.sum() > 50
+    assert np.max(np.abs(got - weak)[on]) <= 1e-6
+    assert np.max(np.abs(got - series)[off]) <= 1e-6

@@ -24,8 +24,10 @@ at least :data:`SWITCH`^2; below it, the local form: h of a Gaussian of p's exac
 variance (Stein's lemma for Cov(q, sin)), :func:`.series.moments` (exact while the footprint
 sees p as affine). The cut is exact for a Gaussian p; where the spread comes from the
 sinusoid (arcsine-like, J_0 decays like k^-1/2) or the curvature at the phase's stationary
-point, the tail decays like a power of k (measured: docs/periodic.md). E h^2: the same
-series with h^2's coefficients."""
+point, the tail decays like a power of k (measured: docs/periodic.md). Where the curvature
+is weak over the footprint (2 pi K |lambda(S A)| small), the series is the same sum to first
+order in S A, by recurrences in k (:mod:`.quadratic_weak`). E h^2: the same series with h^2's
+coefficients."""
 
 from __future__ import annotations
 
@@ -40,7 +42,7 @@ from ..families.base import Region as FamilyRegion, RegionFamily
 from ..ir import Program
 from ..kernels import KERNELS
 from ..signature import EXACT_FEATURES
-from . import series
+from . import quadratic_weak, series
 from .branch import choose
 from .family import _fit
 from .jacobi import _cached, bessel_j, covariance
@@ -303,23 +305,15 @@ def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
         b[0] = b[0] + w * r
         b[1] = b[1] + fp.theta
         f0 = _cexp(a[0], b[0])
-        acc = (Js[nmax] * f0[0], Js[nmax] * f0[1])
+        steps, q = (), None
         if nmax:
             # steps e^{T(n +- 1) - T(n)}: e^{a2 +- a1} e^{i (b2 +- b1)}, each times q = e^{2 (a2 + i b2)}
             s1, c1 = dr.sincos(b[1])
             r2 = _cexp(a[2], b[2])
             e1 = dr.exp(dr.clip(a[1], -STEP_CAP, STEP_CAP))
             q = _cmul(r2, r2)
-            for sign, e in ((1, e1), (-1, 1.0 / e1)):
-                f = f0
-                step = _cmul(r2, (e * c1, sign * e * s1))
-                for n in range(1, nmax + 1):
-                    f = _cmul(f, step)
-                    jn = Js[nmax + sign * n]
-                    acc = (dr.fma(jn, f[0], acc[0]), dr.fma(jn, f[1], acc[1]))
-                    if n < nmax:
-                        step = _cmul(step, q)
-        z = _cmul(pk, acc)
+            steps = tuple(_cmul(r2, (e * c1, sign * e * s1)) for sign, e in ((1, e1), (-1, 1.0 / e1)))
+        z = _cmul(pk, bessel_sum(f0, steps, q, Js, nmax))
         return 2.0 * (ck.real * z[0] - ck.imag * z[1]), 2.0 * (c2k.real * z[0] - c2k.imag * z[1])
 
     for k, nmax, Js, ck, c2k in qf.harmonics:
@@ -333,6 +327,21 @@ def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
     return m1, dr.maximum(m2 - m1 * m1, 0.0)
 
 
+def bessel_sum(f0: tuple, steps: tuple, q: tuple | None, Js: tuple, nmax: int) -> tuple:
+    """sum_{|n| <= nmax} J_n f_n, f_0 = ``f0``, f_{+-n} = f_{+-(n-1)} s_{+-} with the steps
+    ``steps`` = (s_+, s_-) each multiplied by ``q`` after use (the exponent quadratic in n)."""
+    acc = (Js[nmax] * f0[0], Js[nmax] * f0[1])
+    for sign, step in zip((1, -1), steps):
+        f = f0
+        for n in range(1, nmax + 1):
+            f = _cmul(f, step)
+            jn = Js[nmax + sign * n]
+            acc = (dr.fma(jn, f[0], acc[0]), dr.fma(jn, f[1], acc[1]))
+            if n < nmax:
+                step = _cmul(step, q)
+    return acc
+
+
 def _harmonic_bound(k, Js, ck, c2k, detP, trP, tr2, spread):
     """The bound of :func:`series_moments` (|det|^2 = (1 - 4 w^2 det SA)^2 + (2 w tr SA)^2)."""
     w = TWO_PI * k
@@ -343,10 +352,10 @@ def _harmonic_bound(k, Js, ck, c2k, detP, trP, tr2, spread):
 
 
 def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):
-    """(E h(p), Var h(p)): the local form below :data:`SWITCH`, the series above; h's mean
-    and variance over a period where the gradient's spread given the sinusoid's argument
-    exceeds :data:`FLAT` periods with little curvature (every term below about
-    e^{-2 pi^2 FLAT^2} |c_k|, 1e-4)."""
+    """(E h(p), Var h(p)): the local form below :data:`SWITCH`, the series above (its
+    first-order form where :func:`.quadratic_weak.weak` holds); h's mean and variance over a
+    period where the gradient's spread given the sinusoid's argument exceeds :data:`FLAT`
+    periods with little curvature (every term below about e^{-2 pi^2 FLAT^2} |c_k|, 1e-4)."""
     phase = phase_moments(fp)
     small = phase[1] < SWITCH ** 2
     # every (k, n) term: |2 pi k l + n g|_S^2 >= (2 pi k)^2 Var(l.y | g.y), whatever n
@@ -357,9 +366,15 @@ def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):
     flat = (spread >= FLAT ** 2) & (curvature_variance(fp) <= (0.05 * FLAT) ** 2)
     c0, c2 = float(qf.fit.coef[0].real), float(qf.fit.coef_sq[0].real)
     like = (*like, *phase)
+    kmax = max((h[0] for h in qf.harmonics), default=0)
+    weak = quadratic_weak.weak(fp, kmax, STEP_CAP)
+
+    def series_form():
+        return choose(weak, lambda: quadratic_weak.weak_moments(qf, fp),
+                      lambda: series_moments(qf, fp, spread), like=like)
     return choose(small, lambda: tuple(local_moments(qf, fp, phase)),
-                  lambda: choose(flat, lambda: (c0, max(c2 - c0 * c0, 0.0)),
-                                 lambda: series_moments(qf, fp, spread), like=like), like=like)
+                  lambda: choose(flat, lambda: (c0, max(c2 - c0 * c0, 0.0)), series_form, like=like),
+                  like=like)
 
 
 # ---- the family ---------------------------------------------------------------------------------
