@@ -40,7 +40,7 @@ import numpy as np
 from ..families.base import Region as FamilyRegion, RegionFamily
 from ..ir import Program
 from ..kernels import KERNELS
-from . import jacobi_mixture, series
+from . import jacobi_attenuation, jacobi_mixture, series
 from .branch import choose
 from .family import _fit
 from .jacobi_product import build_product, find_products, one_phase
@@ -274,14 +274,20 @@ def group_moments(jfs: list, cs: list, mx, my, vx, vy, cxy, shared: dict | None 
     def local():        # a Gaussian mixture over Y where sin is not linear over its spread
         return jacobi_mixture.group_local(local_moments, jfs, cs, keys, mx, my, vx, vy, cxy, slopes)
 
-    def wide():
+    def series_form(recurrent: bool):
         # a copy: what the series makes inside this branch stays in it (a symbolic branch's
         # variables cannot be read by another branch)
         inner, out = dict(shared), []
+        if recurrent:
+            inner.update(jacobi_attenuation.table(jfs, vx, vy, cxy))
         for jf, c in zip(jfs, cs):
             m1, m2, *d = series_moments(jf, mx, my, vx, vy, cxy, c, inner, slopes)
             out += [m1, dr.maximum(m2 - m1 * m1, 0.0), *d]
         return tuple(out)
+
+    def wide():         # the attenuations by recurrences where they stay in float32's range
+        return choose(jacobi_attenuation.in_range(jfs, vx, vy, cxy), lambda: series_form(True),
+                      lambda: series_form(False), like=(mx, my, vx, vy, cxy, *cs))
     flat = choose(small, local, wide, like=(mx, my, vx, vy, cxy, *cs))
     w = 4 if slopes else 2
     return [flat[w * j:w * j + w] for j in range(len(jfs))]
