@@ -93,3 +93,30 @@ def test_the_boundary_is_a_branch_of_its_own():
     if not ir:
         pytest.skip("this Dr.Jit build records no kernel IR")
     assert "reduce.or" in ir
+
+
+@pytest.mark.parametrize("slope", [False, True])
+def test_a_piece_beyond_the_window_is_skipped_without_changing_the_moments(monkeypatch, slope):
+    """A packet skips the moment recursion of a non-constant piece that lies beyond WINDOW sigmas
+    of all its lanes: the local moments equal those with every piece's recursion run (1e-9), and
+    at sigma <= 0.01 most (piece, wrap) pairs lie beyond the window of a lane."""
+    pf = _zigzag_like()
+    rng = np.random.default_rng(11)
+    n = 20000
+    r = rng.uniform(-0.5, 0.5, n)
+    s = np.exp(rng.uniform(np.log(1e-5), np.log(series.S0_GAUSS), n))
+    rr, ss = Float(r.astype(np.float32)), Float(s.astype(np.float32))
+    got = [np.array(x, np.float64) for x in series._gauss_local(pf, GAUSS, rr, ss, slope)]
+    monkeypatch.setattr(series, "_near_piece",
+                        lambda p, q, m, s, lo, hi, ends, inv: series._piece_moments(p, q, m, s, ends, inv))
+    ref = [np.array(x, np.float64) for x in series._gauss_local(pf, GAUSS, rr, ss, slope)]
+    for a, b in zip(got, ref):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * (1.0 + np.max(np.abs(b))))
+    small = s <= 0.01
+    far = 0
+    for k in (-1.0, 0.0):
+        for p in pf.pieces:
+            if len(p.coef) > 1:
+                lo, hi = (k + p.a - r) / s, (k + p.b - r) / s
+                far += np.sum(~((hi > -series.WINDOW) & (lo < series.WINDOW)) & small)
+    assert far > 0.7 * 4 * small.sum()          # 4 non-constant (piece, wrap) pairs per lane

@@ -220,11 +220,25 @@ def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: bool = False, cac
             if j in pf.quadrature:
                 a = _piece_quadrature(p, m, sq, (k + p.a) - r, (k + p.b) - r, slope)
             else:
-                a = _piece_moments(p, q, m, s, (at(k + p.a), at(k + p.b)), inv_slope)
+                a = _near_piece(p, q, m, s, (k + p.a - r) * inv, (k + p.b - r) * inv,
+                                (at(k + p.a), at(k + p.b)), inv_slope)
             m1, m2 = m1 + a[0], m2 + a[1]
             if slope:
                 d = d + a[2]
     return (m1, m2, d) if slope else (m1, m2)
+
+
+def _near_piece(p, q, m, s, lo, hi, ends, inv_slope):
+    """:func:`_piece_moments` where the piece [lo, hi] (sigmas from the mean) meets the window
+    +- :data:`WINDOW` on some lane of a SIMD packet; zeros elsewhere (each end's (phi, Phi) is
+    then (0, step) on the same side: the recursion gives 0 to rounding). A constant piece is
+    never branched (one difference of two CDFs)."""
+    run = lambda: _piece_moments(p, q, m, s, ends, inv_slope)        # noqa: E731
+    if len(q.coef) <= 1 or not dr.is_jit_v(lo):
+        return run()
+    width = 3 if inv_slope is not None else 2
+    return choose((hi > -WINDOW) & (lo < WINDOW), run, lambda: (0.0 * lo,) * width,
+                  like=(lo, hi, m, s, *ends[0], *ends[1]))
 
 
 def _fourier_slope(r, s, h: Periodic):
