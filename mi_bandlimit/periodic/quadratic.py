@@ -286,6 +286,9 @@ def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
     m1 = float(qf.fit.coef[0].real)
     m2 = float(qf.fit.coef_sq[0].real)
     tr2 = P[0] * P[0] + 2.0 * P[1] * P[2] + P[3] * P[3]
+    # with derivatives, every (k, n) term from its own exponent: the recurrence's clamped
+    # steps (up to e^80) times terms that underflow make inf * 0 = NaN in the reverse pass
+    direct = carries_derivatives(fp)
 
     def harmonic(k, nmax, Js, ck, c2k):
         w = TWO_PI * k
@@ -304,6 +307,12 @@ def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
         b = [-0.5 * (u[j] * wi - tD * v[j] * wr) for j in range(3)]
         b[0] = b[0] + w * r
         b[1] = b[1] + fp.theta
+
+        def _finish(acc):
+            z = _cmul(pk, acc)
+            return 2.0 * (ck.real * z[0] - ck.imag * z[1]), 2.0 * (c2k.real * z[0] - c2k.imag * z[1])
+        if direct:
+            return _finish(direct_sum(a, b, Js, nmax))
         f0 = _cexp(a[0], b[0])
         steps, q = (), None
         if nmax:
@@ -313,8 +322,7 @@ def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
             e1 = dr.exp(dr.clip(a[1], -STEP_CAP, STEP_CAP))
             q = _cmul(r2, r2)
             steps = tuple(_cmul(r2, (e * c1, sign * e * s1)) for sign, e in ((1, e1), (-1, 1.0 / e1)))
-        z = _cmul(pk, bessel_sum(f0, steps, q, Js, nmax))
-        return 2.0 * (ck.real * z[0] - ck.imag * z[1]), 2.0 * (c2k.real * z[0] - c2k.imag * z[1])
+        return _finish(bessel_sum(f0, steps, q, Js, nmax))
 
     for k, nmax, Js, ck, c2k in qf.harmonics:
         if spread is None:
@@ -325,6 +333,24 @@ def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
                             like=(spread, r, trP, detP, dS, tr2, fp.theta, *sig, *alp))
         m1, m2 = m1 + d1, m2 + d2
     return m1, dr.maximum(m2 - m1 * m1, 0.0)
+
+
+def carries_derivatives(fp: Footprint) -> bool:
+    """Whether any of the footprint's arrays is attached to the AD graph (a render's or a
+    caller's derivatives: the forms that suit a reverse pass are taken)."""
+    return any(dr.grad_enabled(x) for x in (*fp.S, *fp.l, *fp.g, *fp.A, fp.p0, fp.theta))
+
+
+def direct_sum(a: list, b: list, Js: tuple, nmax: int) -> tuple:
+    """sum_{|n| <= nmax} J_n e^{T(n)}, T(n) = (a0 + a1 n + a2 n^2) + i (b0 + b1 n + b2 n^2), each
+    term from its own exponent (real part at most :data:`STEP_CAP`): no recurrence, so no
+    huge intermediate factor reaches a reverse pass."""
+    acc = (0.0, 0.0)
+    for n in range(-nmax, nmax + 1):
+        re = dr.minimum(a[0] + n * a[1] + (n * n) * a[2], STEP_CAP)
+        f = _cexp(re, b[0] + n * b[1] + (n * n) * b[2])
+        acc = (dr.fma(Js[nmax + n], f[0], acc[0]), dr.fma(Js[nmax + n], f[1], acc[1]))
+    return acc
 
 
 def bessel_sum(f0: tuple, steps: tuple, q: tuple | None, Js: tuple, nmax: int) -> tuple:
@@ -370,6 +396,8 @@ def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):
     weak = quadratic_weak.weak(fp, kmax, STEP_CAP)
 
     def series_form():
+        if carries_derivatives(fp):     # the weak form's recurrences in k overflow a reverse pass
+            return series_moments(qf, fp, spread)
         return choose(weak, lambda: quadratic_weak.weak_moments(qf, fp),
                       lambda: series_moments(qf, fp, spread), like=like)
     return choose(small, lambda: tuple(local_moments(qf, fp, phase)),
