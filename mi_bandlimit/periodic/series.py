@@ -280,7 +280,9 @@ def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: int = 0, cache: d
             if j in pf.quadrature:
                 a = _piece_quadrature(p, m, sq, (k + p.a) - r, (k + p.b) - r, slope)
             else:
-                a = _piece_moments(p, q, m, s, (at(k + p.a), at(k + p.b)), inv_slope, int(slope))
+                higher = (int(slope),) if slope >= 2 else ()        # the derivatives 2..n
+                a = _near_piece(p, q, m, s, (k + p.a - r) * inv, (k + p.b - r) * inv,
+                                (at(k + p.a), at(k + p.b)), inv_slope, *higher)
                 for jd, d in enumerate(_derivatives(p.coef, int(slope) - 1)):   # h, ..., h^(n-1)
                     for x, t, sign in ((k + p.a, p.a - p.centre, -1.0), (k + p.b, p.b - p.centre, 1.0)):
                         key = (round(x, 12), jd)
@@ -292,6 +294,19 @@ def _gauss_local(pf: PeriodicFit, kernel: Kernel, r, s, slope: int = 0, cache: d
                                 ends)
         acc[3:] = [x + y for x, y in zip(acc[3:], terms)]
     return tuple(acc)
+
+
+def _near_piece(p, q, m, s, lo, hi, ends, inv_slope, order: int = 1):
+    """:func:`_piece_moments` where the piece [lo, hi] (sigmas from the mean) meets the window
+    +- :data:`WINDOW` on some lane of a SIMD packet; zeros elsewhere (each end's (phi, Phi) is
+    then (0, step) on the same side: the recursion gives 0 to rounding). A constant piece is
+    never branched (one difference of two CDFs)."""
+    run = lambda: _piece_moments(p, q, m, s, ends, inv_slope, order)        # noqa: E731
+    if len(q.coef) <= 1 or not dr.is_jit_v(lo):
+        return run()
+    width = 2 + max(order, 1) if inv_slope is not None else 2
+    return choose((hi > -WINDOW) & (lo < WINDOW), run, lambda: (0.0 * lo,) * width,
+                  like=(lo, hi, m, s, *ends[0], *ends[1]))
 
 
 def _fourier_slope(r, s, h: Periodic, order: int = 1):
