@@ -43,3 +43,12 @@ def test_beat_series_where_stein_fails(monkeypatch):
         rms[switch] = [_rms_against_mc(sp, su, sv, n=100) for su, sv in ((0.05, 2.0), (0.3, 10.0))]
     off, on = rms[1e9], rms[select_beat.SWITCH]
     assert all(x < 0.35 * y for x, y in zip(on, off)), rms
+
+
+def test_beat_series_stays_finite_thousands_of_periods_wide():
+    """sd(v) 100-1000 (near the horizon): the pairs' variances from the angles' gradients keep
+    the small remainder of a beat's two frequencies in float32 (as Vt + Vs +- 2 Cov they cancel
+    numbers of 10^6 and more); the colour stays within Monte Carlo noise (~0.004) of the truth."""
+    sp = mb.smooth(_fire_colour)
+    for su, sv in ((0.3, 300.0), (0.05, 1000.0), (2.0, 100.0)):
+        assert _rms_against_mc(sp, su, sv, n=60) < 0.008, (su, sv)
