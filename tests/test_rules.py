@@ -135,7 +135,7 @@ UNARY: list[Unary] = [
     Unary("heaviside", "heaviside", o.heaviside, lambda x: (x > 0).astype(float), breaks=_zero),
     Unary("fract", "fract", o.fract, lambda x: x - np.floor(x), FRACT_MUS, FRACT_SIGMAS, _ints),
     Unary("floor", "floor", o.floor, np.floor, FRACT_MUS, FRACT_SIGMAS, _ints),
-    # H(a fract(x) + b) is traced as the square wave fract_step (ir._heaviside_of_pattern)
+    # H(a fract(x) + b) is traced as the square wave fract_step (rewrites._heaviside_of_pattern)
     Unary("step(.3,fract)", "fract_step", lambda x: o.step(0.3, o.fract(x)),
           lambda x: ((x - np.floor(x)) >= 0.3).astype(float), FRACT_MUS, FRACT_SIGMAS, _ints_and(0.3)),
     Unary("H(fract-.8)", "fract_step", lambda x: o.heaviside(2.0 * o.fract(x) - 1.6),

@@ -1,5 +1,5 @@
 """H(a fract(y) + b) with a uniform threshold (the library grid's line width): the tracer writes
-the square wave as floor(y) - floor(y - c) (ir._square_wave_of_exact), so it stays exact
+the square wave as floor(y) - floor(y - c) (rewrites._square_wave_of_exact), so it stays exact
 without host constants, a changed uniform needs no new trace, and gradients reach it."""
 
 from __future__ import annotations

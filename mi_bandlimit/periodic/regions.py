@@ -21,7 +21,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..ir import Program, _affine_of
+from ..ir import Program
+from ..rewrites import _affine_of
 
 MAX_MULTIPLE = 16           # no fract of a multiple above 16 of the fundamental inside a region
 PHASE_OPS = ("fract", "fract_step", "sin", "cos")
@@ -57,7 +58,7 @@ class Region:
 
 def affine_of(program: Program, i: int) -> tuple[float, float, int]:
     """(alpha, beta, base) with node i = alpha * base + beta through constant scalings/shifts
-    (the tracer's own analysis, :func:`mi_bandlimit.ir._affine_of`, on the program's nodes)."""
+    (the tracer's own analysis, :func:`mi_bandlimit.rewrites._affine_of`, on the program's nodes)."""
     return _affine_of(program, i)
 
 
