@@ -19,70 +19,73 @@ def _is_const(n: "Node", v: float) -> bool:
     return n.op == "const" and n.value == v
 
 
-def _affine_of(b: "Builder", i: int):
-    """(alpha, beta, base) with node i = alpha * base + beta through constant scalings and shifts."""
-    alpha, beta = 1.0, 0.0
-    while True:
-        n = b.nodes[i]
-        args = [b.nodes[a] for a in n.args]
-        if n.op == "neg":
-            alpha, beta, i = -alpha, beta, n.args[0]
-        elif n.op in ("add", "sub", "mul") and args[1].op == "const":
-            c = args[1].value
-            if n.op == "mul":
-                alpha, i = alpha * c, n.args[0]
-            else:
-                beta, i = beta + alpha * (c if n.op == "add" else -c), n.args[0]
-        elif n.op in ("add", "mul") and args[0].op == "const":
-            c = args[0].value
-            if n.op == "mul":
-                alpha, i = alpha * c, n.args[1]
-            else:
-                beta, i = beta + alpha * c, n.args[1]
-        elif n.op == "sub" and args[0].op == "const":
-            beta, alpha, i = beta + alpha * args[0].value, -alpha, n.args[1]
-        elif n.op == "div" and args[1].op == "const" and args[1].value != 0.0:
-            alpha, i = alpha / args[1].value, n.args[0]
-        else:
-            return alpha, beta, i
-
-
-def _exact_affine_of(b: "Builder", i: int):
-    """(A, B, base) with node i = A * base + B, A and B nodes that depend on no varying input
-    (uniforms and constants: node ids, or floats), through add / sub / mul / div / neg by such
-    nodes; None where node i itself is exact. The walk only reads nodes: the caller builds A
-    and B (:func:`_build_exact`) once it wants them."""
+def _affine_steps(nodes, i: int, coefficient) -> tuple[list, int]:
+    """The walk from node i inward through ``neg`` and add / sub / mul / div by a node that
+    ``coefficient(node)`` accepts while the other operand is not one: the steps (op, coefficient
+    node id), outermost first (``sub_left``: c - x; add and mul by a left coefficient are add and
+    mul; no division by a constant 0), and the node reached."""
     steps = []
-    while b.nodes[i].deps:
-        n = b.nodes[i]
-        exact = [not b.nodes[x].deps for x in n.args]
+    while True:
+        n = nodes[i]
         if n.op == "neg":
             steps.append(("neg", None))
             i = n.args[0]
-        elif n.op in ("add", "sub", "mul", "div") and len(exact) == 2 and exact[1] and not exact[0]:
-            steps.append((n.op, n.args[1]))
-            i = n.args[0]
-        elif n.op in ("add", "sub", "mul") and len(exact) == 2 and exact[0] and not exact[1]:
-            steps.append((n.op + "_left", n.args[0]))
-            i = n.args[1]
-        else:
-            return steps, i
-    return None
+            continue
+        if n.op in ("add", "sub", "mul", "div"):
+            x, w = n.args
+            if coefficient(nodes[w]) and not coefficient(nodes[x]) and not (
+                    n.op == "div" and _is_const(nodes[w], 0.0)):
+                steps.append((n.op, w))
+                i = x
+                continue
+            if n.op != "div" and coefficient(nodes[x]) and not coefficient(nodes[w]):
+                steps.append(("sub_left" if n.op == "sub" else n.op, x))
+                i = w
+                continue
+        return steps, i
+
+
+def _affine_of(b: "Builder", i: int):
+    """(alpha, beta, base) with node i = alpha * base + beta through constant scalings and shifts
+    (:func:`_affine_steps` by constants; the builder or a program: only ``nodes`` is read)."""
+    steps, base = _affine_steps(b.nodes, i, lambda n: n.op == "const")
+    alpha, beta = 1.0, 0.0
+    for op, w in steps:                                    # x_outer = alpha x + beta, x = op(x_inner, c)
+        c = b.nodes[w].value if w is not None else 0.0
+        if op == "neg":
+            alpha = -alpha
+        elif op in ("add", "sub"):
+            beta = beta + alpha * (c if op == "add" else -c)
+        elif op == "sub_left":
+            alpha, beta = -alpha, beta + alpha * c
+        elif op == "mul":
+            alpha = alpha * c
+        else:                                              # div by c
+            alpha = alpha / c
+    return alpha, beta, base
+
+
+def _exact_affine_of(b: "Builder", i: int):
+    """(steps, base) of :func:`_affine_steps` by nodes that depend on no varying input (uniforms
+    and constants), the walk only reading nodes: the caller builds A and B
+    (:func:`_build_exact`) once it wants them; None where node i itself is exact."""
+    if not b.nodes[i].deps:
+        return None
+    return _affine_steps(b.nodes, i, lambda n: not n.deps)
 
 
 def _build_exact(b: "Builder", steps) -> tuple[int, int]:
-    """Nodes A and B of :func:`_exact_affine_of`'s walk (outermost step first)."""
+    """Nodes A and B of :func:`_exact_affine_of`'s walk: node i = A base + B (the same fold as
+    :func:`_affine_of`'s, on nodes)."""
     A, B = b.const(1.0), b.const(0.0)
     for op, w in steps:                                    # x_outer = A x + B, x = op(x_inner, w)
         if op == "neg":
-            A, B = b.apply("neg", (A,)), B
+            A = b.apply("neg", (A,))
         elif op in ("add", "sub"):
             B = b.apply(op, (B, b.apply("mul", (A, w))))
-        elif op == "add_left":
-            B = b.apply("add", (B, b.apply("mul", (A, w))))
         elif op == "sub_left":
             B, A = b.apply("add", (B, b.apply("mul", (A, w)))), b.apply("neg", (A,))
-        elif op in ("mul", "mul_left"):
+        elif op == "mul":
             A = b.apply("mul", (A, w))
         else:                                              # div by w
             A = b.apply("div", (A, w))
