@@ -22,7 +22,8 @@ import drjit as dr
 
 from . import ops as o
 from . import smooth
-from .timing import machine
+from .interpreter import history_ops
+from .timing import _history_sum, machine
 from .rules import RULES
 
 
@@ -75,8 +76,7 @@ def _once(fn) -> tuple[float, float, int]:
     dr.sync_thread()
     wall = time.perf_counter() - t0
     history = dr.kernel_history()
-    return (wall, sum(h.get("execution_time", 0.0) for h in history) / 1000.0,
-            int(sum(h.get("operation_count", 0) for h in history)))
+    return wall, _history_sum(history, "execution_time"), history_ops(history)
 
 
 def _interleaved(plain, smoothed, repeats: int) -> dict:

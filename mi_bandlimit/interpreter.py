@@ -281,6 +281,11 @@ class Interpreter:
         return out
 
 
+def history_ops(history) -> int:
+    """The kernel operation count summed over a Dr.Jit kernel history (``dr.kernel_history()``)."""
+    return int(sum(k.get("operation_count", 0) for k in history))
+
+
 def kernel_ops(fn, values=lambda r: r) -> tuple[Any, int]:
     """(fn()'s result r, the Dr.Jit kernel operation count of evaluating ``values(r)``)."""
     flag = dr.flag(dr.JitFlag.KernelHistory)
@@ -292,7 +297,7 @@ def kernel_ops(fn, values=lambda r: r) -> tuple[Any, int]:
         if vals:
             dr.eval(*vals)
         dr.sync_thread()
-        ops = int(sum(k.get("operation_count", 0) for k in dr.kernel_history()))
+        ops = history_ops(dr.kernel_history())
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, flag)
     return r, ops

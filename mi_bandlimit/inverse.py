@@ -34,6 +34,7 @@ import drjit as dr
 import mitsuba as mi
 
 from . import ops as o
+from .interpreter import history_ops
 
 TRUE = {"freq": 6.0, "phase": 0.3}       # the target's parameters
 KEYS = {name: f"plane.bsdf.reflectance.{name}" for name in TRUE}
@@ -201,7 +202,7 @@ def basin(ref, offsets: Sequence[float], steps: int = 100, variants=("smoothed",
 def _jit_ops() -> tuple[int, int]:
     """(kernels, operations) launched since the last call (Dr.Jit's kernel history)."""
     ks = [k for k in dr.kernel_history() if k.get("type") == dr.KernelType.JIT]
-    return len(ks), int(sum(k.get("operation_count", 0) for k in ks))
+    return len(ks), history_ops(ks)
 
 
 def _done(*values) -> float:

@@ -155,6 +155,8 @@ def first_render(scene, fn) -> tuple[np.ndarray, dict]:
     mi = _mi()
     import drjit as dr
 
+    from .interpreter import history_ops
+
     dr.set_flag(dr.JitFlag.KernelHistory, True)      # flags are per thread (dask worker threads)
     dr.kernel_history()
     t0 = time.perf_counter()
@@ -164,7 +166,7 @@ def first_render(scene, fn) -> tuple[np.ndarray, dict]:
     wall = time.perf_counter() - t0
     ks = [k for k in dr.kernel_history() if k.get("type") == dr.KernelType.JIT]
     compile_s = _history_sum(ks, "codegen_time") + _history_sum(ks, "backend_time")
-    ops = int(sum(k.get("operation_count", 0) for k in ks))
+    ops = history_ops(ks)
     kernels = tuple(str(k.get("hash", "")) for k in ks)
     return np.array(img, dtype=np.float64), {"compile_s": compile_s, "ops": ops, "kernels": kernels,
                                              "first_s": wall}
