@@ -119,20 +119,24 @@ def gaussian_power(mean, var, p: float, clamp: bool = True):
 
     s = dr.sqrt(dr.maximum(var, 0.0))
     below = mean + WINDOW * s <= NEGLIGIBLE ** (1.0 / p)
-    above = (mean - WINDOW * s >= 1.0) if clamp else (mean < -1e30)
-    fits = (mean + WINDOW * s < 1.0) if clamp else (mean - WINDOW * s > 0.0)
+    if clamp:
+        above = mean - WINDOW * s >= 1.0
+        flat, fits = below | above, mean + WINDOW * s < 1.0
+    else:                                            # max(X, 0)^p has no constant above
+        flat, fits = below, mean - WINDOW * s > 0.0
     inside = fits & (2.0 * p * s <= SERIES_Z * mean)
 
     def easy():
         m, v = series_moments(mean, var, p)
-        flat = below | above
-        return dr.select(below, 0.0, dr.select(above, 1.0, m)), dr.select(flat, 0.0, v)
+        if clamp:
+            m = dr.select(above, 1.0, m)
+        return dr.select(below, 0.0, m), dr.select(flat, 0.0, v)
 
     def quadrature():
         m = power_moment(mean, var, p, clamp)
         square = power_moment(mean, var, 2.0 * p, clamp)
         return m, dr.maximum(square - m * m, 0.0)
-    return choose(below | above | inside, easy, quadrature, like=(mean, var))
+    return choose(flat | inside, easy, quadrature, like=(mean, var))
 
 
 __all__ = ["power_moment", "series_moments", "gaussian_power", "NODES", "WEIGHTS", "WINDOW",
