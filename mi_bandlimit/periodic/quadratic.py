@@ -43,6 +43,7 @@ from ..ir import Program
 from ..kernels import KERNELS
 from ..signature import EXACT_FEATURES
 from . import quadratic_weak, series
+from .quadratic_sum import bessel_sum, cmul, sides_needed
 from .branch import choose
 from .family import _fit
 from .jacobi import _cached, bessel_j, covariance
@@ -258,11 +259,6 @@ def local_moments(qf: QuadraticFit, fp: Footprint, phase: tuple | None = None):
     return series.moments(qf.fit, KERNELS["gaussian"], mean, var)
 
 
-def _cmul(a: tuple, b: tuple) -> tuple:
-    """(a0 + i a1) (b0 + i b1), two fused multiply-adds."""
-    return dr.fma(a[0], b[0], -(a[1] * b[1])), dr.fma(a[0], b[1], a[1] * b[0])
-
-
 def _cexp(re, im) -> tuple:
     s, c = dr.sincos(im)
     return dr.exp(re) * c, dr.exp(re) * s
@@ -272,7 +268,9 @@ def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
     """(E h, Var h) by the double series of the module docstring. With ``spread`` = Var(l.y | g.y),
     a packet skips harmonic k where on every lane its terms sum below :data:`HARMONIC_TOL`:
     (|c_k| + |c2_k|) sum |J_n| |det|^(-1/2) e^{-w^2 spread / (2 (1 + 4 w^2 tr((SA)^2)))}, w = 2 pi k
-    (Re 1 / (1 - 2i w lambda) = 1 / (1 + 4 w^2 lambda^2), lambda the eigenvalues of S A)."""
+    (Re 1 / (1 - 2i w lambda) = 1 / (1 + 4 w^2 lambda^2), lambda the eigenvalues of S A), and
+    a side (n > 0, n < 0) of a kept harmonic's sum over n, set-up included, where its terms are
+    negligible on every lane (:func:`.quadratic_sum.sides_needed`)."""
     (s00, s01, s11), (a00, a01, a11) = fp.S, fp.A
     P = _sa(fp)
     trP = P[0] + P[3]
@@ -286,6 +284,7 @@ def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
     m1 = float(qf.fit.coef[0].real)
     m2 = float(qf.fit.coef_sq[0].real)
     tr2 = P[0] * P[0] + 2.0 * P[1] * P[2] + P[3] * P[3]
+    slope = sig[1] / dr.maximum(sig[2], 1e-30)
     # with derivatives, every (k, n) term from its own exponent: the recurrence's clamped
     # steps (up to e^80) times terms that underflow make inf * 0 = NaN in the reverse pass
     direct = carries_derivatives(fp)
@@ -309,20 +308,30 @@ def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
         b[1] = b[1] + fp.theta
 
         def _finish(acc):
-            z = _cmul(pk, acc)
+            z = cmul(pk, acc)
             return 2.0 * (ck.real * z[0] - ck.imag * z[1]), 2.0 * (c2k.real * z[0] - c2k.imag * z[1])
         if direct:
             return _finish(direct_sum(a, b, Js, nmax))
         f0 = _cexp(a[0], b[0])
-        steps, q = (), None
-        if nmax:
+
+        def with_sides():
             # steps e^{T(n +- 1) - T(n)}: e^{a2 +- a1} e^{i (b2 +- b1)}, each times q = e^{2 (a2 + i b2)}
             s1, c1 = dr.sincos(b[1])
             r2 = _cexp(a[2], b[2])
             e1 = dr.exp(dr.clip(a[1], -STEP_CAP, STEP_CAP))
-            q = _cmul(r2, r2)
-            steps = tuple(_cmul(r2, (e * c1, sign * e * s1)) for sign, e in ((1, e1), (-1, 1.0 / e1)))
-        return _finish(bessel_sum(f0, steps, q, Js, nmax))
+            q = cmul(r2, r2)
+            steps = tuple(cmul(r2, (e * c1, sign * e * s1)) for sign, e in ((1, e1), (-1, 1.0 / e1)))
+            return bessel_sum(f0, steps, q, Js, nmax)
+        centre = lambda: (Js[nmax] * f0[0], Js[nmax] * f0[1])      # noqa: E731  (n = 0 alone)
+        if not nmax:
+            return _finish(centre())
+        if spread is None:
+            return _finish(with_sides())
+        need = sides_needed(k, nmax, Js, ck, c2k, spread, slope, sig[2], 1.0 + 4.0 * w * w * tr2)
+        if need[0] is False and need[1] is False:
+            return _finish(centre())
+        either = need[1] if need[0] is False else need[0] if need[1] is False else need[0] | need[1]
+        return _finish(choose(either, with_sides, centre, like=(*a, *b, *f0)))
 
     for k, nmax, Js, ck, c2k in qf.harmonics:
         if spread is None:
@@ -350,21 +359,6 @@ def direct_sum(a: list, b: list, Js: tuple, nmax: int) -> tuple:
         re = dr.minimum(a[0] + n * a[1] + (n * n) * a[2], STEP_CAP)
         f = _cexp(re, b[0] + n * b[1] + (n * n) * b[2])
         acc = (dr.fma(Js[nmax + n], f[0], acc[0]), dr.fma(Js[nmax + n], f[1], acc[1]))
-    return acc
-
-
-def bessel_sum(f0: tuple, steps: tuple, q: tuple | None, Js: tuple, nmax: int) -> tuple:
-    """sum_{|n| <= nmax} J_n f_n, f_0 = ``f0``, f_{+-n} = f_{+-(n-1)} s_{+-} with the steps
-    ``steps`` = (s_+, s_-) each multiplied by ``q`` after use (the exponent quadratic in n)."""
-    acc = (Js[nmax] * f0[0], Js[nmax] * f0[1])
-    for sign, step in zip((1, -1), steps):
-        f = f0
-        for n in range(1, nmax + 1):
-            f = _cmul(f, step)
-            jn = Js[nmax + sign * n]
-            acc = (dr.fma(jn, f[0], acc[0]), dr.fma(jn, f[1], acc[1]))
-            if n < nmax:
-                step = _cmul(step, q)
     return acc
 
 
@@ -398,7 +392,7 @@ def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):
     def series_form():
         if carries_derivatives(fp):     # the weak form's recurrences in k overflow a reverse pass
             return series_moments(qf, fp, spread)
-        return choose(weak, lambda: quadratic_weak.weak_moments(qf, fp),
+        return choose(weak, lambda: quadratic_weak.weak_moments(qf, fp, spread),
                       lambda: series_moments(qf, fp, spread), like=like)
     return choose(small, lambda: tuple(local_moments(qf, fp, phase)),
                   lambda: choose(flat, lambda: (c0, max(c2 - c0 * c0, 0.0)), series_form, like=like),

@@ -29,6 +29,7 @@ import drjit as dr
 import numpy as np
 
 from . import quadratic     # the phase's footprint maths (this module is imported from it)
+from .quadratic_sum import bessel_sum, cmul, sides_needed
 
 TWO_PI = 2.0 * math.pi
 WEAK = 0.05           # largest 2 pi K |lambda(S A)| of the first-order form (K the last harmonic)
@@ -69,7 +70,7 @@ def rotations(coefs: list, kmax: int) -> list:
     out = []
     for _ in range(kmax):
         out.append(state[0])
-        state = [quadratic._cmul(a, b) for a, b in zip(state, state[1:])] + state[-1:]
+        state = [cmul(a, b) for a, b in zip(state, state[1:])] + state[-1:]
     return out
 
 
@@ -93,8 +94,10 @@ def weak(fp, kmax: int, step_cap: float):
     return ok
 
 
-def weak_moments(qf, fp):
-    """(E h, Var h) by the first-order form of the module docstring (lanes of :func:`weak`)."""
+def weak_moments(qf, fp, spread=None):
+    """(E h, Var h) by the first-order form of the module docstring (lanes of :func:`weak`). With
+    ``spread`` = Var(l.y | g.y), a packet skips a side of a harmonic's sum over n where its terms
+    are negligible on every lane (:func:`.quadratic_sum.sides_needed`, D = 1)."""
     P = quadratic._sa(fp)
     (s00, s01, s11) = fp.S
     trP = P[0] + P[3]
@@ -109,11 +112,12 @@ def weak_moments(qf, fp):
     rot0 = rotations([0.0, u * (r + trP), 0.0, -(u ** 3) * quadratic._quad(SAS, l, l)], kmax)
     nmax_any = any(h[1] for h in qf.harmonics)
     if nmax_any:
-        slg = quadratic._quad(fp.S, l, g)
+        slg, sgg = quadratic._quad(fp.S, l, g), quadratic._quad(fp.S, g, g)
+        slope = slg / dr.maximum(sgg, 1e-30)          # n* = -w slope: the terms' ridge in n
         mag1 = magnitudes([0.0, -u * slg], kmax)          # |e^{C1}|, and its inverse
         inv1 = magnitudes([0.0, u * slg], kmax)
         rot1 = rotations([fp.theta, 0.0, -2.0 * u * u * quadratic._quad(SAS, l, g)], kmax)
-        mag2 = dr.exp(-0.5 * quadratic._quad(fp.S, g, g))
+        mag2 = dr.exp(-0.5 * sgg)
         rot2 = rotations([0.0, -u * quadratic._quad(SAS, g, g)], kmax)
     m1 = float(qf.fit.coef[0].real)
     m2 = float(qf.fit.coef_sq[0].real)
@@ -123,10 +127,13 @@ def weak_moments(qf, fp):
         steps, q = (), None
         if nmax:
             r2 = (mag2 * rot2[j][0], mag2 * rot2[j][1])                     # e^{C2}
-            q = quadratic._cmul(r2, r2)
-            steps = (quadratic._cmul(r2, (mag1[j] * rot1[j][0], mag1[j] * rot1[j][1])),   # e^{C1 + C2}
-                     quadratic._cmul(r2, (inv1[j] * rot1[j][0], -inv1[j] * rot1[j][1])))  # e^{-C1 + C2}
-        acc = quadratic.bessel_sum(f0, steps, q, Js, nmax)
+            q = cmul(r2, r2)
+            steps = (cmul(r2, (mag1[j] * rot1[j][0], mag1[j] * rot1[j][1])),   # e^{C1 + C2}
+                     cmul(r2, (inv1[j] * rot1[j][0], -inv1[j] * rot1[j][1])))  # e^{-C1 + C2}
+        need = None
+        if nmax and spread is not None:
+            need = sides_needed(k, nmax, Js, ck, c2k, spread, slope, sgg)
+        acc = bessel_sum(f0, steps, q, Js, nmax, need)
         m1 = m1 + 2.0 * (ck.real * acc[0] - ck.imag * acc[1])
         m2 = m2 + 2.0 * (c2k.real * acc[0] - c2k.imag * acc[1])
     return m1, dr.maximum(m2 - m1 * m1, 0.0)

@@ -1,0 +1,78 @@
+"""The quadratic phase's sum over the Bessel order n for one harmonic, and a per-packet skip of
+its sides (n > 0, n < 0) where their terms are negligible on every lane.
+
+Term (k, n) of :mod:`.quadratic`'s double series, w = 2 pi k, v = w l + n g, is c_k J_n(w beta)
+times det(I - 2i w S A)^(-1/2) exp(-v^T (I - 2i w S A)^(-1) S v / 2) times a unit phase. With M =
+S^(1/2) A S^(1/2), Re (I - 2i w M)^(-1) = (I + 4 w^2 M^2)^(-1) >= I / (1 + 4 w^2 tr((S A)^2)) and
+|det|^(-1/2) <= 1, so the term is at most
+
+    |c_k J_n| exp(-Q(n) / (2 D)),   Q(n) = v^T S v = w^2 Var(l.y | g.y) + s_gg (n - n*)^2,
+
+D = 1 + 4 w^2 tr((S A)^2) (1 for the first-order form of :mod:`.quadratic_weak`, whose terms are
+|J_n| e^{-w^2 tr((SA)^2) - Q(n) / 2} exactly), n* = -w s_lg / s_gg (s_xy = x^T S y). Over one side,
+n = +-1..nmax, Q is smallest at n* clamped to the side's range, so the side's terms sum below
+max(|c_k|, |c2_k|) sum_{n >= 1} |J_n| exp(-Q_min / (2 D)); :func:`sides_needed` is where that
+is at least :data:`SIDE_TOL` (no exponential: Q_min against 2 D log(top / tol)), and
+:func:`bessel_sum` skips a side in a packet where no lane needs it."""
+
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+
+from .branch import choose
+
+SIDE_TOL = 5e-6      # a packet skips a side of a harmonic whose terms sum below this on every lane
+                     # (two sides: the harmonic skip's tolerance, quadratic.HARMONIC_TOL)
+
+
+def cmul(a: tuple, b: tuple) -> tuple:
+    """(a0 + i a1) (b0 + i b1), two fused multiply-adds."""
+    return dr.fma(a[0], b[0], -(a[1] * b[1])), dr.fma(a[0], b[1], a[1] * b[0])
+
+
+def sides_needed(k: int, nmax: int, Js: tuple, ck: complex, c2k: complex, spread, slope, sgg,
+                 den=1.0) -> tuple:
+    """(n > 0 side needed, n < 0 side needed) per lane by the bound of the module docstring:
+    ``spread`` = Var(l.y | g.y), ``slope`` = s_lg / s_gg, ``sgg`` = g^T S g, ``den`` = D."""
+    w = 2.0 * math.pi * k
+    top = 2.0 * max(abs(ck), abs(c2k)) * sum(abs(j) for j in Js[nmax + 1:])
+    if nmax == 0 or top < SIDE_TOL:
+        return False, False
+    reach = 2.0 * math.log(top / SIDE_TOL) * den          # Q_min below this: the side is needed
+    base = (w * w) * dr.maximum(spread, 0.0)
+    out = []
+    for sign in (1, -1):
+        nstar = -sign * w * slope
+        gap = nstar - dr.clip(nstar, 1.0, float(nmax))
+        out.append(base + sgg * gap * gap < reach)
+    return tuple(out)
+
+
+def bessel_side(f0: tuple, step: tuple, q: tuple, Js: tuple, nmax: int, sign: int) -> tuple:
+    """sum_{n = 1..nmax} J_{sign n} f_{sign n}, f_{+-n} = f_{+-(n-1)} s, the step s = ``step``
+    multiplied by ``q`` after each use (the exponent quadratic in n)."""
+    acc, f = (0.0, 0.0), f0
+    for n in range(1, nmax + 1):
+        f = cmul(f, step)
+        jn = Js[nmax + sign * n]
+        acc = (dr.fma(jn, f[0], acc[0]), dr.fma(jn, f[1], acc[1]))
+        if n < nmax:
+            step = cmul(step, q)
+    return acc
+
+
+def bessel_sum(f0: tuple, steps: tuple, q: tuple | None, Js: tuple, nmax: int,
+               need: tuple | None = None) -> tuple:
+    """sum_{|n| <= nmax} J_n f_n, f_0 = ``f0``, the sides from ``steps`` = (s_+, s_-) as in
+    :func:`bessel_side`; with ``need`` (masks per side, :func:`sides_needed`) a packet skips a
+    side that none of its lanes needs."""
+    acc = (Js[nmax] * f0[0], Js[nmax] * f0[1])
+    for sign, step, want in zip((1, -1), steps, need or (True, True)):
+        if want is False:
+            continue
+        side = choose(want, lambda step=step, sign=sign: bessel_side(f0, step, q, Js, nmax, sign),
+                      lambda: (0.0 * f0[0], 0.0 * f0[0]), like=(*f0, *step, *q))
+        acc = (acc[0] + side[0], acc[1] + side[1])
+    return acc
