@@ -190,3 +190,28 @@ def test_weak_form_with_side_skips_stays_within_the_harmonic_tolerance():
     assert np.max(np.abs(skip[0] - full[0])[gate]) <= tol
     assert np.max(np.abs(skip[1] - full[1])[gate]) <= 3 * tol
     assert np.max(np.abs(skip[0] - full[0])[gate]) > 0.0      # some side was skipped
+
+
+def test_recurrences_in_k_match_the_polynomial_with_one_transcendental_per_coefficient(monkeypatch):
+    """rotations / magnitudes (the first-order form's factors in k) against cos, sin, exp of the
+    polynomial itself: float64 within 1e-13, float32 within 2e-5 (measured 1.5e-14, 5.9e-6); one sincos per
+    nonzero coefficient (the differences' starts by powers, not one sincos each)."""
+    from drjit.llvm.ad import Float64
+    rng = np.random.default_rng(5)
+    calls = []
+    real_rotation = QW._rotation
+    monkeypatch.setattr(QW, "_rotation", lambda x: calls.append(1) or real_rotation(x))
+    for kind in (Float64, Float):
+        c1, c3 = rng.uniform(-3, 3, 1000), rng.uniform(-0.02, 0.02, 1000)
+        m2 = rng.uniform(-2, 0, 1000)
+        calls.clear()
+        rot = QW.rotations([0.0, kind(c1), 0.0, kind(c3)], 5)
+        assert len(calls) == 2
+        mag = QW.magnitudes([0.0, 0.0, kind(m2)], 5)
+        tol = 1e-13 if kind is Float64 else 2e-5
+        for k in range(1, 6):
+            phase = c1 * k + c3 * k ** 3
+            assert np.max(np.abs(np.array(rot[k - 1][0], np.float64) - np.cos(phase))) <= tol
+            assert np.max(np.abs(np.array(rot[k - 1][1], np.float64) - np.sin(phase))) <= tol
+            want = np.exp(m2 * k * k)
+            assert np.max(np.abs(np.array(mag[k - 1], np.float64) / want - 1.0)) <= tol

@@ -47,26 +47,44 @@ def _differences(degree: int) -> np.ndarray:
     return D
 
 
-def _start(coefs: list) -> list:
-    """The forward differences at k = 1 of P(k) = sum_m coefs[m] k^m (a coefficient may be 0.0)."""
+def _starts(coefs: list, base, mul, one) -> list:
+    """e^{D_j}, D_j the forward differences at k = 1 of P(k) = sum_m coefs[m] k^m, as products
+    prod_m base(c_m)^(Delta^j k^m)(1): one ``base`` per nonzero coefficient, then integer powers
+    (at most 12 for a cubic) by squaring with ``mul`` (a coefficient may be 0.0)."""
     D = _differences(len(coefs) - 1)
+    bases = {m: base(c) for m, c in enumerate(coefs) if not (isinstance(c, float) and c == 0.0)}
+    powers: dict = {}
+
+    def power(m: int, e: int):
+        if (m, e) not in powers:
+            if e == 1:
+                powers[m, e] = bases[m]
+            elif e % 2 == 0:
+                half = power(m, e // 2)
+                powers[m, e] = mul(half, half)
+            else:
+                powers[m, e] = mul(power(m, e - 1), bases[m])
+        return powers[m, e]
     out = []
     for j in range(len(coefs)):
-        total = 0.0
-        for m, c in enumerate(coefs):
-            if D[j, m] != 0.0 and not (isinstance(c, float) and c == 0.0):
-                total = total + float(D[j, m]) * c
-        out.append(total)
+        value = one
+        for m in bases:
+            if D[j, m] != 0.0:
+                value = power(m, int(D[j, m])) if value is one else mul(value, power(m, int(D[j, m])))
+        out.append(value)
     return out
+
+
+def _rotation(x) -> tuple:
+    s, c = dr.sincos(x)
+    return c, s
 
 
 def rotations(coefs: list, kmax: int) -> list:
     """[(cos, sin) of sum_m coefs[m] k^m for k = 1..kmax] by finite differences: one sincos per
-    difference order, then deg multiplications per step (each a unit complex number)."""
-    state = []
-    for x in _start(coefs):
-        s, c = dr.sincos(x)
-        state.append((c, s))
+    nonzero coefficient, the differences' starts by powers, then deg multiplications per step
+    (each a unit complex number)."""
+    state = _starts(coefs, _rotation, cmul, (1.0, 0.0))
     out = []
     for _ in range(kmax):
         out.append(state[0])
@@ -74,9 +92,10 @@ def rotations(coefs: list, kmax: int) -> list:
     return out
 
 
-def magnitudes(coefs: list, kmax: int) -> list:
-    """[exp(sum_m coefs[m] k^m) for k = 1..kmax] by finite differences (real)."""
-    state = [dr.exp(x) for x in _start(coefs)]
+def magnitudes(coefs: list, kmax: int, base=dr.exp) -> list:
+    """[exp(sum_m coefs[m] k^m) for k = 1..kmax] by finite differences (real; one ``base`` =
+    exp per nonzero coefficient)."""
+    state = _starts(coefs, base, lambda a, b: a * b, 1.0)
     out = []
     for _ in range(kmax):
         out.append(state[0])
@@ -115,7 +134,7 @@ def weak_moments(qf, fp, spread=None):
         slg, sgg = quadratic._quad(fp.S, l, g), quadratic._quad(fp.S, g, g)
         slope = slg / dr.maximum(sgg, 1e-30)          # n* = -w slope: the terms' ridge in n
         mag1 = magnitudes([0.0, -u * slg], kmax)          # |e^{C1}|, and its inverse
-        inv1 = magnitudes([0.0, u * slg], kmax)
+        inv1 = magnitudes([0.0, -u * slg], kmax, base=lambda x: dr.rcp(dr.exp(x)))
         rot1 = rotations([fp.theta, 0.0, -2.0 * u * u * quadratic._quad(SAS, l, g)], kmax)
         mag2 = dr.exp(-0.5 * sgg)
         rot2 = rotations([0.0, -u * quadratic._quad(SAS, g, g)], kmax)
