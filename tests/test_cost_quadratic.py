@@ -41,24 +41,39 @@ def _spread(fp):
     return Q._quad(fp.S, fp.l, fp.l) - sg * sg / dr.maximum(Q._quad(fp.S, fp.g, fp.g), 1e-30)
 
 
-@pytest.mark.parametrize("smax,share", [(3.0, 0.05), (30.0, 0.0)])
-def test_each_harmonic_is_below_its_bound(smax, share):
-    """Footprints up to 3 units (the plane's) and 30 (where the curvature's term matters)."""
-    qf, fp = _fit_and_lanes(smax=smax)
+def _parts(qf, fp, h, weak=False):
+    """quadratic_sum.parts_needed for harmonic ``h`` on the footprints ``fp`` (as series_moments
+    and weak_moments call it: D = 1 + 4 w^2 tr((SA)^2) for the exact form, 1 for the weak one)."""
+    from mi_bandlimit.periodic import quadratic_sum as QS
+    k, nmax, Js, ck, c2k = h
     P = Q._sa(fp)
-    detP, trP = P[0] * P[3] - P[1] * P[2], P[0] + P[3]
     tr2 = P[0] * P[0] + 2.0 * P[1] * P[2] + P[3] * P[3]
-    spread = _spread(fp)
-    c0 = float(qf.fit.coef[0].real)
+    sgg = Q._quad(fp.S, fp.g, fp.g)
+    slope = Q._quad(fp.S, fp.l, fp.g) / dr.maximum(sgg, 1e-30)
+    den = 1.0 if weak else 1.0 + 4.0 * (TWO_PI * k) ** 2 * tr2
+    return QS.parts_needed(k, nmax, Js, ck, c2k, Q._quad(fp.S, fp.l, fp.l), _spread(fp), slope, sgg, den)
+
+
+def _lanes(mask, n):
+    return np.full(n, mask) if isinstance(mask, bool) else np.array(mask, bool)
+
+
+@pytest.mark.parametrize("smax,share", [(3.0, 0.1), (30.0, 0.02)])
+def test_each_harmonic_is_below_its_bound(smax, share):
+    """Footprints up to 3 units (the plane's) and 30 (where the curvature's term matters): a
+    harmonic none of whose parts (n = 0, n > 0, n < 0) is needed moves the mean and the second
+    moment by less than HARMONIC_TOL."""
+    qf, fp = _fit_and_lanes(smax=smax)
+    c0, c2 = float(qf.fit.coef[0].real), float(qf.fit.coef_sq[0].real)
     small = 0
     for h in qf.harmonics:
         one = dataclasses.replace(qf, harmonics=[h])
-        m1, _ = Q.series_moments(one, fp)
-        got = np.abs(np.array(m1, np.float64) - c0)
-        bound = np.array(Q._harmonic_bound(h[0], h[2], h[3], h[4], detP, trP, tr2, spread), np.float64)
-        assert np.all(got <= bound * 1.001 + 1e-6), (h[0], float(np.max(got - bound)))
-        small += int(np.sum(bound < Q.HARMONIC_TOL))
-    # the bound is not vacuous: it lets some of the (lane, harmonic) pairs go (9% up to 3 units)
+        m1, v1 = (np.array(x, np.float64) for x in Q.series_moments(one, fp))
+        got = np.maximum(np.abs(m1 - c0), np.abs(v1 + m1 * m1 - c2))
+        free = ~np.logical_or.reduce([_lanes(m, 4000) for m in _parts(qf, fp, h)])
+        assert np.all(got[free] <= Q.HARMONIC_TOL + 1e-6), (h[0], float(np.max(got[free])))
+        small += int(np.sum(free))
+    # the bound is not vacuous: it lets some of the (lane, harmonic) pairs go (19% up to 3 units, 4% up to 30)
     assert small > share * len(qf.harmonics) * 4000
 
 
@@ -145,33 +160,29 @@ def _term_magnitudes(qf, fp, k, ns, weak=False):
 
 
 @pytest.mark.parametrize("weak", [False, True])
-def test_a_side_that_no_lane_needs_sums_below_its_tolerance(weak):
-    """sides_needed against every term of the side in float64 (the exact form's terms, or the
-    first-order form's on its gate's lanes): a side marked not needed sums below SIDE_TOL, and
-    the bound is not vacuous (measured: 14% of the weak form's (lane, side) pairs are let go at
-    footprints to 1 unit, 47% of the exact form's to 3 units)."""
+def test_a_part_that_no_lane_needs_sums_below_its_tolerance(weak):
+    """parts_needed against every term of the part (n = 0, each side) in float64 (the exact
+    form's terms, or the first-order form's on its gate's lanes): a part marked not needed sums
+    below PART_TOL, and the bound is not vacuous (measured: 16% of the weak form's (lane, part) pairs are let go at
+    footprints to 1 unit, 51% of the exact form's to 3 units)."""
     from mi_bandlimit.periodic import quadratic_sum as QS
     qf, fp = _fit_and_lanes(n=4000, seed=3, smax=1.0 if weak else 3.0)
     fp64 = _float64(fp)
     kmax = max(h[0] for h in qf.harmonics)
     lanes = np.array(QW.weak(fp64, kmax, Q.STEP_CAP), bool) if weak else np.ones(4000, bool)
     assert lanes.sum() > 200
-    spread = _spread(fp64)
-    sgg = Q._quad(fp64.S, fp64.g, fp64.g)
-    slope = Q._quad(fp64.S, fp64.l, fp64.g) / dr.maximum(sgg, 1e-30)
-    P = Q._sa(fp64)
-    tr2 = P[0] * P[0] + 2.0 * P[1] * P[2] + P[3] * P[3]
     skipped = pairs = 0
-    for k, nmax, Js, ck, c2k in qf.harmonics:
-        if not nmax:
-            continue
-        den = 1.0 if weak else 1.0 + 4.0 * (TWO_PI * k) ** 2 * tr2
-        need = QS.sides_needed(k, nmax, Js, ck, c2k, spread, slope, sgg, den)
-        for sign, mask in zip((1, -1), need):
-            ns = sign * np.arange(1, nmax + 1)
-            total = 2.0 * max(abs(ck), abs(c2k)) * _term_magnitudes(qf, fp64, k, ns, weak).sum(1)
-            far = lanes & ~(np.array(mask, bool) if not isinstance(mask, bool) else np.full(4000, mask))
-            assert np.all(total[far] < QS.SIDE_TOL), (k, sign, float(total[far].max()))
+    for h in qf.harmonics:
+        k, nmax = h[0], h[1]
+        need = _parts(qf, fp64, h, weak)
+        for sign, mask in zip((0, 1, -1), need):
+            ns = sign * np.arange(1, nmax + 1) if sign else np.array([0])
+            if not len(ns):
+                continue
+            c = 2.0 * max(abs(h[3]), abs(h[4]))
+            total = c * _term_magnitudes(qf, fp64, k, ns, weak).sum(1)
+            far = lanes & ~_lanes(mask, 4000)
+            assert np.all(total[far] < QS.PART_TOL), (k, sign, float(total[far].max()))
             skipped += int(far.sum())
             pairs += int(lanes.sum())
     assert skipped > (0.08 if weak else 0.4) * pairs

@@ -43,7 +43,7 @@ from ..ir import Program
 from ..kernels import KERNELS
 from ..signature import EXACT_FEATURES
 from . import quadratic_weak, series
-from .quadratic_sum import bessel_sum, cmul, sides_needed
+from .quadratic_sum import HARMONIC_TOL, any_of, bessel_sum, cmul, parts_needed  # noqa: F401  (the tests read HARMONIC_TOL here)
 from .branch import choose
 from .family import _fit
 from .jacobi import _cached, bessel_j, covariance
@@ -52,7 +52,6 @@ from .regions import Region, find_regions
 
 SWITCH = 0.06        # spread of the phase (periods) above which the series runs
 TERM_TOL = 1e-3      # (k, n) terms below this bound (at the switch) are dropped
-HARMONIC_TOL = 1e-5  # a packet skips a harmonic whose terms are below this on every lane
 MAX_BASES = 2         # varying inputs of the phase
 TWO_PI = 2.0 * math.pi
 STEP_CAP = 80.0       # largest exponent of one recurrence step (float32 range)
@@ -266,11 +265,9 @@ def _cexp(re, im) -> tuple:
 
 def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
     """(E h, Var h) by the double series of the module docstring. With ``spread`` = Var(l.y | g.y),
-    a packet skips harmonic k where on every lane its terms sum below :data:`HARMONIC_TOL`:
-    (|c_k| + |c2_k|) sum |J_n| |det|^(-1/2) e^{-w^2 spread / (2 (1 + 4 w^2 tr((SA)^2)))}, w = 2 pi k
-    (Re 1 / (1 - 2i w lambda) = 1 / (1 + 4 w^2 lambda^2), lambda the eigenvalues of S A), and
-    a side (n > 0, n < 0) of a kept harmonic's sum over n, set-up included, where its terms are
-    negligible on every lane (:func:`.quadratic_sum.sides_needed`)."""
+    a packet skips harmonic k, or a side (n > 0, n < 0) of its sum over n with the side's set-up,
+    where its terms are negligible on every lane (:func:`.quadratic_sum.parts_needed`: below
+    :data:`.quadratic_sum.HARMONIC_TOL` for the harmonic)."""
     (s00, s01, s11), (a00, a01, a11) = fp.S, fp.A
     P = _sa(fp)
     trP = P[0] + P[3]
@@ -289,7 +286,7 @@ def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
     # steps (up to e^80) times terms that underflow make inf * 0 = NaN in the reverse pass
     direct = carries_derivatives(fp)
 
-    def harmonic(k, nmax, Js, ck, c2k):
+    def harmonic(k, nmax, Js, ck, c2k, parts=None):
         w = TWO_PI * k
         t = 2.0 * w
         X, Y = 1.0 - t * t * detP, -t * trP
@@ -325,20 +322,21 @@ def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
         centre = lambda: (Js[nmax] * f0[0], Js[nmax] * f0[1])      # noqa: E731  (n = 0 alone)
         if not nmax:
             return _finish(centre())
-        if spread is None:
-            return _finish(with_sides())
-        need = sides_needed(k, nmax, Js, ck, c2k, spread, slope, sig[2], 1.0 + 4.0 * w * w * tr2)
-        if need[0] is False and need[1] is False:
+        either = True if parts is None else any_of(parts[1:])
+        if either is False:
             return _finish(centre())
-        either = need[1] if need[0] is False else need[0] if need[1] is False else need[0] | need[1]
         return _finish(choose(either, with_sides, centre, like=(*a, *b, *f0)))
 
     for k, nmax, Js, ck, c2k in qf.harmonics:
         if spread is None:
             d1, d2 = harmonic(k, nmax, Js, ck, c2k)
         else:
-            d1, d2 = choose(_harmonic_bound(k, Js, ck, c2k, detP, trP, tr2, spread) >= HARMONIC_TOL,
-                            lambda: harmonic(k, nmax, Js, ck, c2k), lambda: (0.0 * r, 0.0 * r),
+            den = 1.0 + 4.0 * (TWO_PI * k) ** 2 * tr2
+            parts = parts_needed(k, nmax, Js, ck, c2k, sig[0], spread, slope, sig[2], den)
+            want = any_of(parts)
+            if want is False:
+                continue
+            d1, d2 = choose(want, lambda: harmonic(k, nmax, Js, ck, c2k, parts), lambda: (0.0 * r, 0.0 * r),
                             like=(spread, r, trP, detP, dS, tr2, fp.theta, *sig, *alp))
         m1, m2 = m1 + d1, m2 + d2
     return m1, dr.maximum(m2 - m1 * m1, 0.0)
@@ -360,15 +358,6 @@ def direct_sum(a: list, b: list, Js: tuple, nmax: int) -> tuple:
         f = _cexp(re, b[0] + n * b[1] + (n * n) * b[2])
         acc = (dr.fma(Js[nmax + n], f[0], acc[0]), dr.fma(Js[nmax + n], f[1], acc[1]))
     return acc
-
-
-def _harmonic_bound(k, Js, ck, c2k, detP, trP, tr2, spread):
-    """The bound of :func:`series_moments` (|det|^2 = (1 - 4 w^2 det SA)^2 + (2 w tr SA)^2)."""
-    w = TWO_PI * k
-    X, Y = 1.0 - 4.0 * w * w * detP, 2.0 * w * trP
-    top = (abs(ck) + abs(c2k)) * sum(abs(j) for j in Js)
-    decay = dr.exp(-w * w * dr.maximum(spread, 0.0) / (2.0 + 8.0 * w * w * tr2))
-    return top * dr.rsqrt(dr.sqrt(dr.maximum(X * X + Y * Y, 1e-30))) * decay
 
 
 def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):

@@ -1,5 +1,5 @@
 """The quadratic phase's sum over the Bessel order n for one harmonic, and a per-packet skip of
-its sides (n > 0, n < 0) where their terms are negligible on every lane.
+its parts (the term n = 0, the side n > 0, the side n < 0) where they are negligible on every lane.
 
 Term (k, n) of :mod:`.quadratic`'s double series, w = 2 pi k, v = w l + n g, is c_k J_n(w beta)
 times det(I - 2i w S A)^(-1/2) exp(-v^T (I - 2i w S A)^(-1) S v / 2) times a unit phase. With M =
@@ -9,11 +9,12 @@ S^(1/2) A S^(1/2), Re (I - 2i w M)^(-1) = (I + 4 w^2 M^2)^(-1) >= I / (1 + 4 w^2
     |c_k J_n| exp(-Q(n) / (2 D)),   Q(n) = v^T S v = w^2 Var(l.y | g.y) + s_gg (n - n*)^2,
 
 D = 1 + 4 w^2 tr((S A)^2) (1 for the first-order form of :mod:`.quadratic_weak`, whose terms are
-|J_n| e^{-w^2 tr((SA)^2) - Q(n) / 2} exactly), n* = -w s_lg / s_gg (s_xy = x^T S y). Over one side,
-n = +-1..nmax, Q is smallest at n* clamped to the side's range, so the side's terms sum below
-max(|c_k|, |c2_k|) sum_{n >= 1} |J_n| exp(-Q_min / (2 D)); :func:`sides_needed` is where that
-is at least :data:`SIDE_TOL` (no exponential: Q_min against 2 D log(top / tol)), and
-:func:`bessel_sum` skips a side in a packet where no lane needs it."""
+|J_n| e^{-w^2 tr((SA)^2) - Q(n) / 2} exactly), n* = -w s_lg / s_gg (s_xy = x^T S y), Q(0) = w^2
+s_ll. Over one side, n = +-1..nmax, Q is smallest at n* clamped to the side's range, so the side
+sums below max(|c_k|, |c2_k|) sum_{n >= 1} |J_n| exp(-Q_min / (2 D)) (the mean's and the second
+moment's share: 2 Re c z). :func:`parts_needed` is where a part's bound is at least
+:data:`PART_TOL` (no exponential: Q against 2 D log(top / tol)); a harmonic none of whose parts
+is needed moves the moments by less than :data:`HARMONIC_TOL`."""
 
 from __future__ import annotations
 
@@ -23,8 +24,8 @@ import drjit as dr
 
 from .branch import choose
 
-SIDE_TOL = 5e-6      # a packet skips a side of a harmonic whose terms sum below this on every lane
-                     # (two sides: the harmonic skip's tolerance, quadratic.HARMONIC_TOL)
+HARMONIC_TOL = 1e-5  # a packet skips a harmonic whose terms sum below this on every lane
+PART_TOL = HARMONIC_TOL / 3.0      # each of its three parts (n = 0, n > 0, n < 0)
 
 
 def cmul(a: tuple, b: tuple) -> tuple:
@@ -32,22 +33,36 @@ def cmul(a: tuple, b: tuple) -> tuple:
     return dr.fma(a[0], b[0], -(a[1] * b[1])), dr.fma(a[0], b[1], a[1] * b[0])
 
 
-def sides_needed(k: int, nmax: int, Js: tuple, ck: complex, c2k: complex, spread, slope, sgg,
-                 den=1.0) -> tuple:
-    """(n > 0 side needed, n < 0 side needed) per lane by the bound of the module docstring:
-    ``spread`` = Var(l.y | g.y), ``slope`` = s_lg / s_gg, ``sgg`` = g^T S g, ``den`` = D."""
+def parts_needed(k: int, nmax: int, Js: tuple, ck: complex, c2k: complex, sll, spread, slope,
+                 sgg, den=1.0) -> tuple:
+    """(n = 0 needed, n > 0 side needed, n < 0 side needed) per lane by the bound of the module
+    docstring (False where no lane can need it): ``sll`` = l^T S l, ``spread`` = Var(l.y | g.y),
+    ``slope`` = s_lg / s_gg, ``sgg`` = g^T S g, ``den`` = D."""
     w = 2.0 * math.pi * k
-    top = 2.0 * max(abs(ck), abs(c2k)) * sum(abs(j) for j in Js[nmax + 1:])
-    if nmax == 0 or top < SIDE_TOL:
-        return False, False
-    reach = 2.0 * math.log(top / SIDE_TOL) * den          # Q_min below this: the side is needed
+    c = 2.0 * max(abs(ck), abs(c2k))
+
+    def below(top: float, q):
+        return False if top < PART_TOL else q < 2.0 * math.log(top / PART_TOL) * den
+    out = [below(c * abs(Js[nmax]), (w * w) * sll)]
+    top = c * sum(abs(j) for j in Js[nmax + 1:])
     base = (w * w) * dr.maximum(spread, 0.0)
-    out = []
     for sign in (1, -1):
+        if nmax == 0:
+            out.append(False)
+            continue
         nstar = -sign * w * slope
         gap = nstar - dr.clip(nstar, 1.0, float(nmax))
-        out.append(base + sgg * gap * gap < reach)
+        out.append(below(top, base + sgg * gap * gap))
     return tuple(out)
+
+
+def any_of(masks: tuple):
+    """The lanes where one of ``masks`` holds (False where each is False)."""
+    out = False
+    for m in masks:
+        if m is not False:
+            out = m if out is False else out | m
+    return out
 
 
 def bessel_side(f0: tuple, step: tuple, q: tuple, Js: tuple, nmax: int, sign: int) -> tuple:
@@ -66,7 +81,7 @@ def bessel_side(f0: tuple, step: tuple, q: tuple, Js: tuple, nmax: int, sign: in
 def bessel_sum(f0: tuple, steps: tuple, q: tuple | None, Js: tuple, nmax: int,
                need: tuple | None = None) -> tuple:
     """sum_{|n| <= nmax} J_n f_n, f_0 = ``f0``, the sides from ``steps`` = (s_+, s_-) as in
-    :func:`bessel_side`; with ``need`` (masks per side, :func:`sides_needed`) a packet skips a
+    :func:`bessel_side`; with ``need`` (masks per side, :func:`parts_needed`) a packet skips a
     side that none of its lanes needs."""
     acc = (Js[nmax] * f0[0], Js[nmax] * f0[1])
     for sign, step, want in zip((1, -1), steps, need or (True, True)):

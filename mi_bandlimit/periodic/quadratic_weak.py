@@ -29,7 +29,7 @@ import drjit as dr
 import numpy as np
 
 from . import quadratic     # the phase's footprint maths (this module is imported from it)
-from .quadratic_sum import bessel_sum, cmul, sides_needed
+from .quadratic_sum import bessel_sum, cmul, parts_needed
 
 TWO_PI = 2.0 * math.pi
 WEAK = 0.05           # largest 2 pi K |lambda(S A)| of the first-order form (K the last harmonic)
@@ -116,7 +116,7 @@ def weak(fp, kmax: int, step_cap: float):
 def weak_moments(qf, fp, spread=None):
     """(E h, Var h) by the first-order form of the module docstring (lanes of :func:`weak`). With
     ``spread`` = Var(l.y | g.y), a packet skips a side of a harmonic's sum over n where its terms
-    are negligible on every lane (:func:`.quadratic_sum.sides_needed`, D = 1)."""
+    are negligible on every lane (:func:`.quadratic_sum.parts_needed`, D = 1)."""
     P = quadratic._sa(fp)
     (s00, s01, s11) = fp.S
     trP = P[0] + P[3]
@@ -151,7 +151,7 @@ def weak_moments(qf, fp, spread=None):
                      cmul(r2, (inv1[j] * rot1[j][0], -inv1[j] * rot1[j][1])))  # e^{-C1 + C2}
         need = None
         if nmax and spread is not None:
-            need = sides_needed(k, nmax, Js, ck, c2k, spread, slope, sgg)
+            need = parts_needed(k, nmax, Js, ck, c2k, 0.0, spread, slope, sgg)[1:]
         acc = bessel_sum(f0, steps, q, Js, nmax, need)
         m1 = m1 + 2.0 * (ck.real * acc[0] - ck.imag * acc[1])
         m2 = m2 + 2.0 * (c2k.real * acc[0] - c2k.imag * acc[1])
