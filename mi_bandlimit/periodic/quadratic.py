@@ -232,17 +232,23 @@ def quadratic_variance(fp: Footprint):
     return _quad(fp.S, fp.l, fp.l) + curvature_variance(fp)
 
 
-def phase_moments(fp: Footprint) -> tuple:
+def sinusoid(fp: Footprint) -> tuple:
+    """(E e^{i g.y} = e^{-g^T S g / 2}, cos theta, sin theta): the sinusoid's footprint factors,
+    shared by the phase's moments and the first-order series (one exp, one sincos per lane)."""
+    Sg = (fp.S[0] * fp.g[0] + fp.S[1] * fp.g[1], fp.S[1] * fp.g[0] + fp.S[2] * fp.g[1])
+    st, ct = dr.sincos(fp.theta)
+    return dr.exp(-0.5 * (Sg[0] * fp.g[0] + Sg[1] * fp.g[1])), ct, st
+
+
+def phase_moments(fp: Footprint, sin_parts: tuple | None = None) -> tuple:
     """(E p, Var p): the quadratic part's exact moments plus the sinusoid's (Stein's lemma for
-    Cov(q, sin theta))."""
+    Cov(q, sin theta)); ``sin_parts``: :func:`sinusoid` of ``fp`` where already computed."""
     P = _sa(fp)
     mean = fp.p0 + (P[0] + P[3])
     var = quadratic_variance(fp)
     if fp.beta:
         Sg = (fp.S[0] * fp.g[0] + fp.S[1] * fp.g[1], fp.S[1] * fp.g[0] + fp.S[2] * fp.g[1])
-        vt = Sg[0] * fp.g[0] + Sg[1] * fp.g[1]
-        e1 = dr.exp(-0.5 * vt)
-        st, ct = dr.sincos(fp.theta)
+        e1, ct, st = sinusoid(fp) if sin_parts is None else sin_parts
         es = e1 * st
         var_s = 0.5 * (1.0 - e1 ** 4 * (ct * ct - st * st)) - es * es
         # Stein: Cov(l.y + y^T A y, sin theta) = (l^T S g) E cos - (Sg)^T A (Sg) E sin
@@ -365,7 +371,8 @@ def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):
     first-order form where :func:`.quadratic_weak.weak` holds); h's mean and variance over a
     period where the gradient's spread given the sinusoid's argument exceeds :data:`FLAT`
     periods with little curvature (every term below about e^{-2 pi^2 FLAT^2} |c_k|, 1e-4)."""
-    phase = phase_moments(fp)
+    sin_parts = sinusoid(fp) if fp.beta else None
+    phase = phase_moments(fp, sin_parts)
     small = phase[1] < SWITCH ** 2
     # every (k, n) term: |2 pi k l + n g|_S^2 >= (2 pi k)^2 Var(l.y | g.y), whatever n
     spread = _quad(fp.S, fp.l, fp.l)
@@ -381,7 +388,7 @@ def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):
     def series_form():
         if carries_derivatives(fp):     # the weak form's recurrences in k overflow a reverse pass
             return series_moments(qf, fp, spread)
-        return choose(weak, lambda: quadratic_weak.weak_moments(qf, fp, spread),
+        return choose(weak, lambda: quadratic_weak.weak_moments(qf, fp, spread, sin_parts),
                       lambda: series_moments(qf, fp, spread), like=like)
     return choose(small, lambda: tuple(local_moments(qf, fp, phase)),
                   lambda: choose(flat, lambda: (c0, max(c2 - c0 * c0, 0.0)), series_form, like=like),

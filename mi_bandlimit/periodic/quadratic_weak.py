@@ -47,12 +47,15 @@ def _differences(degree: int) -> np.ndarray:
     return D
 
 
-def _starts(coefs: list, base, mul, one) -> list:
+def _starts(coefs: list, base, mul, one, known: dict | None = None) -> list:
     """e^{D_j}, D_j the forward differences at k = 1 of P(k) = sum_m coefs[m] k^m, as products
-    prod_m base(c_m)^(Delta^j k^m)(1): one ``base`` per nonzero coefficient, then integer powers
-    (at most 12 for a cubic) by squaring with ``mul`` (a coefficient may be 0.0)."""
+    prod_m base(c_m)^(Delta^j k^m)(1): one ``base`` per nonzero coefficient (``known[m]``: base(c_m)
+    already computed), then integer powers (at most 12 for a cubic) by squaring with ``mul`` (a
+    coefficient may be 0.0)."""
     D = _differences(len(coefs) - 1)
-    bases = {m: base(c) for m, c in enumerate(coefs) if not (isinstance(c, float) and c == 0.0)}
+    known = known or {}
+    bases = {m: known[m] if m in known else base(c) for m, c in enumerate(coefs)
+             if not (isinstance(c, float) and c == 0.0)}
     powers: dict = {}
 
     def power(m: int, e: int):
@@ -80,11 +83,11 @@ def _rotation(x) -> tuple:
     return c, s
 
 
-def rotations(coefs: list, kmax: int) -> list:
+def rotations(coefs: list, kmax: int, known: dict | None = None) -> list:
     """[(cos, sin) of sum_m coefs[m] k^m for k = 1..kmax] by finite differences: one sincos per
     nonzero coefficient, the differences' starts by powers, then deg multiplications per step
-    (each a unit complex number)."""
-    state = _starts(coefs, _rotation, cmul, (1.0, 0.0))
+    (each a unit complex number; ``known[m]``: (cos, sin) of coefs[m] already computed)."""
+    state = _starts(coefs, _rotation, cmul, (1.0, 0.0), known)
     out = []
     for _ in range(kmax):
         out.append(state[0])
@@ -113,10 +116,11 @@ def weak(fp, kmax: int, step_cap: float):
     return ok
 
 
-def weak_moments(qf, fp, spread=None):
+def weak_moments(qf, fp, spread=None, sin_parts=None):
     """(E h, Var h) by the first-order form of the module docstring (lanes of :func:`weak`). With
     ``spread`` = Var(l.y | g.y), a packet skips a side of a harmonic's sum over n where its terms
-    are negligible on every lane (:func:`.quadratic_sum.parts_needed`, D = 1)."""
+    are negligible on every lane (:func:`.quadratic_sum.parts_needed`, D = 1). ``sin_parts``:
+    :func:`.quadratic.sinusoid` of ``fp`` where already computed (e^{-s_gg / 2}, cos, sin theta)."""
     P = quadratic._sa(fp)
     (s00, s01, s11) = fp.S
     trP = P[0] + P[3]
@@ -135,8 +139,9 @@ def weak_moments(qf, fp, spread=None):
         slope = slg / dr.maximum(sgg, 1e-30)          # n* = -w slope: the terms' ridge in n
         mag1 = magnitudes([0.0, -u * slg], kmax)          # |e^{C1}|, and its inverse
         inv1 = magnitudes([0.0, -u * slg], kmax, base=lambda x: dr.rcp(dr.exp(x)))
-        rot1 = rotations([fp.theta, 0.0, -2.0 * u * u * quadratic._quad(SAS, l, g)], kmax)
-        mag2 = dr.exp(-0.5 * sgg)
+        e_gg, known = (dr.exp(-0.5 * sgg), None) if sin_parts is None else (sin_parts[0], {0: sin_parts[1:]})
+        rot1 = rotations([fp.theta, 0.0, -2.0 * u * u * quadratic._quad(SAS, l, g)], kmax, known)
+        mag2 = e_gg
         rot2 = rotations([0.0, -u * quadratic._quad(SAS, g, g)], kmax)
     m1 = float(qf.fit.coef[0].real)
     m2 = float(qf.fit.coef_sq[0].real)
