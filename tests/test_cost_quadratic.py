@@ -41,16 +41,16 @@ def _spread(fp):
     return Q._quad(fp.S, fp.l, fp.l) - sg * sg / dr.maximum(Q._quad(fp.S, fp.g, fp.g), 1e-30)
 
 
-def _parts(qf, fp, h, weak=False):
+def _parts(qf, fp, h):
     """quadratic_sum.parts_needed for harmonic ``h`` on the footprints ``fp`` (as series_moments
-    and weak_moments call it: D = 1 + 4 w^2 tr((SA)^2) for the exact form, 1 for the weak one)."""
+    calls it: D = 1 + 4 w^2 tr((SA)^2))."""
     from mi_bandlimit.periodic import quadratic_sum as QS
     k, nmax, Js, ck, c2k = h
     P = Q._sa(fp)
     tr2 = P[0] * P[0] + 2.0 * P[1] * P[2] + P[3] * P[3]
     sgg = Q._quad(fp.S, fp.g, fp.g)
     slope = Q._quad(fp.S, fp.l, fp.g) / dr.maximum(sgg, 1e-30)
-    den = 1.0 if weak else 1.0 + 4.0 * (TWO_PI * k) ** 2 * tr2
+    den = 1.0 + 4.0 * (TWO_PI * k) ** 2 * tr2
     return QS.parts_needed(k, nmax, Js, ck, c2k, Q._quad(fp.S, fp.l, fp.l), _spread(fp), slope, sgg, den)
 
 
@@ -125,7 +125,7 @@ def test_moments_take_the_weak_form_on_its_lanes_in_float32():
     gate = np.array(QW.weak(fp, kmax, Q.STEP_CAP), bool)
     small = np.array(Q.phase_moments(fp)[1] < Q.SWITCH ** 2, bool)
     flat = np.array((_spread(fp) >= Q.FLAT ** 2) & (Q.curvature_variance(fp) <= (0.05 * Q.FLAT) ** 2), bool)
-    weak = np.array(QW.weak_moments(qf, fp, _spread(fp))[0], np.float64)
+    weak = np.array(QW.weak_moments(qf, fp)[0], np.float64)
     series = np.array(Q.series_moments(qf, fp, _spread(fp))[0], np.float64)
     on = gate & ~small & ~flat
     off = ~gate & ~small & ~flat
@@ -134,73 +134,46 @@ def test_moments_take_the_weak_form_on_its_lanes_in_float32():
     assert np.max(np.abs(got - series)[off]) <= 1e-6
 
 
-def _term_magnitudes(qf, fp, k, ns, weak=False):
+def _term_magnitudes(fp, k, ns):
     """|J_n(2 pi k beta)| |det(I - 2i w S A)|^(-1/2) |exp(-v^T (I - 2i w S A)^(-1) S v / 2)| per lane
-    and n (v = w l + n g), float64 NumPy; ``weak``: the first-order form's |J_n| e^{-w^2 tr(SA)^2 - v^T S v / 2}."""
+    and n (v = w l + n g): the exact series' terms, float64 NumPy."""
     from mi_bandlimit.periodic.jacobi import bessel_j
     w = TWO_PI * k
-    S = np.array([np.array(x, np.float64) * np.ones(len(np.array(fp.S[0]))) for x in fp.S])
-    A = [float(np.array(a).ravel()[0]) if not isinstance(a, float) else a for a in fp.A]
+    S = np.array([np.array(x, np.float64) for x in fp.S])
+    A = [float(np.array(a).ravel()[0]) for a in fp.A]
     l = np.array([np.array(x, np.float64) for x in fp.l])
     g = np.array(fp.g, np.float64)
     Sm = np.stack([np.stack([S[0], S[1]], -1), np.stack([S[1], S[2]], -1)], -2)          # lanes x 2 x 2
     Am = np.array([[A[0], A[1]], [A[1], A[2]]])
     J = np.abs(bessel_j(np.asarray(ns), w * fp.beta))
     v = w * l.T[:, None, :] + np.asarray(ns)[None, :, None] * g[None, None, :]            # lanes x n x 2
-    SA = Sm @ Am
-    if weak:
-        tr2 = np.einsum("lij,lji->l", SA, SA)
-        q = np.einsum("lni,lij,lnj->ln", v, Sm, v)
-        return J[None, :] * np.exp(-w * w * tr2[:, None] - 0.5 * q)
-    M = np.eye(2)[None] - 2j * w * SA
+    M = np.eye(2)[None] - 2j * w * (Sm @ Am)
     det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
     inv = np.stack([np.stack([M[:, 1, 1], -M[:, 0, 1]], -1), np.stack([-M[:, 1, 0], M[:, 0, 0]], -1)], -2) / det[:, None, None]
     q = np.einsum("lni,lij,ljk,lnk->ln", v, inv, Sm, v)
     return J[None, :] * np.abs(det)[:, None] ** -0.5 * np.exp(-0.5 * q.real)
 
 
-@pytest.mark.parametrize("weak", [False, True])
-def test_a_part_that_no_lane_needs_sums_below_its_tolerance(weak):
-    """parts_needed against every term of the part (n = 0, each side) in float64 (the exact
-    form's terms, or the first-order form's on its gate's lanes): a part marked not needed sums
-    below PART_TOL, and the bound is not vacuous (measured: 16% of the weak form's (lane, part) pairs are let go at
-    footprints to 1 unit, 51% of the exact form's to 3 units)."""
+def test_a_part_that_no_lane_needs_sums_below_its_tolerance():
+    """parts_needed against every term of the part (n = 0, each side) of the exact series in
+    float64: a part marked not needed sums below PART_TOL, and the bound is not vacuous
+    (measured: 51% of the (lane, part) pairs are let go at footprints to 3 units)."""
     from mi_bandlimit.periodic import quadratic_sum as QS
-    qf, fp = _fit_and_lanes(n=4000, seed=3, smax=1.0 if weak else 3.0)
+    qf, fp = _fit_and_lanes(n=4000, seed=3)
     fp64 = _float64(fp)
-    kmax = max(h[0] for h in qf.harmonics)
-    lanes = np.array(QW.weak(fp64, kmax, Q.STEP_CAP), bool) if weak else np.ones(4000, bool)
-    assert lanes.sum() > 200
     skipped = pairs = 0
     for h in qf.harmonics:
         k, nmax = h[0], h[1]
-        need = _parts(qf, fp64, h, weak)
-        for sign, mask in zip((0, 1, -1), need):
+        for sign, mask in zip((0, 1, -1), _parts(qf, fp64, h)):
             ns = sign * np.arange(1, nmax + 1) if sign else np.array([0])
             if not len(ns):
                 continue
-            c = 2.0 * max(abs(h[3]), abs(h[4]))
-            total = c * _term_magnitudes(qf, fp64, k, ns, weak).sum(1)
-            far = lanes & ~_lanes(mask, 4000)
+            total = 2.0 * max(abs(h[3]), abs(h[4])) * _term_magnitudes(fp64, k, ns).sum(1)
+            far = ~_lanes(mask, 4000)
             assert np.all(total[far] < QS.PART_TOL), (k, sign, float(total[far].max()))
             skipped += int(far.sum())
-            pairs += int(lanes.sum())
-    assert skipped > (0.08 if weak else 0.4) * pairs
-
-
-def test_weak_form_with_side_skips_stays_within_the_harmonic_tolerance():
-    """The first-order form with its per-packet side skips against the same form computing every
-    side (float64, its gate's lanes): within the tolerance of one skip per harmonic."""
-    qf, fp = _fit_and_lanes(n=20000, seed=4, smax=1.0)
-    fp64 = _float64(fp)
-    kmax = max(h[0] for h in qf.harmonics)
-    gate = np.array(QW.weak(fp64, kmax, Q.STEP_CAP), bool)
-    full = [np.array(x, np.float64) for x in QW.weak_moments(qf, fp64)]
-    skip = [np.array(x, np.float64) for x in QW.weak_moments(qf, fp64, _spread(fp64))]
-    tol = len(qf.harmonics) * Q.HARMONIC_TOL
-    assert np.max(np.abs(skip[0] - full[0])[gate]) <= tol
-    assert np.max(np.abs(skip[1] - full[1])[gate]) <= 3 * tol
-    assert np.max(np.abs(skip[0] - full[0])[gate]) > 0.0      # some side was skipped
+            pairs += 4000
+    assert skipped > 0.4 * pairs
 
 
 def test_recurrences_in_k_match_the_polynomial_with_one_transcendental_per_coefficient(monkeypatch):

@@ -388,7 +388,7 @@ def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):
     def series_form():
         if carries_derivatives(fp):     # the weak form's recurrences in k overflow a reverse pass
             return series_moments(qf, fp, spread)
-        return choose(weak, lambda: quadratic_weak.weak_moments(qf, fp, spread, sin_parts),
+        return choose(weak, lambda: quadratic_weak.weak_moments(qf, fp, sin_parts),
                       lambda: series_moments(qf, fp, spread), like=like)
     return choose(small, lambda: tuple(local_moments(qf, fp, phase)),
                   lambda: choose(flat, lambda: (c0, max(c2 - c0 * c0, 0.0)), series_form, like=like),

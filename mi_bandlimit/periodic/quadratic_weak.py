@@ -29,7 +29,7 @@ import drjit as dr
 import numpy as np
 
 from . import quadratic     # the phase's footprint maths (this module is imported from it)
-from .quadratic_sum import bessel_sum, cmul, parts_needed
+from .quadratic_sum import bessel_sum, cmul
 
 TWO_PI = 2.0 * math.pi
 WEAK = 0.05           # largest 2 pi K |lambda(S A)| of the first-order form (K the last harmonic)
@@ -116,11 +116,10 @@ def weak(fp, kmax: int, step_cap: float):
     return ok
 
 
-def weak_moments(qf, fp, spread=None, sin_parts=None):
-    """(E h, Var h) by the first-order form of the module docstring (lanes of :func:`weak`). With
-    ``spread`` = Var(l.y | g.y), a packet skips a side of a harmonic's sum over n where its terms
-    are negligible on every lane (:func:`.quadratic_sum.parts_needed`, D = 1). ``sin_parts``:
-    :func:`.quadratic.sinusoid` of ``fp`` where already computed (e^{-s_gg / 2}, cos, sin theta)."""
+def weak_moments(qf, fp, sin_parts=None):
+    """(E h, Var h) by the first-order form of the module docstring (lanes of :func:`weak`).
+    ``sin_parts``: :func:`.quadratic.sinusoid` of ``fp`` where already computed (e^{-s_gg / 2},
+    cos theta, sin theta)."""
     P = quadratic._sa(fp)
     (s00, s01, s11) = fp.S
     trP = P[0] + P[3]
@@ -136,7 +135,6 @@ def weak_moments(qf, fp, spread=None, sin_parts=None):
     nmax_any = any(h[1] for h in qf.harmonics)
     if nmax_any:
         slg, sgg = quadratic._quad(fp.S, l, g), quadratic._quad(fp.S, g, g)
-        slope = slg / dr.maximum(sgg, 1e-30)          # n* = -w slope: the terms' ridge in n
         mag1 = magnitudes([0.0, -u * slg], kmax)          # |e^{C1}|, and its inverse
         inv1 = magnitudes([0.0, -u * slg], kmax, base=lambda x: dr.rcp(dr.exp(x)))
         e_gg, known = (dr.exp(-0.5 * sgg), None) if sin_parts is None else (sin_parts[0], {0: sin_parts[1:]})
@@ -154,10 +152,7 @@ def weak_moments(qf, fp, spread=None, sin_parts=None):
             q = cmul(r2, r2)
             steps = (cmul(r2, (mag1[j] * rot1[j][0], mag1[j] * rot1[j][1])),   # e^{C1 + C2}
                      cmul(r2, (inv1[j] * rot1[j][0], -inv1[j] * rot1[j][1])))  # e^{-C1 + C2}
-        need = None
-        if nmax and spread is not None:
-            need = parts_needed(k, nmax, Js, ck, c2k, 0.0, spread, slope, sgg)[1:]
-        acc = bessel_sum(f0, steps, q, Js, nmax, need)
+        acc = bessel_sum(f0, steps, q, Js, nmax)
         m1 = m1 + 2.0 * (ck.real * acc[0] - ck.imag * acc[1])
         m2 = m2 + 2.0 * (c2k.real * acc[0] - c2k.imag * acc[1])
     return m1, dr.maximum(m2 - m1 * m1, 0.0)
