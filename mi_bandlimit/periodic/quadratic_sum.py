@@ -12,7 +12,8 @@ D = 1 + 4 w^2 tr((S A)^2), n* = -w s_lg / s_gg (s_xy = x^T S y), Q(0) = w^2 s_ll
 sums below max(|c_k|, |c2_k|) sum_{n >= 1} |J_n| exp(-Q_min / (2 D)) (the mean's and the second
 moment's share: 2 Re c z). :func:`parts_needed` is where a part's bound is at least
 :data:`PART_TOL` (no exponential: Q against 2 D log(top / tol)); a harmonic none of whose parts
-is needed moves the moments by less than :data:`HARMONIC_TOL`."""
+is needed moves the moments by less than :data:`HARMONIC_TOL` (:mod:`.quadratic` skips the
+harmonic, or both sides with their set-up, in a packet where no lane needs them)."""
 
 from __future__ import annotations
 
@@ -20,7 +21,6 @@ import math
 
 import drjit as dr
 
-from .branch import choose
 
 HARMONIC_TOL = 1e-5  # a packet skips a harmonic whose terms sum below this on every lane
 PART_TOL = HARMONIC_TOL / 3.0      # each of its three parts (n = 0, n > 0, n < 0)
@@ -63,29 +63,18 @@ def any_of(masks: tuple):
     return out
 
 
-def bessel_side(f0: tuple, step: tuple, q: tuple, Js: tuple, nmax: int, sign: int) -> tuple:
-    """sum_{n = 1..nmax} J_{sign n} f_{sign n}, f_{+-n} = f_{+-(n-1)} s, the step s = ``step``
-    multiplied by ``q`` after each use (the exponent quadratic in n)."""
-    acc, f = (0.0, 0.0), f0
-    for n in range(1, nmax + 1):
-        f = cmul(f, step)
-        jn = Js[nmax + sign * n]
-        acc = (dr.fma(jn, f[0], acc[0]), dr.fma(jn, f[1], acc[1]))
-        if n < nmax:
-            step = cmul(step, q)
-    return acc
-
-
-def bessel_sum(f0: tuple, steps: tuple, q: tuple | None, Js: tuple, nmax: int,
-               need: tuple | None = None) -> tuple:
-    """sum_{|n| <= nmax} J_n f_n, f_0 = ``f0``, the sides from ``steps`` = (s_+, s_-) as in
-    :func:`bessel_side`; with ``need`` (masks per side, :func:`parts_needed`) a packet skips a
-    side that none of its lanes needs."""
+def bessel_sum(f0: tuple, steps: tuple, q: tuple | None, Js: tuple, nmax: int) -> tuple:
+    """sum_{|n| <= nmax} J_n f_n, f_0 = ``f0``, f_{+-n} = f_{+-(n-1)} s_{+-}, the steps ``steps`` =
+    (s_+, s_-) each multiplied by ``q`` after use (the exponent quadratic in n); the two sides
+    advance in turn over n (two independent chains side by side, which the compiled kernel
+    overlaps: 3-4% of sin_quadratic's smoothing time against one side after the other)."""
     acc = (Js[nmax] * f0[0], Js[nmax] * f0[1])
-    for sign, step, want in zip((1, -1), steps, need or (True, True)):
-        if want is False:
-            continue
-        side = choose(want, lambda step=step, sign=sign: bessel_side(f0, step, q, Js, nmax, sign),
-                      lambda: (0.0 * f0[0], 0.0 * f0[0]), like=(*f0, *step, *q))
-        acc = (acc[0] + side[0], acc[1] + side[1])
+    fs, st = [f0, f0], list(steps)
+    for n in range(1, nmax + 1):
+        for i, sign in enumerate((1, -1)):
+            fs[i] = cmul(fs[i], st[i])
+            jn = Js[nmax + sign * n]
+            acc = (dr.fma(jn, fs[i][0], acc[0]), dr.fma(jn, fs[i][1], acc[1]))
+        if n < nmax:
+            st = [cmul(x, q) for x in st]
     return acc
