@@ -67,7 +67,7 @@ def bessel_sum(f0: tuple, steps: tuple, q: tuple | None, Js: tuple, nmax: int) -
     """sum_{|n| <= nmax} J_n f_n, f_0 = ``f0``, f_{+-n} = f_{+-(n-1)} s_{+-}, the steps ``steps`` =
     (s_+, s_-) each multiplied by ``q`` after use (the exponent quadratic in n); the two sides
     advance in turn over n (two independent chains side by side, which the compiled kernel
-    overlaps: 3-4% of sin_quadratic's smoothing time against one side after the other)."""
+    overlaps; docs/cost.md, sin_quadratic round 9)."""
     acc = (Js[nmax] * f0[0], Js[nmax] * f0[1])
     fs, st = [f0, f0], list(steps)
     for n in range(1, nmax + 1):
