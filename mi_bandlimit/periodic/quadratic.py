@@ -43,7 +43,7 @@ from ..ir import Program
 from ..kernels import KERNELS
 from ..signature import EXACT_FEATURES
 from . import quadratic_weak, series
-from .quadratic_sum import HARMONIC_TOL, any_of, bessel_sum, cmul, parts_needed  # noqa: F401  (the tests read HARMONIC_TOL here)
+from .quadratic_sum import HARMONIC_TOL, any_of, bessel_sum, cmul, parts_needed  # noqa: F401
 from .branch import choose
 from .family import _fit
 from .jacobi import _cached, bessel_j, covariance
@@ -342,7 +342,8 @@ def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
             want = any_of(parts)
             if want is False:
                 continue
-            d1, d2 = choose(want, lambda: harmonic(k, nmax, Js, ck, c2k, parts), lambda: (0.0 * r, 0.0 * r),
+            d1, d2 = choose(want, lambda: harmonic(k, nmax, Js, ck, c2k, parts),
+                            lambda: (0.0 * r, 0.0 * r),
                             like=(spread, r, trP, detP, dS, tr2, fp.theta, *sig, *alp))
         m1, m2 = m1 + d1, m2 + d2
     return m1, dr.maximum(m2 - m1 * m1, 0.0)

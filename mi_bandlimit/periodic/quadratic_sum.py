@@ -8,9 +8,10 @@ S^(1/2) A S^(1/2), Re (I - 2i w M)^(-1) = (I + 4 w^2 M^2)^(-1) >= I / (1 + 4 w^2
 
     |c_k J_n| exp(-Q(n) / (2 D)),   Q(n) = v^T S v = w^2 Var(l.y | g.y) + s_gg (n - n*)^2,
 
-D = 1 + 4 w^2 tr((S A)^2), n* = -w s_lg / s_gg (s_xy = x^T S y), Q(0) = w^2 s_ll. Over one side, n = +-1..nmax, Q is smallest at n* clamped to the side's range, so the side
-sums below max(|c_k|, |c2_k|) sum_{n >= 1} |J_n| exp(-Q_min / (2 D)) (the mean's and the second
-moment's share: 2 Re c z). :func:`parts_needed` is where a part's bound is at least
+D = 1 + 4 w^2 tr((S A)^2), n* = -w s_lg / s_gg (s_xy = x^T S y), Q(0) = w^2 s_ll. Over one
+side, n = +-1..nmax, Q is smallest at n* clamped to the side's range, so the side sums below
+max(|c_k|, |c2_k|) sum_{n >= 1} |J_n| exp(-Q_min / (2 D)) (the mean's and the second moment's
+share: 2 Re c z). :func:`parts_needed` is where a part's bound is at least
 :data:`PART_TOL` (no exponential: Q against 2 D log(top / tol)); a harmonic none of whose parts
 is needed moves the moments by less than :data:`HARMONIC_TOL` (:mod:`.quadratic` skips the
 harmonic, or both sides with their set-up, in a packet where no lane needs them)."""

@@ -73,7 +73,8 @@ def _starts(coefs: list, base, mul, one, known: dict | None = None) -> list:
         value = one
         for m in bases:
             if D[j, m] != 0.0:
-                value = power(m, int(D[j, m])) if value is one else mul(value, power(m, int(D[j, m])))
+                factor = power(m, int(D[j, m]))
+                value = factor if value is one else mul(value, factor)
         out.append(value)
     return out
 
@@ -137,9 +138,9 @@ def weak_moments(qf, fp, sin_parts=None):
         slg, sgg = quadratic._quad(fp.S, l, g), quadratic._quad(fp.S, g, g)
         mag1 = magnitudes([0.0, -u * slg], kmax)          # |e^{C1}|, and its inverse
         inv1 = magnitudes([0.0, -u * slg], kmax, base=lambda x: dr.rcp(dr.exp(x)))
-        e_gg, known = (dr.exp(-0.5 * sgg), None) if sin_parts is None else (sin_parts[0], {0: sin_parts[1:]})
+        mag2, known = (dr.exp(-0.5 * sgg), None) if sin_parts is None else (sin_parts[0],
+                                                                            {0: sin_parts[1:]})
         rot1 = rotations([fp.theta, 0.0, -2.0 * u * u * quadratic._quad(SAS, l, g)], kmax, known)
-        mag2 = e_gg
         rot2 = rotations([0.0, -u * quadratic._quad(SAS, g, g)], kmax)
     m1 = float(qf.fit.coef[0].real)
     m2 = float(qf.fit.coef_sq[0].real)
