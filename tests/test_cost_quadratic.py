@@ -41,24 +41,39 @@ def _spread(fp):
     return Q._quad(fp.S, fp.l, fp.l) - sg * sg / dr.maximum(Q._quad(fp.S, fp.g, fp.g), 1e-30)
 
 
-@pytest.mark.parametrize("smax,share", [(3.0, 0.05), (30.0, 0.0)])
-def test_each_harmonic_is_below_its_bound(smax, share):
-    """Footprints up to 3 units (the plane's) and 30 (where the curvature's term matters)."""
-    qf, fp = _fit_and_lanes(smax=smax)
+def _parts(qf, fp, h):
+    """quadratic_sum.parts_needed for harmonic ``h`` on the footprints ``fp`` (as series_moments
+    calls it: D = 1 + 4 w^2 tr((SA)^2))."""
+    from mi_bandlimit.periodic import quadratic_sum as QS
+    k, nmax, Js, ck, c2k = h
     P = Q._sa(fp)
-    detP, trP = P[0] * P[3] - P[1] * P[2], P[0] + P[3]
     tr2 = P[0] * P[0] + 2.0 * P[1] * P[2] + P[3] * P[3]
-    spread = _spread(fp)
-    c0 = float(qf.fit.coef[0].real)
+    sgg = Q._quad(fp.S, fp.g, fp.g)
+    slope = Q._quad(fp.S, fp.l, fp.g) / dr.maximum(sgg, 1e-30)
+    den = 1.0 + 4.0 * (TWO_PI * k) ** 2 * tr2
+    return QS.parts_needed(k, nmax, Js, ck, c2k, Q._quad(fp.S, fp.l, fp.l), _spread(fp), slope, sgg, den)
+
+
+def _lanes(mask, n):
+    return np.full(n, mask) if isinstance(mask, bool) else np.array(mask, bool)
+
+
+@pytest.mark.parametrize("smax,share", [(3.0, 0.1), (30.0, 0.02)])
+def test_each_harmonic_is_below_its_bound(smax, share):
+    """Footprints up to 3 units (the plane's) and 30 (where the curvature's term matters): a
+    harmonic none of whose parts (n = 0, n > 0, n < 0) is needed moves the mean and the second
+    moment by less than HARMONIC_TOL."""
+    qf, fp = _fit_and_lanes(smax=smax)
+    c0, c2 = float(qf.fit.coef[0].real), float(qf.fit.coef_sq[0].real)
     small = 0
     for h in qf.harmonics:
         one = dataclasses.replace(qf, harmonics=[h])
-        m1, _ = Q.series_moments(one, fp)
-        got = np.abs(np.array(m1, np.float64) - c0)
-        bound = np.array(Q._harmonic_bound(h[0], h[2], h[3], h[4], detP, trP, tr2, spread), np.float64)
-        assert np.all(got <= bound * 1.001 + 1e-6), (h[0], float(np.max(got - bound)))
-        small += int(np.sum(bound < Q.HARMONIC_TOL))
-    # the bound is not vacuous: it lets some of the (lane, harmonic) pairs go (9% up to 3 units)
+        m1, v1 = (np.array(x, np.float64) for x in Q.series_moments(one, fp))
+        got = np.maximum(np.abs(m1 - c0), np.abs(v1 + m1 * m1 - c2))
+        free = ~np.logical_or.reduce([_lanes(m, 4000) for m in _parts(qf, fp, h)])
+        assert np.all(got[free] <= Q.HARMONIC_TOL + 1e-6), (h[0], float(np.max(got[free])))
+        small += int(np.sum(free))
+    # the bound is not vacuous: it lets some of the (lane, harmonic) pairs go (19% up to 3 units, 4% up to 30)
     assert small > share * len(qf.harmonics) * 4000
 
 
@@ -117,3 +132,70 @@ def test_moments_take_the_weak_form_on_its_lanes_in_float32():
     assert on.sum() > 50 and off.sum() > 50
     assert np.max(np.abs(got - weak)[on]) <= 1e-6
     assert np.max(np.abs(got - series)[off]) <= 1e-6
+
+
+def _term_magnitudes(fp, k, ns):
+    """|J_n(2 pi k beta)| |det(I - 2i w S A)|^(-1/2) |exp(-v^T (I - 2i w S A)^(-1) S v / 2)| per lane
+    and n (v = w l + n g): the exact series' terms, float64 NumPy."""
+    from mi_bandlimit.periodic.jacobi import bessel_j
+    w = TWO_PI * k
+    S = np.array([np.array(x, np.float64) for x in fp.S])
+    A = [float(np.array(a).ravel()[0]) for a in fp.A]
+    l = np.array([np.array(x, np.float64) for x in fp.l])
+    g = np.array(fp.g, np.float64)
+    Sm = np.stack([np.stack([S[0], S[1]], -1), np.stack([S[1], S[2]], -1)], -2)          # lanes x 2 x 2
+    Am = np.array([[A[0], A[1]], [A[1], A[2]]])
+    J = np.abs(bessel_j(np.asarray(ns), w * fp.beta))
+    v = w * l.T[:, None, :] + np.asarray(ns)[None, :, None] * g[None, None, :]            # lanes x n x 2
+    M = np.eye(2)[None] - 2j * w * (Sm @ Am)
+    det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]
+    inv = np.stack([np.stack([M[:, 1, 1], -M[:, 0, 1]], -1), np.stack([-M[:, 1, 0], M[:, 0, 0]], -1)], -2) / det[:, None, None]
+    q = np.einsum("lni,lij,ljk,lnk->ln", v, inv, Sm, v)
+    return J[None, :] * np.abs(det)[:, None] ** -0.5 * np.exp(-0.5 * q.real)
+
+
+def test_a_part_that_no_lane_needs_sums_below_its_tolerance():
+    """parts_needed against every term of the part (n = 0, each side) of the exact series in
+    float64: a part marked not needed sums below PART_TOL, and the bound is not vacuous
+    (measured: 51% of the (lane, part) pairs are let go at footprints to 3 units)."""
+    from mi_bandlimit.periodic import quadratic_sum as QS
+    qf, fp = _fit_and_lanes(n=4000, seed=3)
+    fp64 = _float64(fp)
+    skipped = pairs = 0
+    for h in qf.harmonics:
+        k, nmax = h[0], h[1]
+        for sign, mask in zip((0, 1, -1), _parts(qf, fp64, h)):
+            ns = sign * np.arange(1, nmax + 1) if sign else np.array([0])
+            if not len(ns):
+                continue
+            total = 2.0 * max(abs(h[3]), abs(h[4])) * _term_magnitudes(fp64, k, ns).sum(1)
+            far = ~_lanes(mask, 4000)
+            assert np.all(total[far] < QS.PART_TOL), (k, sign, float(total[far].max()))
+            skipped += int(far.sum())
+            pairs += 4000
+    assert skipped > 0.4 * pairs
+
+
+def test_recurrences_in_k_match_the_polynomial_with_one_transcendental_per_coefficient(monkeypatch):
+    """rotations / magnitudes (the first-order form's factors in k) against cos, sin, exp of the
+    polynomial itself: float64 within 1e-13, float32 within 2e-5 (measured 1.5e-14, 5.9e-6); one sincos per
+    nonzero coefficient (the differences' starts by powers, not one sincos each)."""
+    from drjit.llvm.ad import Float64
+    rng = np.random.default_rng(5)
+    calls = []
+    real_rotation = QW._rotation
+    monkeypatch.setattr(QW, "_rotation", lambda x: calls.append(1) or real_rotation(x))
+    for kind in (Float64, Float):
+        c1, c3 = rng.uniform(-3, 3, 1000), rng.uniform(-0.02, 0.02, 1000)
+        m2 = rng.uniform(-2, 0, 1000)
+        calls.clear()
+        rot = QW.rotations([0.0, kind(c1), 0.0, kind(c3)], 5)
+        assert len(calls) == 2
+        mag = QW.magnitudes([0.0, 0.0, kind(m2)], 5)
+        tol = 1e-13 if kind is Float64 else 2e-5
+        for k in range(1, 6):
+            phase = c1 * k + c3 * k ** 3
+            assert np.max(np.abs(np.array(rot[k - 1][0], np.float64) - np.cos(phase))) <= tol
+            assert np.max(np.abs(np.array(rot[k - 1][1], np.float64) - np.sin(phase))) <= tol
+            want = np.exp(m2 * k * k)
+            assert np.max(np.abs(np.array(mag[k - 1], np.float64) / want - 1.0)) <= tol

@@ -43,6 +43,7 @@ from ..ir import Program
 from ..kernels import KERNELS
 from ..signature import EXACT_FEATURES
 from . import quadratic_weak, series
+from .quadratic_sum import HARMONIC_TOL, any_of, bessel_sum, cmul, parts_needed  # noqa: F401
 from .branch import choose
 from .family import _fit
 from .jacobi import _cached, bessel_j, covariance
@@ -51,7 +52,6 @@ from .regions import Region, find_regions
 
 SWITCH = 0.06        # spread of the phase (periods) above which the series runs
 TERM_TOL = 1e-3      # (k, n) terms below this bound (at the switch) are dropped
-HARMONIC_TOL = 1e-5  # a packet skips a harmonic whose terms are below this on every lane
 MAX_BASES = 2         # varying inputs of the phase
 TWO_PI = 2.0 * math.pi
 STEP_CAP = 80.0       # largest exponent of one recurrence step (float32 range)
@@ -232,17 +232,23 @@ def quadratic_variance(fp: Footprint):
     return _quad(fp.S, fp.l, fp.l) + curvature_variance(fp)
 
 
-def phase_moments(fp: Footprint) -> tuple:
+def sinusoid(fp: Footprint) -> tuple:
+    """(E e^{i g.y} = e^{-g^T S g / 2}, cos theta, sin theta): the sinusoid's footprint factors,
+    shared by the phase's moments and the first-order series (one exp, one sincos per lane)."""
+    Sg = (fp.S[0] * fp.g[0] + fp.S[1] * fp.g[1], fp.S[1] * fp.g[0] + fp.S[2] * fp.g[1])
+    st, ct = dr.sincos(fp.theta)
+    return dr.exp(-0.5 * (Sg[0] * fp.g[0] + Sg[1] * fp.g[1])), ct, st
+
+
+def phase_moments(fp: Footprint, sin_parts: tuple | None = None) -> tuple:
     """(E p, Var p): the quadratic part's exact moments plus the sinusoid's (Stein's lemma for
-    Cov(q, sin theta))."""
+    Cov(q, sin theta)); ``sin_parts``: :func:`sinusoid` of ``fp`` where already computed."""
     P = _sa(fp)
     mean = fp.p0 + (P[0] + P[3])
     var = quadratic_variance(fp)
     if fp.beta:
         Sg = (fp.S[0] * fp.g[0] + fp.S[1] * fp.g[1], fp.S[1] * fp.g[0] + fp.S[2] * fp.g[1])
-        vt = Sg[0] * fp.g[0] + Sg[1] * fp.g[1]
-        e1 = dr.exp(-0.5 * vt)
-        st, ct = dr.sincos(fp.theta)
+        e1, ct, st = sinusoid(fp) if sin_parts is None else sin_parts
         es = e1 * st
         var_s = 0.5 * (1.0 - e1 ** 4 * (ct * ct - st * st)) - es * es
         # Stein: Cov(l.y + y^T A y, sin theta) = (l^T S g) E cos - (Sg)^T A (Sg) E sin
@@ -258,11 +264,6 @@ def local_moments(qf: QuadraticFit, fp: Footprint, phase: tuple | None = None):
     return series.moments(qf.fit, KERNELS["gaussian"], mean, var)
 
 
-def _cmul(a: tuple, b: tuple) -> tuple:
-    """(a0 + i a1) (b0 + i b1), two fused multiply-adds."""
-    return dr.fma(a[0], b[0], -(a[1] * b[1])), dr.fma(a[0], b[1], a[1] * b[0])
-
-
 def _cexp(re, im) -> tuple:
     s, c = dr.sincos(im)
     return dr.exp(re) * c, dr.exp(re) * s
@@ -270,9 +271,9 @@ def _cexp(re, im) -> tuple:
 
 def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
     """(E h, Var h) by the double series of the module docstring. With ``spread`` = Var(l.y | g.y),
-    a packet skips harmonic k where on every lane its terms sum below :data:`HARMONIC_TOL`:
-    (|c_k| + |c2_k|) sum |J_n| |det|^(-1/2) e^{-w^2 spread / (2 (1 + 4 w^2 tr((SA)^2)))}, w = 2 pi k
-    (Re 1 / (1 - 2i w lambda) = 1 / (1 + 4 w^2 lambda^2), lambda the eigenvalues of S A)."""
+    a packet skips harmonic k, or a side (n > 0, n < 0) of its sum over n with the side's set-up,
+    where its terms are negligible on every lane (:func:`.quadratic_sum.parts_needed`: below
+    :data:`.quadratic_sum.HARMONIC_TOL` for the harmonic)."""
     (s00, s01, s11), (a00, a01, a11) = fp.S, fp.A
     P = _sa(fp)
     trP = P[0] + P[3]
@@ -286,11 +287,12 @@ def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
     m1 = float(qf.fit.coef[0].real)
     m2 = float(qf.fit.coef_sq[0].real)
     tr2 = P[0] * P[0] + 2.0 * P[1] * P[2] + P[3] * P[3]
+    slope = sig[1] / dr.maximum(sig[2], 1e-30)
     # with derivatives, every (k, n) term from its own exponent: the recurrence's clamped
     # steps (up to e^80) times terms that underflow make inf * 0 = NaN in the reverse pass
     direct = carries_derivatives(fp)
 
-    def harmonic(k, nmax, Js, ck, c2k):
+    def harmonic(k, nmax, Js, ck, c2k, parts=None):
         w = TWO_PI * k
         t = 2.0 * w
         X, Y = 1.0 - t * t * detP, -t * trP
@@ -309,27 +311,39 @@ def series_moments(qf: QuadraticFit, fp: Footprint, spread=None):
         b[1] = b[1] + fp.theta
 
         def _finish(acc):
-            z = _cmul(pk, acc)
+            z = cmul(pk, acc)
             return 2.0 * (ck.real * z[0] - ck.imag * z[1]), 2.0 * (c2k.real * z[0] - c2k.imag * z[1])
         if direct:
             return _finish(direct_sum(a, b, Js, nmax))
         f0 = _cexp(a[0], b[0])
-        steps, q = (), None
-        if nmax:
+
+        def with_sides():
             # steps e^{T(n +- 1) - T(n)}: e^{a2 +- a1} e^{i (b2 +- b1)}, each times q = e^{2 (a2 + i b2)}
             s1, c1 = dr.sincos(b[1])
             r2 = _cexp(a[2], b[2])
             e1 = dr.exp(dr.clip(a[1], -STEP_CAP, STEP_CAP))
-            q = _cmul(r2, r2)
-            steps = tuple(_cmul(r2, (e * c1, sign * e * s1)) for sign, e in ((1, e1), (-1, 1.0 / e1)))
-        return _finish(bessel_sum(f0, steps, q, Js, nmax))
+            q = cmul(r2, r2)
+            steps = tuple(cmul(r2, (e * c1, sign * e * s1)) for sign, e in ((1, e1), (-1, 1.0 / e1)))
+            return bessel_sum(f0, steps, q, Js, nmax)
+        centre = lambda: (Js[nmax] * f0[0], Js[nmax] * f0[1])      # noqa: E731  (n = 0 alone)
+        if not nmax:
+            return _finish(centre())
+        either = True if parts is None else any_of(parts[1:])
+        if either is False:
+            return _finish(centre())
+        return _finish(choose(either, with_sides, centre, like=(*a, *b, *f0)))
 
     for k, nmax, Js, ck, c2k in qf.harmonics:
         if spread is None:
             d1, d2 = harmonic(k, nmax, Js, ck, c2k)
         else:
-            d1, d2 = choose(_harmonic_bound(k, Js, ck, c2k, detP, trP, tr2, spread) >= HARMONIC_TOL,
-                            lambda: harmonic(k, nmax, Js, ck, c2k), lambda: (0.0 * r, 0.0 * r),
+            den = 1.0 + 4.0 * (TWO_PI * k) ** 2 * tr2
+            parts = parts_needed(k, nmax, Js, ck, c2k, sig[0], spread, slope, sig[2], den)
+            want = any_of(parts)
+            if want is False:
+                continue
+            d1, d2 = choose(want, lambda: harmonic(k, nmax, Js, ck, c2k, parts),
+                            lambda: (0.0 * r, 0.0 * r),
                             like=(spread, r, trP, detP, dS, tr2, fp.theta, *sig, *alp))
         m1, m2 = m1 + d1, m2 + d2
     return m1, dr.maximum(m2 - m1 * m1, 0.0)
@@ -353,36 +367,13 @@ def direct_sum(a: list, b: list, Js: tuple, nmax: int) -> tuple:
     return acc
 
 
-def bessel_sum(f0: tuple, steps: tuple, q: tuple | None, Js: tuple, nmax: int) -> tuple:
-    """sum_{|n| <= nmax} J_n f_n, f_0 = ``f0``, f_{+-n} = f_{+-(n-1)} s_{+-} with the steps
-    ``steps`` = (s_+, s_-) each multiplied by ``q`` after use (the exponent quadratic in n)."""
-    acc = (Js[nmax] * f0[0], Js[nmax] * f0[1])
-    for sign, step in zip((1, -1), steps):
-        f = f0
-        for n in range(1, nmax + 1):
-            f = _cmul(f, step)
-            jn = Js[nmax + sign * n]
-            acc = (dr.fma(jn, f[0], acc[0]), dr.fma(jn, f[1], acc[1]))
-            if n < nmax:
-                step = _cmul(step, q)
-    return acc
-
-
-def _harmonic_bound(k, Js, ck, c2k, detP, trP, tr2, spread):
-    """The bound of :func:`series_moments` (|det|^2 = (1 - 4 w^2 det SA)^2 + (2 w tr SA)^2)."""
-    w = TWO_PI * k
-    X, Y = 1.0 - 4.0 * w * w * detP, 2.0 * w * trP
-    top = (abs(ck) + abs(c2k)) * sum(abs(j) for j in Js)
-    decay = dr.exp(-w * w * dr.maximum(spread, 0.0) / (2.0 + 8.0 * w * w * tr2))
-    return top * dr.rsqrt(dr.sqrt(dr.maximum(X * X + Y * Y, 1e-30))) * decay
-
-
 def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):
     """(E h(p), Var h(p)): the local form below :data:`SWITCH`, the series above (its
     first-order form where :func:`.quadratic_weak.weak` holds); h's mean and variance over a
     period where the gradient's spread given the sinusoid's argument exceeds :data:`FLAT`
     periods with little curvature (every term below about e^{-2 pi^2 FLAT^2} |c_k|, 1e-4)."""
-    phase = phase_moments(fp)
+    sin_parts = sinusoid(fp) if fp.beta else None
+    phase = phase_moments(fp, sin_parts)
     small = phase[1] < SWITCH ** 2
     # every (k, n) term: |2 pi k l + n g|_S^2 >= (2 pi k)^2 Var(l.y | g.y), whatever n
     spread = _quad(fp.S, fp.l, fp.l)
@@ -398,7 +389,7 @@ def moments(qf: QuadraticFit, fp: Footprint, like: tuple = ()):
     def series_form():
         if carries_derivatives(fp):     # the weak form's recurrences in k overflow a reverse pass
             return series_moments(qf, fp, spread)
-        return choose(weak, lambda: quadratic_weak.weak_moments(qf, fp),
+        return choose(weak, lambda: quadratic_weak.weak_moments(qf, fp, sin_parts),
                       lambda: series_moments(qf, fp, spread), like=like)
     return choose(small, lambda: tuple(local_moments(qf, fp, phase)),
                   lambda: choose(flat, lambda: (c0, max(c2 - c0 * c0, 0.0)), series_form, like=like),

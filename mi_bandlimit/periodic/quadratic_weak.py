@@ -29,6 +29,7 @@ import drjit as dr
 import numpy as np
 
 from . import quadratic     # the phase's footprint maths (this module is imported from it)
+from .quadratic_sum import bessel_sum, cmul
 
 TWO_PI = 2.0 * math.pi
 WEAK = 0.05           # largest 2 pi K |lambda(S A)| of the first-order form (K the last harmonic)
@@ -46,36 +47,59 @@ def _differences(degree: int) -> np.ndarray:
     return D
 
 
-def _start(coefs: list) -> list:
-    """The forward differences at k = 1 of P(k) = sum_m coefs[m] k^m (a coefficient may be 0.0)."""
+def _starts(coefs: list, base, mul, one, known: dict | None = None) -> list:
+    """e^{D_j}, D_j the forward differences at k = 1 of P(k) = sum_m coefs[m] k^m, as products
+    prod_m base(c_m)^(Delta^j k^m)(1): one ``base`` per nonzero coefficient (``known[m]``: base(c_m)
+    already computed), then integer powers (at most 12 for a cubic) by squaring with ``mul`` (a
+    coefficient may be 0.0)."""
     D = _differences(len(coefs) - 1)
+    known = known or {}
+    bases = {m: known[m] if m in known else base(c) for m, c in enumerate(coefs)
+             if not (isinstance(c, float) and c == 0.0)}
+    powers: dict = {}
+
+    def power(m: int, e: int):
+        if (m, e) not in powers:
+            if e == 1:
+                powers[m, e] = bases[m]
+            elif e % 2 == 0:
+                half = power(m, e // 2)
+                powers[m, e] = mul(half, half)
+            else:
+                powers[m, e] = mul(power(m, e - 1), bases[m])
+        return powers[m, e]
     out = []
     for j in range(len(coefs)):
-        total = 0.0
-        for m, c in enumerate(coefs):
-            if D[j, m] != 0.0 and not (isinstance(c, float) and c == 0.0):
-                total = total + float(D[j, m]) * c
-        out.append(total)
+        value = one
+        for m in bases:
+            if D[j, m] != 0.0:
+                factor = power(m, int(D[j, m]))
+                value = factor if value is one else mul(value, factor)
+        out.append(value)
     return out
 
 
-def rotations(coefs: list, kmax: int) -> list:
+def _rotation(x) -> tuple:
+    s, c = dr.sincos(x)
+    return c, s
+
+
+def rotations(coefs: list, kmax: int, known: dict | None = None) -> list:
     """[(cos, sin) of sum_m coefs[m] k^m for k = 1..kmax] by finite differences: one sincos per
-    difference order, then deg multiplications per step (each a unit complex number)."""
-    state = []
-    for x in _start(coefs):
-        s, c = dr.sincos(x)
-        state.append((c, s))
+    nonzero coefficient, the differences' starts by powers, then deg multiplications per step
+    (each a unit complex number; ``known[m]``: (cos, sin) of coefs[m] already computed)."""
+    state = _starts(coefs, _rotation, cmul, (1.0, 0.0), known)
     out = []
     for _ in range(kmax):
         out.append(state[0])
-        state = [quadratic._cmul(a, b) for a, b in zip(state, state[1:])] + state[-1:]
+        state = [cmul(a, b) for a, b in zip(state, state[1:])] + state[-1:]
     return out
 
 
-def magnitudes(coefs: list, kmax: int) -> list:
-    """[exp(sum_m coefs[m] k^m) for k = 1..kmax] by finite differences (real)."""
-    state = [dr.exp(x) for x in _start(coefs)]
+def magnitudes(coefs: list, kmax: int, base=dr.exp) -> list:
+    """[exp(sum_m coefs[m] k^m) for k = 1..kmax] by finite differences (real; one ``base`` =
+    exp per nonzero coefficient)."""
+    state = _starts(coefs, base, lambda a, b: a * b, 1.0)
     out = []
     for _ in range(kmax):
         out.append(state[0])
@@ -93,8 +117,10 @@ def weak(fp, kmax: int, step_cap: float):
     return ok
 
 
-def weak_moments(qf, fp):
-    """(E h, Var h) by the first-order form of the module docstring (lanes of :func:`weak`)."""
+def weak_moments(qf, fp, sin_parts=None):
+    """(E h, Var h) by the first-order form of the module docstring (lanes of :func:`weak`).
+    ``sin_parts``: :func:`.quadratic.sinusoid` of ``fp`` where already computed (e^{-s_gg / 2},
+    cos theta, sin theta)."""
     P = quadratic._sa(fp)
     (s00, s01, s11) = fp.S
     trP = P[0] + P[3]
@@ -109,11 +135,12 @@ def weak_moments(qf, fp):
     rot0 = rotations([0.0, u * (r + trP), 0.0, -(u ** 3) * quadratic._quad(SAS, l, l)], kmax)
     nmax_any = any(h[1] for h in qf.harmonics)
     if nmax_any:
-        slg = quadratic._quad(fp.S, l, g)
+        slg, sgg = quadratic._quad(fp.S, l, g), quadratic._quad(fp.S, g, g)
         mag1 = magnitudes([0.0, -u * slg], kmax)          # |e^{C1}|, and its inverse
-        inv1 = magnitudes([0.0, u * slg], kmax)
-        rot1 = rotations([fp.theta, 0.0, -2.0 * u * u * quadratic._quad(SAS, l, g)], kmax)
-        mag2 = dr.exp(-0.5 * quadratic._quad(fp.S, g, g))
+        inv1 = magnitudes([0.0, -u * slg], kmax, base=lambda x: dr.rcp(dr.exp(x)))
+        mag2, known = (dr.exp(-0.5 * sgg), None) if sin_parts is None else (sin_parts[0],
+                                                                            {0: sin_parts[1:]})
+        rot1 = rotations([fp.theta, 0.0, -2.0 * u * u * quadratic._quad(SAS, l, g)], kmax, known)
         rot2 = rotations([0.0, -u * quadratic._quad(SAS, g, g)], kmax)
     m1 = float(qf.fit.coef[0].real)
     m2 = float(qf.fit.coef_sq[0].real)
@@ -123,10 +150,10 @@ def weak_moments(qf, fp):
         steps, q = (), None
         if nmax:
             r2 = (mag2 * rot2[j][0], mag2 * rot2[j][1])                     # e^{C2}
-            q = quadratic._cmul(r2, r2)
-            steps = (quadratic._cmul(r2, (mag1[j] * rot1[j][0], mag1[j] * rot1[j][1])),   # e^{C1 + C2}
-                     quadratic._cmul(r2, (inv1[j] * rot1[j][0], -inv1[j] * rot1[j][1])))  # e^{-C1 + C2}
-        acc = quadratic.bessel_sum(f0, steps, q, Js, nmax)
+            q = cmul(r2, r2)
+            steps = (cmul(r2, (mag1[j] * rot1[j][0], mag1[j] * rot1[j][1])),   # e^{C1 + C2}
+                     cmul(r2, (inv1[j] * rot1[j][0], -inv1[j] * rot1[j][1])))  # e^{-C1 + C2}
+        acc = bessel_sum(f0, steps, q, Js, nmax)
         m1 = m1 + 2.0 * (ck.real * acc[0] - ck.imag * acc[1])
         m2 = m2 + 2.0 * (c2k.real * acc[0] - c2k.imag * acc[1])
     return m1, dr.maximum(m2 - m1 * m1, 0.0)
