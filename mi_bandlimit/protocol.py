@@ -1,7 +1,7 @@
 """The paper's protocol benchmark: every method on the seven paper shaders, one table.
 
     python -m mi_bandlimit.protocol [--shaders a,b] [--scene plane] [--parallax none]
-        [--width 480 --height 320] [--gt-spp 1024] [--reference-samples 1024] [--tuned DIR]
+        [--width 480 --height 320] [--gt-spp 1024] [--reference-samples 4096] [--tuned DIR]
         [--methods none,gaussian,box,dorn,dorn2015] [--write BENCHMARKS.md]
 
 Protocol (Yang & Barnes 2018, sec. 7; docs/protocol.md): plane.xml, parallax none, 480x320;
@@ -279,8 +279,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--width", type=int, default=480)
     ap.add_argument("--height", type=int, default=320)
     ap.add_argument("--gt-spp", type=int, default=1024, help="ground-truth samples per pixel (1024)")
-    ap.add_argument("--reference-samples", type=int, default=1024,
-                    help="footprint-exact reference samples for the error split (1024; 0 = off)")
+    ap.add_argument("--reference-samples", type=int, default=4096,
+                    help="footprint-exact reference samples for the error split (4096; 0 = off)")
     ap.add_argument("--ss", default=",".join(map(str, SS_SPP)), help="supersampling curve (1,...,64)")
     ap.add_argument("--methods", default=",".join(RULE_METHODS),
                     help="the all-<rule> rows besides no AA (none,gaussian,box,dorn,dorn2015)")
