@@ -78,3 +78,19 @@ def without_family(name: str, off: bool = True):
     finally:
         if fam is not None:
             register_family(fam)
+
+
+def kernel_ir(make) -> str:
+    """The LLVM IR of the Dr.Jit kernels that evaluate ``make()`` (an array or a sequence of
+    arrays), '' where this Dr.Jit build records none."""
+    import drjit as dr
+    flag = dr.flag(dr.JitFlag.KernelHistory)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()
+        out = make()
+        dr.eval(*(out if isinstance(out, (list, tuple)) else [out]))
+        irs = [k.get("ir", "") for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT]
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, flag)
+    return "\n".join(x.getvalue() if hasattr(x, "getvalue") else str(x) for x in irs)

@@ -13,6 +13,7 @@ from drjit.llvm.ad import Float, Float64
 
 import mi_bandlimit as mb
 from mi_bandlimit.periodic import jacobi, jacobi_attenuation as JA
+from conftest import kernel_ir
 from test_jacobi_phase import _colour, _groups
 
 TERMS = [(k, n) for k in range(1, 11) for n in range(-6, 7) if (k + n) % 3]     # gaps, as fits have
@@ -85,3 +86,71 @@ def test_zigzag_group_moments_unchanged_by_the_recurrence(monkeypatch):
     for a, b in zip(now, before):
         for x, y in zip(a, b):
             assert np.max(np.abs(np.array(x, np.float64) - np.array(y, np.float64))) <= 2e-6
+
+
+def _sized(terms=TERMS):
+    """The test fit with coefficients of the size of zigzag's (|c_k J_n| ~ 0.3 / k)."""
+    jf = _fit(terms)
+    jf.terms = [(k, n, 0.3 / k, 0.1 / k, 0.2 / k, -0.05) for k, n, *_ in jf.terms]
+    return jf
+
+
+@pytest.mark.parametrize("F", [Float64, Float])
+def test_rows_equal_one_exponential_per_term_on_every_lane(F):
+    """:func:`rows` on every lane (in range or not): against float64 within the rows' bound
+    (ROW_TOL over a left-out row's coefficients) in float64; in float32 within twice the error of
+    one float32 exponential per term plus 5e-6, as the table."""
+    vx, vy, cxy = _lanes(n=8000, seed=3)
+    jf = _sized()
+    tab = JA.rows([jf], F(vx), F(vy), F(cxy))
+    base = (jf.phase.xs, jf.phase.y, jf.phase.g)
+    P, Q, R = JA._pqr(1.0, F(vx), F(vy), F(cxy))
+    row_size = {k: sum(np.hypot(a, b) for kk, _, a, b, _, _ in jf.terms if kk == k) for k, _ in TERMS}
+    for k, n in TERMS:
+        want = _direct(k, n, vx, vy, cxy)
+        got = np.array(tab[(base, "att", k, n)], np.float64)
+        one = np.array(dr.exp(-0.5 * (k * k * P + (k * n) * Q + (n * n) * R)), np.float64)
+        bound = JA.ROW_TOL / row_size[k] * 1.01
+        tol = bound if F is Float64 else 2.0 * np.max(np.abs(one - want)) + 5e-6 + bound
+        assert np.max(np.abs(got - want)) <= tol, (k, n)
+
+
+def test_a_left_out_row_is_below_its_bound_and_the_bound_leaves_rows_out():
+    """Where :func:`row_negligible` holds, the row's terms (float64) sum below ROW_TOL; on
+    collinear wide lanes it holds for some rows and not others (the ridge is not small)."""
+    vx, vy, cxy = _lanes(n=8000, seed=4)
+    jf = _sized()
+    P, Q, R = JA._pqr(1.0, Float(vx), Float(vy), Float(cxy))
+    spans = JA._row_spans([jf])
+    left_out = 0
+    for k, (lo, hi, size) in spans.items():
+        neg = np.array(JA.row_negligible(k, size, P, Q, R), bool)
+        total = sum(np.hypot(a, b) * _direct(k, n, vx, vy, cxy) for kk, n, a, b, _, _ in jf.terms if kk == k)
+        assert np.all(total[neg] < JA.ROW_TOL)
+        left_out += neg.sum()
+    assert 0.1 * len(spans) * vx.size < left_out < 0.9 * len(spans) * vx.size
+
+
+def test_rows_keep_the_ridge_that_the_table_loses():
+    """The case of :func:`test_out_of_range_the_recurrence_loses_the_ridge`: a(10, 10) of order one
+    where a(10, 0) underflows; the rows give it within float32 rounding of one exponential."""
+    vx, vy = np.array([0.25]), np.array([(2 * np.pi * 0.5) ** 2])
+    cxy = -0.99999 * np.sqrt(vx * vy)
+    jf = _sized([(10, n) for n in range(0, 11)])
+    tab = JA.rows([jf], Float(vx), Float(vy), Float(cxy))
+    got = float(np.array(tab[(jf.phase.xs, jf.phase.y, jf.phase.g), "att", 10, 10])[0])
+    want = _direct(10, 10, vx, vy, cxy)[0]
+    assert want > 0.1 and abs(got - want) <= 1e-4 * want
+
+
+def test_each_row_is_a_branch():
+    """Each row of :func:`rows` sits behind packet-wide reductions (left out / recurrence / one
+    exponential per term) in the kernel's IR: two per row."""
+    vx, vy, cxy = _lanes(n=64, seed=5)
+    jf = _sized()
+    args = [Float(x) for x in (vx, vy, cxy)]
+    dr.eval(*args)
+    ir = kernel_ir(lambda: list(JA.rows([jf], *args).values()))
+    if not ir:
+        pytest.skip("this Dr.Jit build records no kernel IR")
+    assert ir.count("vector.reduce.or") >= 2 * len(JA._row_spans([jf]))

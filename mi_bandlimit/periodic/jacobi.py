@@ -258,7 +258,7 @@ def local_moments(jfs: list, mx, my, vx, vy, cxy, c, slopes: int = 0) -> tuple:
     mean = mx + ph.b * es + c
     var = dr.maximum(vx + ph.b ** 2 * dr.maximum(var_s, 0.0) + 2.0 * ph.b * cov, 0.0)
     outs = series.group_moments([jf.fit for jf in jfs], KERNELS["gaussian"], mean, var,
-                                slopes >= 1, 4 if slopes >= 2 else 0)
+                                slopes >= 1, 4 if slopes >= 2 else 0, cells=True)
     if not slopes:
         return tuple(v for o in outs for v in o)
     dm_dy = (ph.b * ph.g) * e1 * ct
@@ -310,8 +310,8 @@ def group_moments(jfs: list, cs: list, mx, my, vx, vy, cxy, shared: dict | None 
         # a copy: what the series makes inside this branch stays in it (a symbolic branch's
         # variables cannot be read by another branch)
         inner, out = dict(shared), []
-        if recurrent:
-            inner.update(jacobi_attenuation.table(jfs, vx, vy, cxy))
+        attenuations = jacobi_attenuation.table if recurrent else jacobi_attenuation.rows
+        inner.update(attenuations(jfs, vx, vy, cxy))
         for jf, c in zip(jfs, cs):
             m1, m2, *d = series_moments(jf, mx, my, vx, vy, cxy, c, inner, slopes)
             out += [m1, dr.maximum(m2 - m1 * m1, 0.0), *d]

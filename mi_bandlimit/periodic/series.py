@@ -42,7 +42,7 @@ import numpy as np
 
 from ..ir import Program
 from ..kernels import INV_SQRT2PI, TWO_PI, Kernel, Periodic, normal_pdf_cdf
-from . import fit
+from . import fit, series_cells
 from .branch import choose
 from .regions import Region
 
@@ -447,11 +447,12 @@ def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None, slope: bool 
 
 
 def group_moments(pfs: list, kernel: Kernel, mean, var, slope: bool = False,
-                  derivatives: int = 0) -> list[tuple]:
+                  derivatives: int = 0, cells: bool = False) -> list[tuple]:
     """[:func:`moments` of each fit] at one (mean, var) (a colour's channels of one phase) in one
     branch: the local pieces' boundary (phi, Phi) are computed once for the fits that share
     them, and Dr.Jit merges the Fourier forms' rotations (a branch is a barrier to that);
-    per fit (mean, var[, derivatives 1..n in the mean])."""
+    per fit (mean, var[, derivatives 1..n in the mean]). ``cells`` (Gaussian, no derivatives):
+    the local form per lane from its own piece where a packet allows (:mod:`.series_cells`)."""
     if not supports(kernel):
         raise ValueError(
             f"periodic regions need a kernel of exact form 'gaussian' or a box spline of order "
@@ -474,7 +475,9 @@ def group_moments(pfs: list, kernel: Kernel, mean, var, slope: bool = False,
     def near():
         s_local, cache = dr.minimum(s, s_switch), {}
         if kernel.exact_form == "gaussian":
-            return tuple(v for pf in pfs for v in _gauss_local(pf, kernel, r, s_local, order, cache))
+            def full():
+                return tuple(v for pf in pfs for v in _gauss_local(pf, kernel, r, s_local, order, cache))
+            return series_cells.branch(pfs, r, s_local, full, WINDOW) if cells and not order else full()
         return tuple(v for pf in pfs for v in local(pf, kernel, r, s_local))
 
     def wide():
