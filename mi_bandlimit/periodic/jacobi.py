@@ -238,7 +238,7 @@ def rotation_tables(jf: JacobiFit, mx, my, c, shared: dict) -> tuple[list, list]
     return shared[kx], shared[ky]
 
 
-def local_moments(jfs: list, mx, my, vx, vy, cxy, c, slopes: int = 0) -> tuple:
+def local_moments(jfs: list, mx, my, vx, vy, cxy, c, slopes: int = 0, trig=None) -> tuple:
     """Flat (mean, var[, d / d mX, d / d mY[, d^2 / d mX^2, d mX d mY, d mY^2]]) per region of
     ``jfs`` (one phase: the same b, g, d and c), each h of the Gaussian with x's exact mean M and
     variance V (one :func:`.series.group_moments` for all). The slopes: dF/dM analytic (V held),
@@ -247,11 +247,10 @@ def local_moments(jfs: list, mx, my, vx, vy, cxy, c, slopes: int = 0) -> tuple:
     (F_V = F2 / 2 by the heat equation; F1..F4 the derivatives in M of
     :func:`.series.group_moments`): f_Y = F1 M_y + F2 V_y / 2, f_XX = F2,
     f_XY = F2 M_y + F3 V_y / 2, f_YY = F2 M_y^2 + F1 M_yy + F3 M_y V_y + F2 V_yy / 2
-    + F4 V_y^2 / 4, M_yy = -b g^2 e^{-g^2 vY / 2} sin(g mY + d)."""
+    + F4 V_y^2 / 4, M_yy = -b g^2 e^{-g^2 vY / 2} sin(g mY + d). ``trig``: (e^{-g^2 vY / 2},
+    sin, cos of g mY + d) where the caller has them."""
     ph = jfs[0].phase
-    t = ph.g * my + ph.d
-    e1 = dr.exp(-0.5 * ph.g ** 2 * vy)
-    st, ct = dr.sincos(t)
+    e1, st, ct = trig if trig is not None else (dr.exp(-0.5 * ph.g ** 2 * vy), *dr.sincos(ph.g * my + ph.d))
     es = e1 * st
     var_s = 0.5 * (1.0 - e1 ** 4 * (ct * ct - st * st)) - es * es
     cov = ph.g * cxy * e1 * ct
@@ -300,11 +299,14 @@ def group_moments(jfs: list, cs: list, mx, my, vx, vy, cxy, shared: dict | None 
             for jf, c in zip(jfs, cs)]          # equal keys: one phase, one local form
     cs = [c + jf.phase.c for jf, c in zip(jfs, cs)]
     shared = {} if shared is None else shared
+    angles = {}                                 # d -> (sin, cos) of g mY + d, for the local forms
     for jf, c in zip(jfs, cs):
-        rotation_tables(jf, mx, my, c, shared)  # outside the branch: shared by the phase's regions
+        ty = rotation_tables(jf, mx, my, c, shared)[1]  # outside the branch: shared by the phase's regions
+        if len(ty) > 1:
+            angles[jf.phase.d] = (ty[1][1], ty[1][0])
 
     def local():        # a Gaussian mixture over Y where sin is not linear over its spread
-        return jacobi_mixture.group_local(local_moments, jfs, cs, keys, mx, my, vx, vy, cxy, slopes)
+        return jacobi_mixture.group_local(local_moments, jfs, cs, keys, mx, my, vx, vy, cxy, slopes, angles)
 
     def series_form(recurrent: bool):
         # a copy: what the series makes inside this branch stays in it (a symbolic branch's

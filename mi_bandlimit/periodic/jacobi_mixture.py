@@ -41,7 +41,7 @@ _T, _W = np.polynomial.hermite_e.hermegauss(NODES)
 _W = _W / _W.sum()
 
 
-def _mixture(local: Callable, jfs: list, mx, my, vx, vy, cxy, c, slopes: bool) -> tuple:
+def _mixture(local: Callable, jfs: list, mx, my, vx, vy, cxy, c, slopes: bool, angle=None) -> tuple:
     """Flat (mean, var[, d mean / d mX, d mean / d mY]) per region of the mixture over the
     nodes of T."""
     s = math.sqrt(1.0 - TAU * TAU)
@@ -53,9 +53,9 @@ def _mixture(local: Callable, jfs: list, mx, my, vx, vy, cxy, c, slopes: bool) -
     cxy_t = beta * vy_t
     vx_t = v_perp + beta * cxy_t
     acc = None                          # per region: E h, E h^2[, derivatives]
-    for t, wt in zip(_T, _W):
+    for t, wt, trig in zip(_T, _W, _node_trig(jfs[0].phase, my, vy_t, sy * s, angle)):
         shift = sy * (s * float(t))
-        node = local(jfs, mx + beta * shift, my + shift, vx_t, vy_t, cxy_t, c, slopes)
+        node = local(jfs, mx + beta * shift, my + shift, vx_t, vy_t, cxy_t, c, slopes, trig=trig)
         w = len(node) // len(jfs)
         acc = [0.0] * len(node) if acc is None else acc
         for j in range(len(jfs)):
@@ -70,12 +70,33 @@ def _mixture(local: Callable, jfs: list, mx, my, vx, vy, cxy, c, slopes: bool) -
     return tuple(out)
 
 
+def _node_trig(ph, my, vy_t, spread, angle=None) -> list:
+    """Per node t_j: (e^{-g^2 vY_t / 2}, sin, cos of g (mY + t_j spread) + d), the angles by
+    addition from sin, cos of g mY + d (``angle``, where the caller has them) and of g t_j spread
+    (the nodes are symmetric: one sincos per pair), the exponential shared (every node has the
+    variance vY_t)."""
+    e1 = dr.exp(-0.5 * ph.g ** 2 * vy_t)
+    s0, c0 = angle if angle is not None else dr.sincos(ph.g * my + ph.d)
+    turns: dict = {}
+    out = []
+    for t in _T:
+        key = round(abs(float(t)), 12)
+        if key not in turns:
+            turns[key] = dr.sincos((ph.g * key) * spread)
+        sd, cd = turns[key]
+        sd = sd if t >= 0 else -sd
+        out.append((e1, s0 * cd + c0 * sd, c0 * cd - s0 * sd))
+    return out
+
+
 def group_local(local: Callable, jfs: list, cs: list, keys: list, mx, my, vx, vy, cxy,
-                slopes: bool = False) -> tuple:
+                slopes: bool = False, angles: dict | None = None) -> tuple:
     """The local form of regions of one phase (one g; :func:`.jacobi.group_moments`), flat:
     per region (mean, var[, slopes]); ``local(jfs, mx, my, vx, vy, cxy, c, slopes)`` is the
-    single-Gaussian local form of regions with one phase (the same b, d and c), flat; regions
-    with equal ``keys`` share it."""
+    single-Gaussian local form of regions with one phase (the same b, d and c), flat, its
+    keyword ``trig`` the node's (e^{-g^2 vY / 2}, sin, cos of g mY + d); regions with equal
+    ``keys`` share it. ``angles``: d -> (sin, cos) of g mY + d, computed by the caller."""
+    angles = {} if angles is None else angles
     g = jfs[0].phase.g
     groups: dict = {}
     for j, key in enumerate(keys):
@@ -90,11 +111,16 @@ def group_local(local: Callable, jfs: list, cs: list, keys: list, mx, my, vx, vy
                 out[j] = flat[w * q:w * q + w]
         return tuple(v for part in out for v in part)
 
+    def single(sub, c):
+        angle = angles.get(sub[0].phase.d)
+        trig = None if angle is None else (dr.exp(-0.5 * g * g * vy), *angle)
+        return local(sub, mx, my, vx, vy, cxy, c, slopes, trig=trig)
+
     def one():
-        return run(lambda sub, c: local(sub, mx, my, vx, vy, cxy, c, slopes))
+        return run(single)
 
     def mixture():
-        return run(lambda sub, c: _mixture(local, sub, mx, my, vx, vy, cxy, c, slopes))
+        return run(lambda sub, c: _mixture(local, sub, mx, my, vx, vy, cxy, c, slopes, angles.get(sub[0].phase.d)))
     like = tuple(x for x in (mx, my, vx, vy, cxy, *cs) if dr.is_array_v(x))
     return choose((g * g) * vy < GATE * GATE, one, mixture, like=like)
 

@@ -475,9 +475,7 @@ def group_moments(pfs: list, kernel: Kernel, mean, var, slope: bool = False,
     def near():
         s_local, cache = dr.minimum(s, s_switch), {}
         if kernel.exact_form == "gaussian":
-            def full():
-                return tuple(v for pf in pfs for v in _gauss_local(pf, kernel, r, s_local, order, cache))
-            return series_cells.branch(pfs, r, s_local, full, WINDOW) if cells and not order else full()
+            return tuple(v for pf in pfs for v in _gauss_local(pf, kernel, r, s_local, order, cache))
         return tuple(v for pf in pfs for v in local(pf, kernel, r, s_local))
 
     def wide():
@@ -489,7 +487,10 @@ def group_moments(pfs: list, kernel: Kernel, mean, var, slope: bool = False,
             elif order > 1:
                 out += [*_fourier_slope(r, s_wide, pf.h, order)]
         return tuple(out)
-    flat = choose(s < s_switch, near, wide, like=(r, s))
+    def either():
+        return choose(s < s_switch, near, wide, like=(r, s))
+    use_cells = cells and not order and kernel.exact_form == "gaussian"     # their lanes have s < s_switch
+    flat = series_cells.branch(pfs, r, s, either, WINDOW, s_switch) if use_cells else either()
     w = 2 + order
     out = []
     for j in range(len(pfs)):

@@ -188,14 +188,14 @@ def of(pf) -> Cells | None:
     return _TABLES[id(pf)][1]
 
 
-def branch(pfs: list, r, s, full: Callable, window: float) -> tuple:
+def branch(pfs: list, r, s, full: Callable, window: float, s_max: float) -> tuple:
     """The flat local moments (E h, E h^2 per fit) of ``pfs`` at r, s: :func:`moments` on a SIMD
-    packet whose lanes are all :func:`simple`, ``full()`` (the full local form) on the others and
+    packet whose lanes are all :func:`simple` with s < ``s_max``, ``full()`` on the others and
     wherever a fit has no tables (:func:`.branch.choose`)."""
     tables = [of(pf) for pf in pfs]
     if any(t is None for t in tables) or not dr.is_jit_v(r):
         return full()
-    return choose(simple(tables, r, s, dr.select, dr.floor, window),
+    return choose(simple(tables, r, s, dr.select, dr.floor, window) & (s < s_max),
                   lambda: tuple(v for m in moments(tables, r, s, normal_pdf_cdf, dr.select, dr.floor) for v in m),
                   full, like=(r, s))
 
