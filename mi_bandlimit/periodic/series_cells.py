@@ -131,6 +131,7 @@ def _sums(coefs, m_l, m_r, s, ends, select, masks) -> object:
 
 
 def _zero(c) -> bool:
+    """Whether a picked coefficient is the constant 0 (its terms are left out)."""
     return isinstance(c, float) and c == 0.0
 
 
@@ -214,6 +215,7 @@ def _float32_error(cells: Cells) -> float:
             phi = np.exp(-0.5 * w64 * w64) / math.sqrt(2.0 * math.pi)
             Phi = 0.5 * np.vectorize(math.erfc)(-w64 / math.sqrt(2.0))
             return phi.astype(dtype), Phi.astype(dtype)
+
         def select(m, a, b, dtype=dtype):
             return np.where(m, a, b).astype(dtype)
         with np.errstate(all="ignore"):
