@@ -451,8 +451,7 @@ def group_moments(pfs: list, kernel: Kernel, mean, var, slope: bool = False,
     """[:func:`moments` of each fit] at one (mean, var) (a colour's channels of one phase) in one
     branch: the local pieces' boundary (phi, Phi) are computed once for the fits that share
     them, and Dr.Jit merges the Fourier forms' rotations (a branch is a barrier to that);
-    per fit (mean, var[, derivatives 1..n in the mean]). ``cells`` (Gaussian, no derivatives):
-    the local form per lane from its own piece where a packet allows (:mod:`.series_cells`)."""
+    per fit (mean, var[, derivatives 1..n in the mean]); ``cells``: :mod:`.series_cells` first."""
     if not supports(kernel):
         raise ValueError(
             f"periodic regions need a kernel of exact form 'gaussian' or a box spline of order "
@@ -487,8 +486,7 @@ def group_moments(pfs: list, kernel: Kernel, mean, var, slope: bool = False,
             elif order > 1:
                 out += [*_fourier_slope(r, s_wide, pf.h, order)]
         return tuple(out)
-    def either():
-        return choose(s < s_switch, near, wide, like=(r, s))
+    either = lambda: choose(s < s_switch, near, wide, like=(r, s))     # noqa: E731
     use_cells = cells and not order and kernel.exact_form == "gaussian"     # their lanes have s < s_switch
     flat = series_cells.branch(pfs, r, s, either, WINDOW, s_switch) if use_cells else either()
     w = 2 + order
