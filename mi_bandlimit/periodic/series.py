@@ -42,7 +42,7 @@ import numpy as np
 
 from ..ir import Program
 from ..kernels import INV_SQRT2PI, TWO_PI, Kernel, Periodic, normal_pdf_cdf
-from . import fit
+from . import fit, series_cells
 from .branch import choose
 from .regions import Region
 
@@ -447,11 +447,11 @@ def moments(pf: PeriodicFit, kernel: Kernel, mean, var, plain=None, slope: bool 
 
 
 def group_moments(pfs: list, kernel: Kernel, mean, var, slope: bool = False,
-                  derivatives: int = 0) -> list[tuple]:
+                  derivatives: int = 0, cells: bool = False) -> list[tuple]:
     """[:func:`moments` of each fit] at one (mean, var) (a colour's channels of one phase) in one
     branch: the local pieces' boundary (phi, Phi) are computed once for the fits that share
     them, and Dr.Jit merges the Fourier forms' rotations (a branch is a barrier to that);
-    per fit (mean, var[, derivatives 1..n in the mean])."""
+    per fit (mean, var[, derivatives 1..n in the mean]); ``cells``: :mod:`.series_cells` first."""
     if not supports(kernel):
         raise ValueError(
             f"periodic regions need a kernel of exact form 'gaussian' or a box spline of order "
@@ -486,7 +486,9 @@ def group_moments(pfs: list, kernel: Kernel, mean, var, slope: bool = False,
             elif order > 1:
                 out += [*_fourier_slope(r, s_wide, pf.h, order)]
         return tuple(out)
-    flat = choose(s < s_switch, near, wide, like=(r, s))
+    either = lambda: choose(s < s_switch, near, wide, like=(r, s))     # noqa: E731
+    use_cells = cells and not order and kernel.exact_form == "gaussian"     # their lanes have s < s_switch
+    flat = series_cells.branch(pfs, r, s, either, WINDOW, s_switch) if use_cells else either()
     w = 2 + order
     out = []
     for j in range(len(pfs)):
