@@ -14,22 +14,21 @@ import numpy as np
 from ..kernels import normal_pdf_cdf
 from .branch import branches, choose
 
-QUAD_NODES = 16
+QUAD_NODES = 16            # Gauss-Legendre nodes of another integrand (:mod:`.disc_factor`'s chord moments)
 W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
 CONDITIONAL_FLOOR = 1e-6    # Var(Y | X) >= this times Var(Y): axis ratios up to ~700 stay exact
 CLEAR_SIGMAS = 6.0          # a disc's edge this many sigmas from the mean: P = 1 or 0 (1.5e-8)
 
-_GL_S, _GL_W = np.polynomial.legendre.leggauss(QUAD_NODES)
-# Gauss-Legendre in s on [-1, 1], t = sin(pi s / 2): the chord's square-root ends become
-# smooth; (t, weight dt/ds)
-_NODES = [(math.sin(0.5 * math.pi * s), 0.5 * math.pi * w * math.cos(0.5 * math.pi * s))
-          for s, w in zip(_GL_S.tolist(), _GL_W.tolist())]
-HERMITE_NODES = 8
+HERMITE_NODES = 6
 HERMITE_CHORD = 6.0         # Gauss-Hermite where the chord's ends are beyond +-6 in w1
 FEW_HERMITE_NODES = 5       # the chord mass alone, where the whitened disc is nearly flat ...
 FLAT_CURVATURE = 0.04       # ... its sharpest curvature major / sqrt(minor) (Sigma's eigenvalues, unit disc)
 FAR_SIDE = 8.0              # a chord end this many sigmas out: its Phi is 0 or 1 (6e-16)
 NARROW_BB = 4.0             # |L n|^2 >= this: every chord is at most 2 / |L n| = 1 sigma long in w2
+SIGMOID_K = 4.0             # the chord mass's Legendre map: w1 = u / sqrt(1 - u^2 / K) (:func:`_clipped`)
+# the chord mass's Legendre nodes: (|L n|^2 at least, nodes), the first tier a lane meets
+# (float64 against 400 nodes at the 480x320 protocol's short chords: docs/cost.md, circles, round 9)
+LEGENDRE_TIERS = ((NARROW_BB, 8), (0.1, 8), (0.0, 10))
 
 
 def _hermite_nodes(n: int) -> list:
@@ -40,6 +39,18 @@ def _hermite_nodes(n: int) -> list:
 
 _HERMITE = _hermite_nodes(HERMITE_NODES)
 _FEW_HERMITE = _hermite_nodes(FEW_HERMITE_NODES)
+
+
+def _sine_nodes(n: int) -> list:
+    """Gauss-Legendre in s on [-1, 1] through t = sin(pi s / 2) (a chord's square-root ends
+    become smooth): (t, weight dt/ds)."""
+    s, w = np.polynomial.legendre.leggauss(n)
+    return [(math.sin(0.5 * math.pi * a), 0.5 * math.pi * b * math.cos(0.5 * math.pi * a))
+            for a, b in zip(s.tolist(), w.tolist())]
+
+
+_NODES = _sine_nodes(QUAD_NODES)
+_TIER_NODES = {n: _sine_nodes(n) for _, n in LEGENDRE_TIERS}
 
 
 def eigen_spread(vx, vy, cxy) -> tuple:
@@ -109,7 +120,9 @@ def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
     """P(Z in the unit disc), Z ~ N((ax, ay), [[vx, cxy], [cxy, vy]]): exact along the whitened
     normal L^T nu (:func:`_boundary_normal`), Gauss-Legendre along the tangent (module docstring).
     ``integrand(line, w1)``: what is integrated over w1 instead of the chord mass (a tuple).
-    For the chord mass alone, per packet (off the AD path), a long chord takes
+    For the chord mass alone the short chords take :func:`_tiered`'s node counts (on every
+    path: the AD path selects per lane what a packet branches on), and per packet (off the AD
+    path) a long chord takes
     :data:`FEW_HERMITE_NODES` nodes where the whitened disc's sharpest curvature (the unit
     disc's through L^-1: major / sqrt(minor), Sigma's eigenvalues) is at most
     :data:`FLAT_CURVATURE` (float64, against 600-node Gauss-Legendre: at most 7e-7, 8 nodes
@@ -117,24 +130,41 @@ def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
     line, lo, hi, d = _disc_line(ax, ay, vx, vy, cxy)
     long_chord = (d > 0.0) & (lo < -HERMITE_CHORD) & (hi > HERMITE_CHORD)
     a, b = dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE)
-    if integrand is None and branches(*line):     # the chord mass alone, per packet:
-        half_trace, spread = eigen_spread(vx, vy, cxy)    # fewer nodes where the whitened disc is nearly flat
-        flat = (half_trace + spread) ** 2 <= FLAT_CURVATURE ** 2 * (half_trace - spread)
+    if integrand is None:                         # the chord mass alone
+        def legendre():
+            return _tiered(line, a, b, d, 0)
+        if branches(*line):                       # per packet: fewer nodes where the whitened disc is nearly flat
+            half_trace, spread = eigen_spread(vx, vy, cxy)
+            flat = (half_trace + spread) ** 2 <= FLAT_CURVATURE ** 2 * (half_trace - spread)
 
-        def hermite():
-            return choose(flat, lambda: _hermite_mass(line, _FEW_HERMITE), lambda: _hermite_mass(line, _HERMITE),
-                          like=line)
-
-        def legendre():                           # a chord short in w2: its mass by a series
-            return choose(line[6] >= NARROW_BB, lambda: _clipped(line, a, b, d, _narrow_mass),
-                          lambda: _clipped(line, a, b, d, _chord_mass), like=line + (a, b, d))
+            def hermite():
+                return choose(flat, lambda: _hermite_mass(line, _FEW_HERMITE),
+                              lambda: _hermite_mass(line, _HERMITE), like=line)
+        else:
+            def hermite():
+                return _hermite(line, _chord_mass)
     else:
         def hermite():
-            return _hermite(line, integrand or _chord_mass)
+            return _hermite(line, integrand)
 
         def legendre():
-            return _clipped(line, a, b, d, integrand or _chord_mass)
+            return _clipped(line, a, b, d, integrand)
     return choose(long_chord, hermite, legendre, like=line + (lo, hi, d))
+
+
+def _tiered(line, a, b, d, tier: int):
+    """The chord mass's w1 integral over [a, b] by :func:`_clipped` in the sigmoid map, with the
+    node count of the first of :data:`LEGENDRE_TIERS` whose |L n|^2 bound the lane meets (the
+    footprint long against the disc along the exact axis n: the integrand is smoother), and the
+    narrow-chord series where |L n|^2 >= :data:`NARROW_BB` (docs/cost.md, "circles, round 9")."""
+    bound, nodes = LEGENDRE_TIERS[tier]
+    mass = _narrow_mass if bound >= NARROW_BB else _chord_mass
+
+    def this():
+        return _clipped(line, a, b, d, mass, _TIER_NODES.get(nodes) or _sine_nodes(nodes), SIGMOID_K)
+    if tier == len(LEGENDRE_TIERS) - 1:
+        return this()
+    return choose(line[6] >= bound, this, lambda: _tiered(line, a, b, d, tier + 1), like=line + (a, b, d))
 
 
 def _axpy(total, weight, value):
@@ -203,15 +233,25 @@ def _hermite_mass(line, nodes: list):
     return choose(lo_far | hi_far, one_side, both_sides, like=tuple(e for end in ends for e in end))
 
 
-def _clipped(line, lo, hi, d, integrand=_chord_mass):
+def _clipped(line, lo, hi, d, integrand=_chord_mass, nodes: list = _NODES, sigmoid: float | None = None):
     """The w1 integral over the chord [lo, hi] (clipped to +-W_RANGE) by Gauss-Legendre in s,
-    w1 = mid + half sin(pi s / 2), over the same quadrature of phi alone times phi's mass."""
+    w1 = mid + half sin(pi s / 2), over the same quadrature of phi alone times phi's mass.
+    ``sigmoid`` K: the sine map taken in u = w1 / sqrt(1 + w1^2 / K) instead (w1 = u q,
+    q = (1 - u^2 / K)^(-1/2), dw1 / du = q^3), an algebraic sigmoid near Phi that spreads the
+    density's bump of a wide chord over the nodes."""
     meets = (d > 0.0) & (hi > lo)
-    mid, half = 0.5 * (hi + lo), dr.maximum(0.5 * (hi - lo), 0.0)
+    if sigmoid is None:
+        mid, half = 0.5 * (hi + lo), dr.maximum(0.5 * (hi - lo), 0.0)
+    else:
+        ua, ub = lo * dr.rsqrt(1.0 + lo * lo / sigmoid), hi * dr.rsqrt(1.0 + hi * hi / sigmoid)
+        mid, half = 0.5 * (ub + ua), dr.maximum(0.5 * (ub - ua), 0.0)
     out, mass = 0.0, 0.0
-    for t, wt in _NODES:             # w1 = mid + half t
-        w = mid + half * t
-        dens = wt * dr.exp(-0.5 * w * w)
+    for t, wt in nodes:
+        w, dens = mid + half * t, wt
+        if sigmoid is not None:
+            q = dr.rsqrt(1.0 - w * w / sigmoid)
+            w, dens = w * q, wt * q * q * q
+        dens = dens * dr.exp(-0.5 * w * w)
         out, mass = _axpy(out, dens, integrand(line, w)), mass + dens
     # the quadrature's own error in the density's mass on [lo, hi] cancels in the ratio
     _, p_hi = normal_pdf_cdf(hi)
