@@ -160,3 +160,56 @@ def test_the_narrow_chord_series_is_the_chord_mass():
         worst = max(worst, float(np.max(np.abs(got - exact)[narrow])))
         widest = max(widest, float(np.max((w_hi - w_lo)[narrow])))
     assert widest <= 1.0 + 1e-9 and worst < 1e-6
+
+
+def test_the_legendre_tiers_against_float64():
+    """The short chords' Gauss-Legendre side (8 nodes, 10 where |L n|^2 < 0.1, the sigmoid map)
+    within its measured error of a 600-node float64 reference, per tier; two nodes fewer each is
+    off by more (docs/cost.md, circles, round 9: measured 1.3e-4 / 5.0e-4 / 1.3e-3 at most)."""
+    ax, ay, vx, vy, cxy = _unit_lanes(20000, seed=21, top=5.0)
+    vx_, vy_, cxy_ = disc2d.floored(Float64(vx), Float64(vy), Float64(cxy))
+    line, lo, hi, d = DC._disc_line(Float64(ax), Float64(ay), vx_, vy_, cxy_)
+    lo_, hi_, d_ = (np.asarray(x) for x in (lo, hi, d))
+    short = (d_ > 0) & ~((lo_ < -DC.HERMITE_CHORD) & (hi_ > DC.HERMITE_CHORD)) & \
+        (hi_ > -DC.W_RANGE) & (lo_ < DC.W_RANGE)
+    ref = _float64_reference(line, lo, hi)
+    a, b = dr.maximum(lo, -DC.W_RANGE), dr.minimum(hi, DC.W_RANGE)
+    bb = np.asarray(line[6])
+    tiers = [short & (bb >= 4.0), short & (bb >= 0.1) & (bb < 4.0), short & (bb < 0.1)]
+    assert all(t.sum() > 300 for t in tiers)
+    err = np.abs(np.asarray(DC._tiered(line, a, b, d), dtype=np.float64) - ref)
+    for tier, bound in zip(tiers, (3e-4, 1e-3, 2.5e-3)):
+        assert np.max(err[tier]) < bound
+    assert np.sqrt(np.mean(err[short] ** 2)) < 2e-4
+    saved = DC.LEGENDRE_TIERS
+    DC.LEGENDRE_TIERS = tuple((bound, nodes - 2) for bound, nodes in saved)
+    try:
+        fewer = np.abs(np.asarray(DC._tiered(line, a, b, d), dtype=np.float64) - ref)
+    finally:
+        DC.LEGENDRE_TIERS = saved
+    assert np.max(fewer[tiers[1]]) > 1e-3 and np.max(fewer[tiers[2]]) > 2.5e-3
+
+
+def test_the_legendre_tiers_are_traced_on_both_paths():
+    """The render's packets branch between the tiers; the AD path computes them all and selects
+    per lane (the same rule: the cell loop and the unrolled cells agree, test_periodic_2d)."""
+    fit, lanes = _fit(), _cell_lanes(64)
+    calls = []
+    saved = DC._clipped
+
+    def spy(line, lo, hi, d, integrand, nodes, sigmoid):
+        calls.append((len(nodes), integrand.__name__))
+        return saved(line, lo, hi, d, integrand, nodes, sigmoid)
+
+    DC._clipped = spy
+    try:
+        dr.eval(disc2d.probability(fit, *lanes, Float))
+        want = sorted({(n, "_narrow_mass" if bound >= DC.NARROW_BB else "_chord_mass")
+                       for bound, n in DC.LEGENDRE_TIERS})
+        assert sorted(set(calls)) == want and {n for n, _ in want} == {8, 10}
+        calls.clear()
+        dr.enable_grad(lanes[0])
+        disc2d.probability(fit, *lanes, Float)
+        assert sorted(set(calls)) == want
+    finally:
+        DC._clipped = saved

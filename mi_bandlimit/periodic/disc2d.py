@@ -26,12 +26,11 @@ h = v_out + (v_in - v_out) sum_ij 1[Z in disc_ij] and, for (X, Y) ~ N(m, Sigma),
   P = int phi(w1) [Phi(w2+) - Phi(w2-)] dw1, exact in w2. Where the chord (the w1 with an
   interval) reaches past +-:data:`.disc_chord.HERMITE_CHORD` both ways the integrand is smooth over the
   density's mass: :data:`.disc_chord.HERMITE_NODES`-node Gauss-Hermite. Elsewhere w1 runs over the chord
-  clipped to +-:data:`.disc_chord.W_RANGE`, by Gauss-Legendre in s with w1 = mid + half sin(pi s / 2)
-  (the chord's square-root ends become smooth), divided by the same quadrature of phi alone and
-  multiplied by phi's exact mass there (the density's own quadrature error cancels): for the chord
-  mass 8 or 10 nodes (:data:`.disc_chord.LEGENDRE_TIERS`, by |L n|^2) with the sine map taken in
-  the algebraic sigmoid u = w1 / sqrt(1 + w1^2 / 4), :data:`.disc_chord.QUAD_NODES` for another
-  integrand.
+  clipped to +-:data:`.disc_chord.W_RANGE`, by 8 or 10 nodes of Gauss-Legendre in s
+  (:data:`.disc_chord.LEGENDRE_TIERS`, by |L n|^2) with u = mid + half sin(pi s / 2) in the
+  algebraic sigmoid u = w1 / sqrt(1 + w1^2 / 4) (the chord's square-root ends become smooth and
+  the density's bump is spread over the nodes), divided by the same quadrature of phi alone and
+  multiplied by phi's exact mass there (the density's own quadrature error cancels).
   Per packet (off the AD path) cheaper forms of the same integral where a per-lane bound
   allows (:func:`_cell_probability`, :func:`.disc_chord._disc_probability`; docs/cost.md).
 * Wide: the 2-D Fourier series of the disc indicator smoothed by the characteristic function

@@ -14,7 +14,6 @@ import numpy as np
 from ..kernels import normal_pdf_cdf
 from .branch import branches, choose
 
-QUAD_NODES = 16            # Gauss-Legendre nodes of another integrand (:mod:`.disc_factor`'s chord moments)
 W_RANGE = 4.5               # the tangential standard normal is integrated over [-4.5, 4.5]
 CONDITIONAL_FLOOR = 1e-6    # Var(Y | X) >= this times Var(Y): axis ratios up to ~700 stay exact
 CLEAR_SIGMAS = 6.0          # a disc's edge this many sigmas from the mean: P = 1 or 0 (1.5e-8)
@@ -49,7 +48,6 @@ def _sine_nodes(n: int) -> list:
             for a, b in zip(s.tolist(), w.tolist())]
 
 
-_NODES = _sine_nodes(QUAD_NODES)
 _TIER_NODES = {n: _sine_nodes(n) for _, n in LEGENDRE_TIERS}
 
 
@@ -120,9 +118,9 @@ def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
     """P(Z in the unit disc), Z ~ N((ax, ay), [[vx, cxy], [cxy, vy]]): exact along the whitened
     normal L^T nu (:func:`_boundary_normal`), Gauss-Legendre along the tangent (module docstring).
     ``integrand(line, w1)``: what is integrated over w1 instead of the chord mass (a tuple).
-    For the chord mass alone the short chords take :func:`_tiered`'s node counts (on every
-    path: the AD path selects per lane what a packet branches on), and per packet (off the AD
-    path) a long chord takes
+    The short chords take :func:`_tiered`'s node counts (on every path: the AD path selects per
+    lane what a packet branches on). For the chord mass alone, per packet (off the AD path), a
+    long chord takes
     :data:`FEW_HERMITE_NODES` nodes where the whitened disc's sharpest curvature (the unit
     disc's through L^-1: major / sqrt(minor), Sigma's eigenvalues) is at most
     :data:`FLAT_CURVATURE` (float64, against 600-node Gauss-Legendre: at most 7e-7, 8 nodes
@@ -132,7 +130,7 @@ def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
     a, b = dr.maximum(lo, -W_RANGE), dr.minimum(hi, W_RANGE)
     if integrand is None:                         # the chord mass alone
         def legendre():
-            return _tiered(line, a, b, d, 0)
+            return _tiered(line, a, b, d)
         if branches(*line):                       # per packet: fewer nodes where the whitened disc is nearly flat
             half_trace, spread = eigen_spread(vx, vy, cxy)
             flat = (half_trace + spread) ** 2 <= FLAT_CURVATURE ** 2 * (half_trace - spread)
@@ -148,23 +146,25 @@ def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
             return _hermite(line, integrand)
 
         def legendre():
-            return _clipped(line, a, b, d, integrand)
+            return _tiered(line, a, b, d, integrand)
     return choose(long_chord, hermite, legendre, like=line + (lo, hi, d))
 
 
-def _tiered(line, a, b, d, tier: int):
-    """The chord mass's w1 integral over [a, b] by :func:`_clipped` in the sigmoid map, with the
-    node count of the first of :data:`LEGENDRE_TIERS` whose |L n|^2 bound the lane meets (the
-    footprint long against the disc along the exact axis n: the integrand is smoother), and the
-    narrow-chord series where |L n|^2 >= :data:`NARROW_BB` (docs/cost.md, "circles, round 9")."""
-    bound, nodes = LEGENDRE_TIERS[tier]
-    mass = _narrow_mass if bound >= NARROW_BB else _chord_mass
+def _tiered(line, a, b, d, integrand=None, tier: int = 0):
+    """The w1 integral over [a, b] by :func:`_clipped` (K = :data:`SIGMOID_K`) with the node count of the first of :data:`LEGENDRE_TIERS` whose |L n|^2 bound the lane meets
+    (the footprint long against the disc along the exact axis n: the integrand is smoother), the
+    chord mass (``integrand`` None) by the narrow-chord series where |L n|^2 >= :data:`NARROW_BB`
+    (docs/cost.md, "circles, round 9"). Per packet a branch; where derivatives flow, a select."""
+    tiers = [t for t in LEGENDRE_TIERS if integrand is None or t[0] < NARROW_BB]
+    bound, nodes = tiers[tier]
+    mass = integrand or (_narrow_mass if bound >= NARROW_BB else _chord_mass)
 
     def this():
         return _clipped(line, a, b, d, mass, _TIER_NODES.get(nodes) or _sine_nodes(nodes), SIGMOID_K)
-    if tier == len(LEGENDRE_TIERS) - 1:
+    if tier == len(tiers) - 1:
         return this()
-    return choose(line[6] >= bound, this, lambda: _tiered(line, a, b, d, tier + 1), like=line + (a, b, d))
+    return choose(line[6] >= bound, this, lambda: _tiered(line, a, b, d, integrand, tier + 1),
+                  like=line + (a, b, d))
 
 
 def _axpy(total, weight, value):
@@ -233,27 +233,23 @@ def _hermite_mass(line, nodes: list):
     return choose(lo_far | hi_far, one_side, both_sides, like=tuple(e for end in ends for e in end))
 
 
-def _clipped(line, lo, hi, d, integrand=_chord_mass, nodes: list = _NODES, sigmoid: float | None = None):
-    """The w1 integral over the chord [lo, hi] (clipped to +-W_RANGE) by Gauss-Legendre in s,
-    w1 = mid + half sin(pi s / 2), over the same quadrature of phi alone times phi's mass.
-    ``sigmoid`` K: the sine map taken in u = w1 / sqrt(1 + w1^2 / K) instead (w1 = u q,
-    q = (1 - u^2 / K)^(-1/2), dw1 / du = q^3), an algebraic sigmoid near Phi that spreads the
-    density's bump of a wide chord over the nodes."""
+def _clipped(line, lo, hi, d, integrand, nodes: list, sigmoid: float):
+    """The w1 integral over the chord [lo, hi] (clipped to +-W_RANGE) by Gauss-Legendre in s over
+    the sine map u = mid + half sin(pi s / 2) (``nodes``: :func:`_sine_nodes`) between the ends'
+    u = w1 / sqrt(1 + w1^2 / K), K = ``sigmoid`` (w1 = u q, q = (1 - u^2 / K)^(-1/2),
+    dw1 / du = q^3: an algebraic sigmoid near Phi, which spreads the density's bump of a wide
+    chord over the nodes; the chord's square-root ends become smooth), over the same quadrature
+    of phi alone times phi's exact mass on [lo, hi] (the density's own quadrature error cancels)."""
     meets = (d > 0.0) & (hi > lo)
-    if sigmoid is None:
-        mid, half = 0.5 * (hi + lo), dr.maximum(0.5 * (hi - lo), 0.0)
-    else:
-        ua, ub = lo * dr.rsqrt(1.0 + lo * lo / sigmoid), hi * dr.rsqrt(1.0 + hi * hi / sigmoid)
-        mid, half = 0.5 * (ub + ua), dr.maximum(0.5 * (ub - ua), 0.0)
+    ua, ub = lo * dr.rsqrt(1.0 + lo * lo / sigmoid), hi * dr.rsqrt(1.0 + hi * hi / sigmoid)
+    mid, half = 0.5 * (ub + ua), dr.maximum(0.5 * (ub - ua), 0.0)
     out, mass = 0.0, 0.0
     for t, wt in nodes:
-        w, dens = mid + half * t, wt
-        if sigmoid is not None:
-            q = dr.rsqrt(1.0 - w * w / sigmoid)
-            w, dens = w * q, wt * q * q * q
-        dens = dens * dr.exp(-0.5 * w * w)
+        u = mid + half * t
+        q = dr.rsqrt(1.0 - u * u / sigmoid)
+        w = u * q
+        dens = wt * q * q * q * dr.exp(-0.5 * w * w)
         out, mass = _axpy(out, dens, integrand(line, w)), mass + dens
-    # the quadrature's own error in the density's mass on [lo, hi] cancels in the ratio
     _, p_hi = normal_pdf_cdf(hi)
     _, p_lo = normal_pdf_cdf(lo)
     if isinstance(out, tuple):
