@@ -163,9 +163,9 @@ def test_the_narrow_chord_series_is_the_chord_mass():
 
 
 def test_the_legendre_tiers_against_float64():
-    """The short chords' Gauss-Legendre side (8 nodes, 10 where |L n|^2 < 0.1, the sigmoid map)
-    within its measured error of a 600-node float64 reference, per tier; two nodes fewer each is
-    off by more (docs/cost.md, circles, round 9: measured 1.3e-4 / 5.0e-4 / 1.3e-3 at most)."""
+    """The short chords' Gauss-Legendre side (7 nodes, 10 where |L n|^2 < 0.1, the sigmoid map)
+    within its measured error of a 600-node float64 reference, per tier; two nodes fewer is off
+    by more (docs/cost.md, circles, round 9: measured 2.7e-4 / 3.0e-3 / 1.3e-3 at most)."""
     ax, ay, vx, vy, cxy = _unit_lanes(20000, seed=21, top=5.0)
     vx_, vy_, cxy_ = disc2d.floored(Float64(vx), Float64(vy), Float64(cxy))
     line, lo, hi, d = DC._disc_line(Float64(ax), Float64(ay), vx_, vy_, cxy_)
@@ -178,16 +178,16 @@ def test_the_legendre_tiers_against_float64():
     tiers = [short & (bb >= 4.0), short & (bb >= 0.1) & (bb < 4.0), short & (bb < 0.1)]
     assert all(t.sum() > 300 for t in tiers)
     err = np.abs(np.asarray(DC._tiered(line, a, b, d), dtype=np.float64) - ref)
-    for tier, bound in zip(tiers, (3e-4, 1e-3, 2.5e-3)):
+    for tier, bound in zip(tiers, (6e-4, 5e-3, 2.5e-3)):
         assert np.max(err[tier]) < bound
-    assert np.sqrt(np.mean(err[short] ** 2)) < 2e-4
+    assert np.sqrt(np.mean(err[short] ** 2)) < 3e-4
     saved = DC.LEGENDRE_TIERS
     DC.LEGENDRE_TIERS = tuple((bound, nodes - 2) for bound, nodes in saved)
     try:
         fewer = np.abs(np.asarray(DC._tiered(line, a, b, d), dtype=np.float64) - ref)
     finally:
         DC.LEGENDRE_TIERS = saved
-    assert np.max(fewer[tiers[1]]) > 1e-3 and np.max(fewer[tiers[2]]) > 2.5e-3
+    assert np.max(fewer[tiers[0]]) > 6e-4 and np.max(fewer[tiers[2]]) > 2.5e-3
 
 
 def test_the_legendre_tiers_are_traced_on_both_paths():
@@ -206,7 +206,7 @@ def test_the_legendre_tiers_are_traced_on_both_paths():
         dr.eval(disc2d.probability(fit, *lanes, Float))
         want = sorted({(n, "_narrow_mass" if bound >= DC.NARROW_BB else "_chord_mass")
                        for bound, n in DC.LEGENDRE_TIERS})
-        assert sorted(set(calls)) == want and {n for n, _ in want} == {8, 10}
+        assert sorted(set(calls)) == want and {n for n, _ in want} == {7, 10}
         calls.clear()
         dr.enable_grad(lanes[0])
         disc2d.probability(fit, *lanes, Float)

@@ -27,7 +27,7 @@ NARROW_BB = 4.0             # |L n|^2 >= this: every chord is at most 2 / |L n| 
 SIGMOID_K = 4.0             # the chord mass's Legendre map: w1 = u / sqrt(1 - u^2 / K) (:func:`_clipped`)
 # the chord mass's Legendre nodes: (|L n|^2 at least, nodes), the first tier a lane meets
 # (float64 against 400 nodes at the 480x320 protocol's short chords: docs/cost.md, circles, round 9)
-LEGENDRE_TIERS = ((NARROW_BB, 8), (0.1, 8), (0.0, 10))
+LEGENDRE_TIERS = ((NARROW_BB, 7), (0.1, 7), (0.0, 10))
 
 
 def _hermite_nodes(n: int) -> list:
