@@ -26,7 +26,7 @@ h = v_out + (v_in - v_out) sum_ij 1[Z in disc_ij] and, for (X, Y) ~ N(m, Sigma),
   P = int phi(w1) [Phi(w2+) - Phi(w2-)] dw1, exact in w2. Where the chord (the w1 with an
   interval) reaches past +-:data:`.disc_chord.HERMITE_CHORD` both ways the integrand is smooth over the
   density's mass: :data:`.disc_chord.HERMITE_NODES`-node Gauss-Hermite. Elsewhere w1 runs over the chord
-  clipped to +-:data:`.disc_chord.W_RANGE`, by 8 or 10 nodes of Gauss-Legendre in s
+  clipped to +-:data:`.disc_chord.W_RANGE`, by 7 or 10 nodes of Gauss-Legendre in s
   (:data:`.disc_chord.LEGENDRE_TIERS`, by |L n|^2) with u = mid + half sin(pi s / 2) in the
   algebraic sigmoid u = w1 / sqrt(1 + w1^2 / 4) (the chord's square-root ends become smooth and
   the density's bump is spread over the nodes), divided by the same quadrature of phi alone and

@@ -24,8 +24,8 @@ FEW_HERMITE_NODES = 5       # the chord mass alone, where the whitened disc is n
 FLAT_CURVATURE = 0.04       # ... its sharpest curvature major / sqrt(minor) (Sigma's eigenvalues, unit disc)
 FAR_SIDE = 8.0              # a chord end this many sigmas out: its Phi is 0 or 1 (6e-16)
 NARROW_BB = 4.0             # |L n|^2 >= this: every chord is at most 2 / |L n| = 1 sigma long in w2
-SIGMOID_K = 4.0             # the chord mass's Legendre map: w1 = u / sqrt(1 - u^2 / K) (:func:`_clipped`)
-# the chord mass's Legendre nodes: (|L n|^2 at least, nodes), the first tier a lane meets
+SIGMOID_K = 4.0             # the short chords' Legendre map: w1 = u / sqrt(1 - u^2 / K) (:func:`_clipped`)
+# the short chords' Legendre nodes: (|L n|^2 at least, nodes), the first tier a lane meets
 # (float64 against 400 nodes at the 480x320 protocol's short chords: docs/cost.md, circles, round 9)
 LEGENDRE_TIERS = ((NARROW_BB, 7), (0.1, 7), (0.0, 10))
 
@@ -151,10 +151,12 @@ def _disc_probability(ax, ay, vx, vy, cxy, integrand=None):
 
 
 def _tiered(line, a, b, d, integrand=None, tier: int = 0):
-    """The w1 integral over [a, b] by :func:`_clipped` (K = :data:`SIGMOID_K`) with the node count of the first of :data:`LEGENDRE_TIERS` whose |L n|^2 bound the lane meets
-    (the footprint long against the disc along the exact axis n: the integrand is smoother), the
-    chord mass (``integrand`` None) by the narrow-chord series where |L n|^2 >= :data:`NARROW_BB`
-    (docs/cost.md, "circles, round 9"). Per packet a branch; where derivatives flow, a select."""
+    """The w1 integral over [a, b] by :func:`_clipped` (K = :data:`SIGMOID_K`) with the node
+    count of the first of :data:`LEGENDRE_TIERS` whose |L n|^2 bound the lane meets (the
+    footprint long against the disc along the exact axis n: the integrand is smoother); the chord
+    mass (``integrand`` None) by the narrow-chord series where |L n|^2 >= :data:`NARROW_BB`,
+    another integrand by the tiers below it (docs/cost.md, "circles, round 9"). Per packet a
+    branch; where derivatives flow, every tier and a select."""
     tiers = [t for t in LEGENDRE_TIERS if integrand is None or t[0] < NARROW_BB]
     bound, nodes = tiers[tier]
     mass = integrand or (_narrow_mass if bound >= NARROW_BB else _chord_mass)
