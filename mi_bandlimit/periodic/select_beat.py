@@ -17,9 +17,9 @@ footprints far wider than either period, where every term of Stein's expansion
 (:mod:`.select_mix`) has died out. Those pairs are chosen on the host: |1/2 G D| above
 :data:`PAIR_TOL` and the frequency along each such input below :data:`CUT` (radians per unit).
 The series replaces the Stein covariance where that input's sd reaches :data:`SWITCH` (one
-per-packet branch for a colour's channels). Measured on fire (docs/fire.md, round 8): rule
-error 0.0115 -> 0.0063 at these settings (138-148 pairs per channel), 0.0032 with CUT 4, SWITCH
-0.4 and PAIR_TOL 2e-3 at twice the time.
+per-packet branch for a colour's channels). Measured on fire (docs/fire.md, rounds 8 and 9):
+rule error 0.0115 -> 0.0049 at these settings (284-308 pairs per channel; 0.0066 at CUT 2,
+SWITCH 1), 0.0038 with PAIR_TOL 2e-3 at 1.2x the time.
 """
 
 from __future__ import annotations
@@ -30,12 +30,15 @@ from dataclasses import dataclass
 import drjit as dr
 
 from ..ir import Program
+from . import select_beat_runs
 from .branch import choose
 from .regions import affine_of
 
 PAIR_TOL = 4e-3     # |1/2 G_t D_s| below this: the pair is dropped
-CUT = 2.0           # a kept pair's frequency (radians per unit) along each shared affine input
-SWITCH = 1.0        # that input's sd from which the series replaces Stein's covariance
+CUT = 4.0           # a kept pair's frequency (radians per unit) along each shared affine input
+SWITCH = 0.4        # that input's sd from which the series replaces Stein's covariance
+RECURRENT = False   # the pairs by recurrences (:mod:`.select_beat_runs`) where in range; off:
+                    # no time gained on fire's render (docs/fire.md, round 9), more kernel ops
 TWO_PI = 2.0 * math.pi
 
 
@@ -132,12 +135,9 @@ def _terms(phase, used: set) -> dict:
     out = {}
     for t in sorted(used):
         k, n = jf.terms[t][0], jf.terms[t][1]
-        ck, sk = tx[k]
-        cn, sn = ty[abs(n)]
-        sn = sn if n >= 0 else -sn
         grad = [(TWO_PI * k) * a + (n * g) * b for a, b in zip(gx, gy)]
         att = dr.exp(-0.5 * sum(x * x for x in grad))
-        out[t] = (ck * cn - sk * sn, sk * cn + ck * sn, grad, att)
+        out[t] = (*select_beat_runs.angle(tx, ty, k, n), grad, att)
     return out
 
 
@@ -184,21 +184,24 @@ def with_beat(ctx, group: tuple, root: int, phases: dict, stein):
         if not dr.is_array_v(wide):         # an exact shared input: no spread, Stein's form
             return stein
 
-        def series():
-            cache: dict = {}
-
-            def terms(r, used):
-                key = (r, tuple(sorted(used)))
-                if key not in cache:
-                    cache[key] = _terms(phases[r], used)
-                return cache[key]
-            out = []
-            for _, c, a, b, beat in members:
-                tc = terms(c, {p[0] for p in beat.pairs})
-                ts = [terms(r, {p[1] for p in beat.pairs if p[2] == w}) for w, r in enumerate((a, b))]
-                out.append(beat_covariance(beat, tc, ts))
-            return tuple(out)
         like = [x for x in (stein, wide) if dr.is_array_v(x)]
+
+        def series():
+            # the condition's terms once for the members (one condition), before the branch
+            tc = _terms(phases[members[0][1]], {p[0] for m in members for p in m[4].pairs})
+
+            def direct():
+                out = []
+                for _, c, a, b, beat in members:
+                    ts = [_terms(phases[r], {p[1] for p in beat.pairs if p[2] == w}) for w, r in enumerate((a, b))]
+                    out.append(beat_covariance(beat, tc, ts))
+                return tuple(out)
+            if not RECURRENT:
+                return direct()
+            runs = select_beat_runs.runs(members, phases)
+            starts = select_beat_runs.starts(runs, phases, {t: v[2] for t, v in tc.items()})
+            return choose(select_beat_runs.in_range(starts), lambda: select_beat_runs.covariances(
+                runs, starts, len(members), phases, tc), direct, like=like)
         # the narrow side first: choose counts a NaN lane (off the surface) as its first side
         covs = choose(~wide, lambda: (0.0 * stein,) * len(members), series, like=like)
         for m, cov in zip(members, covs):
