@@ -19,7 +19,7 @@ footprints far wider than either period, where every term of Stein's expansion
 The series replaces the Stein covariance where that input's sd reaches :data:`SWITCH` (one
 per-packet branch for a colour's channels). Measured on fire (docs/fire.md, rounds 8 and 9):
 rule error 0.0115 -> 0.0049 at these settings (284-308 pairs per channel; 0.0066 at CUT 2,
-SWITCH 1), 0.0038 with PAIR_TOL 2e-3 at 1.2x the time.
+SWITCH 1, at 0.85x this time), 0.0038 with PAIR_TOL 2e-3 at 1.2x it.
 """
 
 from __future__ import annotations
