@@ -20,11 +20,12 @@ branches have one phase (a colour's channels): only the coefficients differ.
 
 Float32: E(l) >= 0, convex in l. Where E(l0) <= :data:`CAP` the products are the true values
 (none underflows before it should, W(l) <= e^{E(l0)} and decreasing), and E's rounding stays
-of order CAP times the epsilon. Where E(l0) > CAP and E's least value on
-the run is at least CAP, every Z(l) is negligible, and W(l0)'s
-exponent is clamped at CAP so that they stay so (no 0 times inf). Elsewhere (a ridge of E
-inside a run whose start underflows: footprints wide along both inputs) :func:`in_range` is false and the caller takes the direct
-form (:func:`.select_beat.beat_covariance`, one exponential per pair)."""
+of order CAP times the epsilon. Where E(l0) > CAP and E's least value on the run is at least
+CAP, every Z(l) is negligible, and W(l0)'s exponent is clamped at CAP so that they stay so (no
+0 times inf). Elsewhere (a ridge of E inside a run whose start underflows: footprints wide
+along both inputs) :func:`in_range` is false and the caller takes the direct form
+(:func:`.select_beat.beat_covariance`, one exponential per pair). Used where
+:data:`.select_beat.RECURRENT` is set (off: on fire's render it bought no time, docs/fire.md)."""
 
 from __future__ import annotations
 
