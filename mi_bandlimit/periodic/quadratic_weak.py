@@ -47,6 +47,21 @@ def _differences(degree: int) -> np.ndarray:
     return D
 
 
+def _power(powers: dict, base, mul, m: int, e: int):
+    """base^e by squaring, memoised in ``powers[m, e]`` (an iterative binary ladder)."""
+    chain = []
+    while e > 1 and (m, e) not in powers:
+        chain.append(e)
+        e = e // 2 if e % 2 == 0 else e - 1
+    if (m, e) not in powers:
+        powers[m, e] = base                  # e == 1 here
+    for k in reversed(chain):
+        prev = k // 2 if k % 2 == 0 else k - 1
+        p = powers[m, prev]
+        powers[m, k] = mul(p, p) if k % 2 == 0 else mul(p, base)
+    return powers[m, chain[0]] if chain else powers[m, e]
+
+
 def _starts(coefs: list, base, mul, one, known: dict | None = None) -> list:
     """e^{D_j}, D_j the forward differences at k = 1 of P(k) = sum_m coefs[m] k^m, as products
     prod_m base(c_m)^(Delta^j k^m)(1): one ``base`` per nonzero coefficient (``known[m]``: base(c_m)
@@ -56,24 +71,18 @@ def _starts(coefs: list, base, mul, one, known: dict | None = None) -> list:
     known = known or {}
     bases = {m: known[m] if m in known else base(c) for m, c in enumerate(coefs)
              if not (isinstance(c, float) and c == 0.0)}
+    # No recursive closure here: a self-referencing function keeps its arrays alive until the
+    # cyclic garbage collector frees them, which may happen inside a later frozen render (abort).
     powers: dict = {}
-
-    def power(m: int, e: int):
-        if (m, e) not in powers:
-            if e == 1:
-                powers[m, e] = bases[m]
-            elif e % 2 == 0:
-                half = power(m, e // 2)
-                powers[m, e] = mul(half, half)
-            else:
-                powers[m, e] = mul(power(m, e - 1), bases[m])
-        return powers[m, e]
+    for m in bases:
+        for e in sorted({int(D[j, m]) for j in range(len(coefs)) if D[j, m] != 0.0}):
+            _power(powers, bases[m], mul, m, e)
     out = []
     for j in range(len(coefs)):
         value = one
         for m in bases:
             if D[j, m] != 0.0:
-                factor = power(m, int(D[j, m]))
+                factor = powers[m, int(D[j, m])]
                 value = factor if value is one else mul(value, factor)
         out.append(value)
     return out
