@@ -34,7 +34,7 @@ from . import select_beat_runs
 from .branch import choose
 from .regions import affine_of
 
-PAIR_TOL = 4e-3     # |1/2 G_t D_s| below this: the pair is dropped
+PAIR_TOL = 3e-3     # |1/2 G_t D_s| below this: the pair is dropped (docs/fire.md, round 9)
 CUT = 4.0           # a kept pair's frequency (radians per unit) along each shared affine input
 SWITCH = 0.4        # that input's sd from which the series replaces Stein's covariance
 RECURRENT = False   # the pairs by recurrences (:mod:`.select_beat_runs`) where in range; off:
