@@ -90,14 +90,18 @@ def test_fire_colour_unchanged_by_the_recurrence(monkeypatch):
     monkeypatch.setattr(select_beat, "RECURRENT", True)
     rng = np.random.default_rng(3)
     n = 300
-    mu, mv, z = rng.uniform(50, 150, n), rng.uniform(0, 6, n), np.zeros(n)
+    cases = [(0.05, 2.0), (0.3, 10.0), (1.0, 1.0), (3.0, 3.0)]
+    # the cases side by side in one evaluation (each its own run of 16-lane packets): one trace
+    mu, mv = rng.uniform(50, 150, n * len(cases)), rng.uniform(0, 6, n * len(cases))
+    su, sv = (np.repeat([c[k] for c in cases], n) for k in (0, 1))
+    z = np.zeros_like(mu)
     sp = mb.smooth(_fire_colour)
 
-    def colour(su, sv):
-        out = sp.evaluate([Float(mu), Float(mv)], [[Float(su + z), Float(z)], [Float(z), Float(sv + z)]])
+    def colour():
+        out = sp.evaluate([Float(mu), Float(mv)], [[Float(su), Float(z)], [Float(z), Float(sv)]])
         return np.stack([np.asarray(c[0], float) for c in out], 1)
-    cases = [(0.05, 2.0), (0.3, 10.0), (1.0, 1.0), (3.0, 3.0)]
-    now = [colour(*c) for c in cases]
+    now = colour()
     monkeypatch.setattr(runs_mod, "in_range", lambda starts: False)
-    for c, x in zip(cases, now):
-        assert np.max(np.abs(x - colour(*c))) <= 2e-6, c
+    err = np.abs(now - colour()).max(axis=1)
+    for k, c in enumerate(cases):
+        assert np.max(err[k * n:(k + 1) * n]) <= 2e-6, c
