@@ -47,6 +47,7 @@ from .family import _fit
 from .jacobi_product import build_product, find_products, one_phase
 from .regions import affine_of, find_regions, phase_labels
 from .select_beat import beat_pairs
+from .select_beat_runs import angle as term_angle
 from .select_mix import ORDER, SelectMix, combine, find_selects, hessian, mixture
 
 SWITCHES = (0.08, 0.1, 0.12, 0.15)   # spread of X (periods) below which the local form runs:
@@ -205,12 +206,8 @@ def series_moments(jf: JacobiFit, mx, my, vx, vy, cxy, c, shared: dict | None = 
     m2 = float(jf.fit.coef_sq[0].real)
     dx = dy = dxx = dxy = dyy = 0.0
     for k, n, A, B, A2, B2 in jf.terms:
-        def angle(k=k, n=n):
-            ck, sk = tx[k]
-            cn, sn = ty[abs(n)]
-            sn = sn if n >= 0 else -sn
-            return ck * cn - sk * sn, sk * cn + ck * sn
-        cos_t, sin_t = once((base, "t", ph.c, ph.uniform_terms, ph.d, k, n), angle)
+        cos_t, sin_t = once((base, "t", ph.c, ph.uniform_terms, ph.d, k, n),
+                            lambda k=k, n=n: term_angle(tx, ty, k, n))
         att = once((base, "att", k, n),
                    lambda k=k, n=n: dr.exp(-0.5 * (k * k * P + (k * n) * Q + (n * n) * R)))
         term = att * (A * cos_t - B * sin_t)
