@@ -267,6 +267,8 @@ def _method_list(text: str) -> tuple[str, ...]:
 
 
 def parser() -> argparse.ArgumentParser:
+    from mi_bandlimit.plugins.reference import DEFAULT_SAMPLES
+
     from .shaders import PAPER_NAMES, PARALLAX
 
     ap = argparse.ArgumentParser(prog="python -m mi_bandlimit.protocol", description=__doc__,
@@ -279,8 +281,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--width", type=int, default=480)
     ap.add_argument("--height", type=int, default=320)
     ap.add_argument("--gt-spp", type=int, default=1024, help="ground-truth samples per pixel (1024)")
-    ap.add_argument("--reference-samples", type=int, default=4096,
-                    help="footprint-exact reference samples for the error split (4096; 0 = off)")
+    ap.add_argument("--reference-samples", type=int, default=DEFAULT_SAMPLES,
+                    help=f"footprint-exact reference samples for the error split ({DEFAULT_SAMPLES}; 0 = off)")
     ap.add_argument("--ss", default=",".join(map(str, SS_SPP)), help="supersampling curve (1,...,64)")
     ap.add_argument("--methods", default=",".join(RULE_METHODS),
                     help="the all-<rule> rows besides no AA (none,gaussian,box,dorn,dorn2015)")
